@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from tests.plant.conftest import with_changes
+from tests.vehicle_mock.plant.conftest import with_changes
 from vehicle_mock.plant import QuadrotorPlant
 
 

@@ -13,7 +13,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync, OffboardError  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
-from tests.mock.conftest import FAST_PROFILE, free_udp_port  # noqa: E402
+from tests.vehicle_mock.conftest import FAST_PROFILE, free_udp_port  # noqa: E402
 from vehicle_mock.profile import LinkSettings, load_profile  # noqa: E402
 from vehicle_mock.runner import VehicleRunner  # noqa: E402
 from vehicle_mock.vehicle import MockVehicle  # noqa: E402

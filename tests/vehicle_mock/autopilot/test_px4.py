@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from offboard.mavlink import mavlink_dialect as mav
-from tests.mock.conftest import ready_px4_offboard
+from tests.vehicle_mock.conftest import ready_px4_offboard
 from vehicle_mock.autopilot.px4 import HOLD, LAND, OFFBOARD, POSCTL, RTL
 
 ARM = mav.MAV_CMD_COMPONENT_ARM_DISARM
@@ -190,7 +190,7 @@ def _int_bytes(value: int) -> float:
 def test_random_extreme_setpoints_never_break_the_physics(tmp_path, autopilot):
     """Fuzz: finite-but-absurd and non-finite fields, every type_mask; the loops must
     stay finite and the handler must never raise."""
-    from tests.mock.conftest import Harness
+    from tests.vehicle_mock.conftest import Harness
 
     h = Harness(autopilot, tmp_path)
     h.run(1.2)

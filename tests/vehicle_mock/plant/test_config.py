@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from offboard.configuration import ConfigError
-from tests.plant.conftest import with_changes
+from tests.vehicle_mock.plant.conftest import with_changes
 from vehicle_mock.plant import QuadrotorPlant, load_vehicle
 
 SPRAYER = "configs/vehicles/sprayer-30kg.toml"

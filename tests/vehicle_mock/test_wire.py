@@ -12,7 +12,7 @@ import socket
 
 from offboard.mavlink import MavlinkEndpoint, new_mavlink
 from offboard.mavlink import mavlink_dialect as mav
-from tests.mock.conftest import FAST_PROFILE, free_tcp_port
+from tests.vehicle_mock.conftest import FAST_PROFILE, free_tcp_port
 from vehicle_mock.profile import LinkSettings, load_profile
 from vehicle_mock.runner import VehicleRunner
 from vehicle_mock.vehicle import MockVehicle

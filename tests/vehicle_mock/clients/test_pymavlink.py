@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from tests.mock.conftest import FAST_PROFILE, free_udp_port
+from tests.vehicle_mock.conftest import FAST_PROFILE, free_udp_port
 from vehicle_mock.profile import LinkSettings, load_profile
 from vehicle_mock.runner import VehicleRunner
 from vehicle_mock.vehicle import MockVehicle

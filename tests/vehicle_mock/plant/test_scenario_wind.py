@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from offboard.frames import euler_from_quat, quat_from_euler
-from tests.plant.conftest import with_changes
+from tests.vehicle_mock.plant.conftest import with_changes
 from vehicle_mock.plant import PaperScenarioLoads, QuadrotorPlant, paper_initial_state
 
 

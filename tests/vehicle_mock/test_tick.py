@@ -13,7 +13,7 @@ import pytest
 from offboard.configuration import ConfigError, validate_config
 from offboard.mavlink import MavlinkEndpoint
 from offboard.mavlink import mavlink_dialect as mav
-from tests.mock.conftest import FAST_PROFILE, Harness, ready_px4_offboard
+from tests.vehicle_mock.conftest import FAST_PROFILE, Harness, ready_px4_offboard
 from vehicle_mock.profile import LinkSettings, MockProfile, SimSettings, load_profile
 from vehicle_mock.runner import VehicleRunner
 from vehicle_mock.vehicle import MockVehicle

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from offboard.frames import quat_to_rotation_matrix
-from tests.plant.conftest import with_changes
+from tests.vehicle_mock.plant.conftest import with_changes
 from vehicle_mock.plant import QuadrotorPlant
 
 

@@ -9,7 +9,7 @@ import struct
 import pytest
 
 from offboard.mavlink import mavlink_dialect as mav
-from tests.mock.conftest import Harness
+from tests.vehicle_mock.conftest import Harness
 from vehicle_mock.params import (
     INT32,
     REAL32,

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from offboard.mavlink import mavlink_dialect as mav
-from tests.mock.conftest import ready_ardupilot_guided
+from tests.vehicle_mock.conftest import ready_ardupilot_guided
 from vehicle_mock.autopilot.ardupilot import GUIDED, LAND
 
 ARM = mav.MAV_CMD_COMPONENT_ARM_DISARM
