@@ -42,6 +42,29 @@ _MAN = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
 _GUIDED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
 _AUTO = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 
+# only HEARTBEAT until the client asks (REQUEST_DATA_STREAM / SET_MESSAGE_INTERVAL)
+ARDUPILOT_DEFAULT_RATES_HZ = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0}
+# REQUEST_DATA_STREAM groups (ArduCopter's GCS_MAVLink stream sets, the part we send)
+ARDUPILOT_STREAM_GROUPS = {
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    ),
+    mavlink.MAV_DATA_STREAM_POSITION: (
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    ),
+    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (
+        mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
+        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+        mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+    ),
+}
+# BATT2_MONITOR values that make the second monitor a fuel level (the tank)
+FUEL_LEVEL_MONITORS = (11, 12, 24)
+
 ARDUPILOT_MODES = {
     STABILIZE: ModeInfo("STABILIZE", ModeKind.MANUAL, _STAB | _MAN),
     ALT_HOLD: ModeInfo("ALT_HOLD", ModeKind.ALT_HOLD, _STAB | _MAN),
@@ -131,6 +154,9 @@ class ArduPilotAutopilot(Autopilot):
     autopilot_type = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     name = "ardupilot"
     modes = ARDUPILOT_MODES
+    protocol_capabilities = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    flight_sw_version = (4 << 24) | (7 << 16) | (0 << 8) | 0  # 4.7.0-dev
+    data_stream_groups = ARDUPILOT_STREAM_GROUPS
 
     def __init__(self, *args, **kwargs) -> None:
         self.guided_takeoff = False
@@ -141,6 +167,15 @@ class ArduPilotAutopilot(Autopilot):
 
     def boot_mode(self) -> int:
         return STABILIZE
+
+    def default_stream_rates_hz(self, link_mode: str) -> dict[int, float]:
+        return ARDUPILOT_DEFAULT_RATES_HZ
+
+    def streams_fuel_status(self) -> bool:
+        return self.profile.ardupilot.send_fuel_status
+
+    def tank_battery_monitor(self) -> bool:
+        return self.params.int("BATT2_MONITOR") in FUEL_LEVEL_MONITORS
 
     def hover_thrust_fraction(self) -> float:
         return self.params["MOT_THST_HOVER"]

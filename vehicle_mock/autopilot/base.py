@@ -186,6 +186,13 @@ class Autopilot:
     autopilot_type = mavlink.MAV_AUTOPILOT_GENERIC
     name = "generic"
     modes: dict[int, ModeInfo] = {}  # noqa: RUF012 (class-level table)
+    # AUTOPILOT_VERSION: the stack's own capability bits (parameter encoding) and version
+    protocol_capabilities = 0
+    flight_sw_version = 0
+    # whether SET_MESSAGE_INTERVAL may change the HEARTBEAT rate
+    heartbeat_interval_settable = True
+    # REQUEST_DATA_STREAM groups -> message ids; empty: the requests are ignored
+    data_stream_groups: dict[int, tuple[int, ...]] = {}  # noqa: RUF012 (class-level table)
 
     def __init__(
         self,
@@ -289,6 +296,17 @@ class Autopilot:
 
     def preflight_disarm_delay_s(self) -> float | None:
         return 10.0
+
+    def default_stream_rates_hz(self, link_mode: str) -> dict[int, float]:
+        """Message id -> rate a new link of ``link_mode`` ("normal", "onboard") streams."""
+        raise NotImplementedError
+
+    def streams_fuel_status(self) -> bool:
+        return True
+
+    def tank_battery_monitor(self) -> bool:
+        """Whether a second BATTERY_STATUS (id 1) reports the tank as a fuel level."""
+        return False
 
     def _on_param_changed(self, name: str, value: float) -> None:
         self._build_controllers()

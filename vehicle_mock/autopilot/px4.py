@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from offboard.control import CascadeGains
+from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
 from vehicle_mock.autopilot.base import (
     Autopilot,
@@ -87,6 +88,39 @@ OBL_TERMINATE, OBL_DISARM = 6, 7
 
 FORCE_MAGIC = 21196
 
+# stream rates (Hz) per MAVLink instance mode, after mavlink_main.cpp
+_M = mavlink
+PX4_STREAM_RATES_HZ = {
+    "onboard": {
+        _M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+        _M.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
+        _M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+        _M.MAVLINK_MSG_ID_ATTITUDE: 100.0,
+        _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+        _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+        _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
+        _M.MAVLINK_MSG_ID_VFR_HUD: 10.0,
+        _M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+        _M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+        MAVLINK_MSG_ID_FUEL_STATUS: 1.0,
+    },
+    "normal": {
+        _M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+        _M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+        _M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+        _M.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+        _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+        _M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+        _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+        _M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+        _M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        _M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+        _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+        MAVLINK_MSG_ID_FUEL_STATUS: 1.0,
+    },
+}
+
 _D = CascadeGains()
 
 
@@ -149,6 +183,10 @@ class Px4Autopilot(Autopilot):
     autopilot_type = mavlink.MAV_AUTOPILOT_PX4
     name = "px4"
     modes = PX4_MODES
+    protocol_capabilities = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    flight_sw_version = (1 << 24) | (16 << 16) | (0 << 8) | 255  # v1.16.0 official
+    heartbeat_interval_settable = False  # PX4 refuses to change the heartbeat rate
+    # the deprecated REQUEST_DATA_STREAM is ignored (no groups)
 
     def __init__(self, *args, **kwargs) -> None:
         self.stream_started_t_s = -math.inf
@@ -160,6 +198,9 @@ class Px4Autopilot(Autopilot):
 
     def boot_mode(self) -> int:
         return HOLD
+
+    def default_stream_rates_hz(self, link_mode: str) -> dict[int, float]:
+        return PX4_STREAM_RATES_HZ[link_mode]
 
     def hover_thrust_fraction(self) -> float:
         return self.params["MPC_THR_HOVER"]

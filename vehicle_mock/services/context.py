@@ -1,0 +1,67 @@
+"""What the services see of the vehicle that composes them (a Protocol, so the
+services depend on this and not on :mod:`vehicle_mock.vehicle`), and its counters."""
+
+from __future__ import annotations
+
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from vehicle_mock.autopilot import Autopilot
+    from vehicle_mock.autopilot.base import Estimate
+    from vehicle_mock.plant import QuadrotorPlant
+    from vehicle_mock.profile import MockProfile
+    from vehicle_mock.services.encoders import TelemetryEncoder
+    from vehicle_mock.services.streams import Link, StreamScheduler
+
+SETPOINT_LOG = 8192
+
+
+@dataclass
+class VehicleStats:
+    setpoints_received: int = 0
+    setpoints_accepted: int = 0
+    foreign_target: int = 0
+    commands: Counter = field(default_factory=Counter)
+    handler_errors: int = 0
+    # per SET_ATTITUDE_TARGET addressed to us (the most recent ones): time_boot_ms when
+    # it was received and at the end of the tick that applied it (see MockVehicle.advance)
+    setpoint_received_ms: deque = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))
+    setpoint_applied_ms: deque = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))
+
+
+class Vehicle(Protocol):
+    ap: Autopilot
+    plant: QuadrotorPlant
+    profile: MockProfile
+    sysid: int
+    lockstep: bool
+    tick_s: float
+    links: list[Link]
+    stats: VehicleStats
+    on_setpoint: Callable[[], None] | None
+    wall_clock: Callable[[], float]
+    streams: StreamScheduler
+    encoders: TelemetryEncoder
+
+    @property
+    def t_s(self) -> float: ...
+
+    @property
+    def time_boot_ms(self) -> int: ...
+
+    def reported_estimate(self) -> Estimate: ...
+
+    def addressed_to_us(self, target_system: int, target_component: int | None = None) -> bool: ...
+
+    def note_setpoint_awaiting_tick(self) -> None: ...
+
+    def build_messages(self, msg_id: int, estimate: Estimate | None = None) -> list[Any]: ...
+
+    def geodetic(self, position_enu_m: np.ndarray) -> tuple[int, int, int]: ...
+
+    def local_from_geodetic(self, latitude_deg: float, longitude_deg: float) -> np.ndarray: ...

@@ -1,0 +1,84 @@
+"""External setpoints in: SET_ATTITUDE_TARGET and SET_POSITION_TARGET_LOCAL_NED
+(NED/FRD -> ENU/FLU here), handed to the personality, which accepts or rejects them."""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from offboard.frames import frd_to_flu, ned_to_enu, quat_ned_frd_to_enu_flu, wrap_pi
+from offboard.mavlink import mavlink_dialect as mavlink
+
+if TYPE_CHECKING:
+    from vehicle_mock.services.context import Vehicle
+    from vehicle_mock.services.streams import Link
+
+MSG = mavlink
+
+
+class SetpointService:
+    def __init__(self, vehicle: Vehicle) -> None:
+        self.vehicle = vehicle
+
+    def on_set_attitude_target(self, link: Link, msg: Any) -> None:
+        vehicle = self.vehicle
+        if not vehicle.addressed_to_us(msg.target_system, msg.target_component):
+            return
+        stats = vehicle.stats
+        stats.setpoints_received += 1
+        stats.setpoint_received_ms.append(vehicle.time_boot_ms)
+        vehicle.note_setpoint_awaiting_tick()
+        mask = msg.type_mask
+        q_enu = None
+        if not mask & MSG.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+            q_wire = np.asarray(msg.q, dtype=float)
+            q_enu = quat_ned_frd_to_enu_flu(q_wire) if np.all(np.isfinite(q_wire)) else q_wire
+        rates_flu = None
+        rate_bits = (
+            MSG.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | MSG.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+            | MSG.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+        )
+        if (mask & rate_bits) != rate_bits:
+            rates_frd = np.array(
+                [
+                    0.0 if mask & 1 else msg.body_roll_rate,
+                    0.0 if mask & 2 else msg.body_pitch_rate,
+                    0.0 if mask & 4 else msg.body_yaw_rate,
+                ]
+            )
+            rates_flu = frd_to_flu(rates_frd)
+        thrust = None if mask & MSG.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else msg.thrust
+        thrust_body_z = None
+        if mask & 32 and thrust is not None:  # THRUST_BODY_SET (MAVLink 2 extension)
+            thrust_body = getattr(msg, "thrust_body", None) or (0.0, 0.0, 0.0)
+            thrust_body_z = float(thrust_body[2])
+        if vehicle.ap.set_attitude_target(q_enu, rates_flu, thrust, thrust_body_z):
+            stats.setpoints_accepted += 1
+        if vehicle.on_setpoint is not None:
+            vehicle.on_setpoint()
+
+    def on_set_position_target_local_ned(self, link: Link, msg: Any) -> None:
+        vehicle = self.vehicle
+        if not vehicle.addressed_to_us(msg.target_system, msg.target_component):
+            return
+        vehicle.stats.setpoints_received += 1
+        ap = vehicle.ap
+        if msg.coordinate_frame != MSG.MAV_FRAME_LOCAL_NED:
+            ap.counters.count("position_target_unsupported_frame")
+            if vehicle.on_setpoint is not None:
+                vehicle.on_setpoint()
+            return
+        mask = msg.type_mask
+        origin = ap.home_origin_enu_m
+        position = None if mask & 0b111 else ned_to_enu([msg.x, msg.y, msg.z]) + origin
+        velocity = None if mask & 0b111000 else ned_to_enu([msg.vx, msg.vy, msg.vz])
+        accel = None if mask & 0b111000000 else ned_to_enu([msg.afx, msg.afy, msg.afz])
+        yaw = None if mask & 1024 else wrap_pi(math.pi / 2 - msg.yaw)
+        yaw_rate = None if mask & 2048 else -msg.yaw_rate
+        if ap.set_position_target(position, velocity, accel, yaw, yaw_rate):
+            vehicle.stats.setpoints_accepted += 1
+        if vehicle.on_setpoint is not None:  # lockstep also steps on position targets
+            vehicle.on_setpoint()
