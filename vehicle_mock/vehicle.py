@@ -28,7 +28,7 @@ import numpy as np
 from offboard.frames import quat_from_euler
 from vehicle_mock import geodesy
 from vehicle_mock.autopilot import Autopilot, AutopilotKind, build_autopilot
-from vehicle_mock.autopilot.base import Estimate
+from vehicle_mock.autopilot.types import Estimate
 from vehicle_mock.plant import QuadrotorPlant, load_vehicle
 from vehicle_mock.profile import MockProfile
 from vehicle_mock.services.commands import CommandService

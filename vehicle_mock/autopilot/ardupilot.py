@@ -10,8 +10,9 @@ import numpy as np
 from offboard.control import CascadeGains
 from offboard.frames import quat_conjugate, quat_from_euler, quat_multiply
 from offboard.mavlink import mavlink_dialect as mavlink
-from vehicle_mock.autopilot.base import (
-    Autopilot,
+from vehicle_mock.autopilot.base import Autopilot
+from vehicle_mock.autopilot.navigator import OuterLoopOutput
+from vehicle_mock.autopilot.types import (
     Behaviour,
     Estimate,
     ExternalSetpoint,
@@ -364,7 +365,9 @@ class ArduPilotAutopilot(Autopilot):
         self.guided_takeoff = False
         return True
 
-    def attitude_thrust_from_setpoint(self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint):
+    def attitude_thrust_from_setpoint(
+        self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint
+    ) -> OuterLoopOutput:
         if self.setpoint_age_s() > self.params["GUID_TIMEOUT"]:
             # GUID_TIMEOUT: level, no yaw rate, hold altitude (climb-rate meaning)
             q_sp = quat_from_euler(0.0, 0.0, estimate.yaw_rad)

@@ -1,24 +1,20 @@
 """The autopilot core shared by both personalities (pure: no I/O, no clocks).
 
 It owns the plant and runs, on simulated time, what a flight stack runs: a
-noisy state estimate, the flight-mode state machine, arming with pre-arm
-checks, the position cascade and the attitude/rate inner loops (CONTROL's
-``offboard.control`` PX4-style classes with each stack's gains), external
-setpoints (offboard / guided), stream-loss failsafes, the landed detector,
-the pump, and a propulsion battery. Personalities (``px4``, ``ardupilot``)
-add the parts where the stacks differ: mode numbers, thrust semantics,
-failsafe actions, commands and parameters.
+noisy state estimate (``estimator``), the flight-mode state machine, arming with
+pre-arm checks, the navigator (``navigator``: takeoff, hold, land, RTL, external
+setpoints) over the position cascade, the attitude/rate inner loops (the
+PX4-style classes of ``offboard.control`` with each stack's gains), stream-loss
+failsafes, the landed detector (``landed``), the pump, and a propulsion battery
+(``battery``). Personalities (``px4``, ``ardupilot``) add the parts where the
+stacks differ: mode numbers, thrust semantics, failsafe actions, commands,
+parameters and the wire traits the MAVLink services ask them about.
 
-All state here is world ENU / body FLU. The MAVLink boundary
-(``vehicle_mock.link``) converts to NED/FRD.
+All state here is world ENU / body FLU. The MAVLink services
+(``vehicle_mock.services``) convert to NED/FRD.
 """
 
 from __future__ import annotations
-
-import enum
-import math
-from collections import Counter
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,155 +24,26 @@ from offboard.control import (
     PositionCascade,
     RateControl,
     TiltThrustLimits,
-    force_to_attitude_thrust,
 )
-from offboard.frames import (
-    euler_from_quat,
-    quat_from_euler,
-    quat_multiply,
-    quat_normalize,
-    wrap_pi,
-)
+from offboard.frames import euler_from_quat, quat_from_euler
 from offboard.mavlink import mavlink_dialect as mavlink
+from vehicle_mock.autopilot.battery import Battery
+from vehicle_mock.autopilot.estimator import NoisyEstimator
+from vehicle_mock.autopilot.landed import LandedDetector
+from vehicle_mock.autopilot.navigator import Navigator, OuterLoopOutput
+from vehicle_mock.autopilot.types import (
+    GRAVITY,
+    Behaviour,
+    Counters,
+    Estimate,
+    ExternalSetpoint,
+    ModeInfo,
+    ModeKind,
+    StatusText,
+)
 from vehicle_mock.params import ParameterStore
 from vehicle_mock.plant import QuadrotorPlant
-from vehicle_mock.profile import BatterySettings, MockProfile
-
-GRAVITY = 9.80665
-
-
-class Behaviour(enum.Enum):
-    """What the controllers do (the HEARTBEAT mode may say something else)."""
-
-    MOTORS_OFF = "motors_off"
-    IDLE = "idle"  # armed on the ground, motors at idle
-    MANUAL = "manual"  # level attitude, pilot throttle (none without RC)
-    ALT_HOLD = "alt_hold"  # level attitude, hold altitude
-    HOLD = "hold"  # hold a position
-    TAKEOFF = "takeoff"
-    LAND = "land"
-    RTL = "rtl"
-    EXTERNAL = "external"  # offboard / guided setpoints
-    TERMINATED = "terminated"
-
-
-class ModeKind(enum.Enum):
-    MANUAL = "manual"
-    ALT_HOLD = "alt_hold"
-    POSITION = "position"
-    HOLD = "hold"
-    TAKEOFF = "takeoff"
-    LAND = "land"
-    RTL = "rtl"
-    EXTERNAL = "external"
-
-
-@dataclass(frozen=True)
-class ModeInfo:
-    name: str
-    kind: ModeKind
-    base_mode_flags: int
-
-
-class SetpointKind(enum.Enum):
-    NONE = "none"
-    ATTITUDE = "attitude"  # q (+ optional body rates ff) + thrust
-    RATES = "rates"  # body rates + thrust
-    POSITION = "position"  # position (+ velocity/accel ff)
-    VELOCITY = "velocity"
-
-
-@dataclass
-class ExternalSetpoint:
-    """The last accepted external setpoint, in ENU/FLU, stamped on receipt (sim time)."""
-
-    kind: SetpointKind = SetpointKind.NONE
-    received_t_s: float = -math.inf
-    q_body_to_enu: np.ndarray | None = None
-    rates_flu_radps: np.ndarray | None = None
-    # PX4: collective thrust in N; ArduPilot climb-rate mode: climb_rate_mps instead
-    thrust_n: float | None = None
-    climb_rate_mps: float | None = None
-    position_enu_m: np.ndarray | None = None
-    velocity_enu_mps: np.ndarray | None = None
-    accel_enu_mps2: np.ndarray | None = None
-    yaw_rad: float | None = None
-    yaw_rate_radps: float | None = None
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """The autopilot's state estimate (truth plus sensor noise)."""
-
-    t_s: float
-    position_enu_m: np.ndarray
-    velocity_enu_mps: np.ndarray
-    acceleration_enu_mps2: np.ndarray
-    q_body_to_enu: np.ndarray
-    omega_body_flu_radps: np.ndarray
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
-
-
-@dataclass
-class StatusText:
-    severity: int
-    text: str
-
-
-@dataclass
-class BatteryState:
-    voltage_v: float
-    current_a: float
-    consumed_mah: float
-    remaining_fraction: float
-
-
-class Battery:
-    """Propulsion pack: linear open-circuit voltage in state of charge, IR drop, and a
-    current from the induced power of the thrust (momentum theory)."""
-
-    def __init__(self, settings: BatterySettings) -> None:
-        self.settings = settings
-        self.consumed_mah = 0.0
-        self.current_a = 0.0
-
-    def step(self, dt_s: float, thrust_n: float, armed: bool) -> None:
-        s = self.settings
-        voltage = self.voltage_v
-        if armed and voltage > 0.0:
-            rho = 1.225
-            induced_w = max(thrust_n, 0.0) ** 1.5 / math.sqrt(2.0 * rho * s.rotor_disk_area_m2)
-            self.current_a = s.idle_current_a + s.power_factor * induced_w / voltage
-        else:
-            self.current_a = 0.3
-        self.consumed_mah += self.current_a * dt_s / 3.6
-
-    @property
-    def remaining_fraction(self) -> float:
-        return max(0.0, 1.0 - self.consumed_mah / self.settings.capacity_mah)
-
-    @property
-    def voltage_v(self) -> float:
-        s = self.settings
-        cell = s.cell_empty_v + (s.cell_full_v - s.cell_empty_v) * self.remaining_fraction
-        return max(0.0, s.cells * cell - self.current_a * s.internal_resistance_ohm)
-
-    def state(self) -> BatteryState:
-        return BatteryState(
-            self.voltage_v, self.current_a, self.consumed_mah, self.remaining_fraction
-        )
-
-
-@dataclass
-class Counters:
-    """What the autopilot rejected or ignored, by reason."""
-
-    rejected: Counter = field(default_factory=Counter)
-
-    def count(self, reason: str) -> None:
-        self.rejected[reason] += 1
+from vehicle_mock.profile import MockProfile
 
 
 class Autopilot:
@@ -238,27 +105,13 @@ class Autopilot:
         self.hold_position_enu_m = self.home_enu_m.copy()
         self.hold_yaw_rad = euler_from_quat(state.q_body_to_enu)[2]
         self.takeoff_target_z_m = self.ground_z_m
-        self.landed = True
-        self._landed_since_t_s = 0.0
-        self._maybe_landed_since_t_s: float | None = 0.0
-        self.took_off_since_arming = False
-        # RTL: "start" -> "climb" (to the return altitude) -> "return" -> "land"
-        self.rtl_phase = "start"
-        self.rtl_altitude_z_m = self.ground_z_m
+        self.landed_detector = LandedDetector()
+        self.navigator = Navigator(self)
         self.last_thrust_n = 0.0
         self._last_q_sp = state.q_body_to_enu.copy()
         self._build_controllers()
         self.params.add_listener(self._on_param_changed)
-        sensors = profile.sensors
-        self._noise_sigma = np.repeat(
-            [
-                sensors.position_noise_m,
-                sensors.velocity_noise_mps,
-                sensors.gyro_noise_radps,
-                sensors.attitude_noise_rad,
-            ],
-            3,
-        )
+        self.estimator = NoisyEstimator(profile.sensors, self.rng)
         self.estimate = self._make_estimate()
 
     # --- personality hooks ----------------------------------------------------------
@@ -340,6 +193,10 @@ class Autopilot:
     def time_since_boot_s(self) -> float:
         return self.t_s - self.boot_t_s
 
+    @property
+    def landed(self) -> bool:
+        return self.landed_detector.landed
+
     def prearm_ok(self) -> bool:
         return self.time_since_boot_s >= self.prearm_delay_s() and not self.terminated
 
@@ -393,7 +250,7 @@ class Autopilot:
             self.hold_position_enu_m = estimate.position_enu_m.copy()
             self.hold_yaw_rad = estimate.yaw_rad
         if kind is ModeKind.RTL:
-            self.rtl_phase = "start"
+            self.navigator.rtl_phase = "start"
         if kind is not ModeKind.EXTERNAL:
             self.setpoint = ExternalSetpoint(received_t_s=self.setpoint.received_t_s)
         if changed:
@@ -409,8 +266,7 @@ class Autopilot:
         if not force and not self.prearm_ok():
             return False, "pre-arm checks not yet passing"
         self.armed = True
-        self.took_off_since_arming = False
-        self._landed_since_t_s = self.t_s
+        self.landed_detector.on_arming(self.t_s)
         self.home_enu_m = self.estimate.position_enu_m.copy()
         self.hold_position_enu_m = self.estimate.position_enu_m.copy()
         self.hold_yaw_rad = self.estimate.yaw_rad
@@ -464,58 +320,23 @@ class Autopilot:
         self.estimate = self._make_estimate()
 
     def _make_estimate(self) -> Estimate:
-        state = self.plant.state
-        # one draw per tick (500 Hz): position, velocity, gyro, attitude noise in that order
-        noise = self.rng.standard_normal(12) * self._noise_sigma
-        position = state.position_enu_m + noise[0:3]
-        velocity = state.velocity_enu_mps + noise[3:6]
-        omega = state.omega_body_flu_radps + noise[6:9]
-        q = state.q_body_to_enu
-        if self._noise_sigma[9] > 0.0:
-            small = noise[9:12] * 0.5
-            q = quat_normalize(quat_multiply(q, np.array([1.0, *small])))
-        roll, pitch, yaw = euler_from_quat(q)
-        return Estimate(
-            t_s=self.t_s,
-            position_enu_m=position,
-            velocity_enu_mps=velocity,
-            acceleration_enu_mps2=state.acceleration_enu_mps2,
-            q_body_to_enu=q,
-            omega_body_flu_radps=omega,
-            roll_rad=roll,
-            pitch_rad=pitch,
-            yaw_rad=yaw,
-        )
+        return self.estimator.estimate(self.plant.state, self.t_s)
 
     def _update_landed(self, dt_s: float) -> None:
-        """Landed detector: on the ground contact, slow, and not pushing up hard."""
-        state = self.plant.state
-        near_ground = state.on_ground or (
-            state.position_enu_m[2] - self.ground_z_m < 0.05
-            and abs(state.velocity_enu_mps[2]) < 0.3
-        )
-        weight_n = state.total_mass_kg * GRAVITY
-        maybe = near_ground and (not self.armed or self.last_thrust_n < 1.05 * weight_n)
-        if maybe:
-            if self._maybe_landed_since_t_s is None:
-                self._maybe_landed_since_t_s = self.t_s
-            if not self.landed and self.t_s - self._maybe_landed_since_t_s >= 0.3:
-                self.landed = True
-                self._landed_since_t_s = self.t_s
-                self.heartbeat_due = True
-        else:
-            self._maybe_landed_since_t_s = None
-            if self.landed and state.position_enu_m[2] - self.ground_z_m > 0.1:
-                self.landed = False
-                self.took_off_since_arming = True
+        """Landed detector, then auto-disarm on the ground."""
+        detector = self.landed_detector
+        if detector.update(
+            self.plant.state, self.ground_z_m, self.t_s, self.armed, self.last_thrust_n
+        ):
+            self.heartbeat_due = True
         # auto-disarm on the ground
         if self.armed and self.landed and self.behaviour is not Behaviour.TAKEOFF:
             delay = (
                 self.auto_disarm_delay_s()
-                if self.took_off_since_arming
+                if detector.took_off_since_arming
                 else self.preflight_disarm_delay_s()
             )
-            if delay is not None and delay > 0 and self.t_s - self._landed_since_t_s >= delay:
+            if delay is not None and delay > 0 and self.t_s - detector.landed_since_t_s >= delay:
                 self.disarm(force=True)
                 self.say(mavlink.MAV_SEVERITY_INFO, "Disarmed by auto-disarm on land")
 
@@ -543,7 +364,7 @@ class Autopilot:
             and self.landed
         ):
             behaviour = Behaviour.IDLE
-        if behaviour is Behaviour.RTL and self.landed and self.rtl_phase == "land":
+        if behaviour is Behaviour.RTL and self.landed and self.navigator.rtl_phase == "land":
             behaviour = Behaviour.IDLE
         self.behaviour = behaviour
 
@@ -565,7 +386,9 @@ class Autopilot:
             self.hold_position_enu_m = estimate.position_enu_m.copy()
             return np.full(4, self.idle_rotor_speed_radps), self.thrust_min_n
         try:
-            q_sp, thrust_n, rate_sp, yaw_rate_ff = self._outer_loop(dt_s, behaviour, estimate)
+            q_sp, thrust_n, rate_sp, yaw_rate_ff = self.navigator.outer_loop(
+                dt_s, behaviour, estimate
+            )
             if rate_sp is None:
                 rate_sp = self.attitude_ctrl.update(estimate.q_body_to_enu, q_sp, yaw_rate_ff)
             torque = self.rate_ctrl.update(
@@ -593,163 +416,19 @@ class Autopilot:
         self.position_ctrl.reset()
         self.rate_ctrl.reset()
 
-    def _position_force(
-        self,
-        dt_s: float,
-        estimate: Estimate,
-        position_sp: np.ndarray,
-        velocity_ff: np.ndarray | None = None,
-        accel_ff: np.ndarray | None = None,
-    ) -> np.ndarray:
-        acc = self.position_ctrl.update(
-            dt_s,
-            estimate.position_enu_m,
-            estimate.velocity_enu_mps,
-            position_sp,
-            velocity_ff,
-            accel_ff,
-        )
-        return self.believed_mass_kg * (acc + np.array([0.0, 0.0, GRAVITY]))
-
-    def _hold_attitude_thrust(
-        self,
-        dt_s: float,
-        estimate: Estimate,
-        position_sp: np.ndarray,
-        yaw_sp: float,
-        velocity_ff: np.ndarray | None = None,
-        accel_ff: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, float]:
-        force = self._position_force(dt_s, estimate, position_sp, velocity_ff, accel_ff)
-        sp = force_to_attitude_thrust(force, yaw_sp, self.limits)
-        return sp.q_body_to_enu, sp.thrust_n
-
     def climb_rate_thrust_n(
         self, dt_s: float, estimate: Estimate, climb_rate_mps: float, q_sp: np.ndarray
     ) -> float:
         """Collective thrust holding a climb rate at attitude ``q_sp`` (alt-hold style)."""
-        position_sp = estimate.position_enu_m.copy()  # no position error: pure velocity loop
-        force = self._position_force(
-            dt_s, estimate, position_sp, np.array([0.0, 0.0, climb_rate_mps])
-        )
-        # tilt compensation: the vertical component must carry the weight
-        cos_tilt = max(_body_z_up(q_sp), math.cos(self.gains.tilt_max_rad))
-        return float(force[2]) / cos_tilt
-
-    def _outer_loop(
-        self, dt_s: float, behaviour: Behaviour, estimate: Estimate
-    ) -> tuple[np.ndarray, float, np.ndarray | None, float]:
-        """(q_sp, thrust_n, rate_sp or None, yaw_rate_ff) for the behaviour."""
-        hold = self.hold_position_enu_m
-        if behaviour is Behaviour.HOLD:
-            q_sp, thrust = self._hold_attitude_thrust(dt_s, estimate, hold, self.hold_yaw_rad)
-            return q_sp, thrust, None, 0.0
-        if behaviour is Behaviour.TAKEOFF:
-            target = np.array([hold[0], hold[1], self.takeoff_target_z_m])
-            climb = min(
-                self.takeoff_climb_speed_mps(), 1.0 * (target[2] - estimate.position_enu_m[2])
-            )
-            position_sp = np.array([hold[0], hold[1], estimate.position_enu_m[2]])
-            q_sp, thrust = self._hold_attitude_thrust(
-                dt_s, estimate, position_sp, self.hold_yaw_rad, np.array([0.0, 0.0, climb])
-            )
-            if abs(target[2] - estimate.position_enu_m[2]) < 0.2:
-                self.on_takeoff_complete()
-            return q_sp, thrust, None, 0.0
-        if behaviour in (Behaviour.LAND,):
-            position_sp = np.array([hold[0], hold[1], estimate.position_enu_m[2]])
-            q_sp, thrust = self._hold_attitude_thrust(
-                dt_s,
-                estimate,
-                position_sp,
-                self.hold_yaw_rad,
-                np.array([0.0, 0.0, -self.land_speed_mps()]),
-            )
-            return q_sp, thrust, None, 0.0
-        if behaviour is Behaviour.ALT_HOLD:
-            q_sp = quat_from_euler(0.0, 0.0, self.hold_yaw_rad)
-            thrust = self.climb_rate_thrust_n(dt_s, estimate, 0.0, q_sp)
-            return q_sp, thrust, None, 0.0
-        if behaviour is Behaviour.MANUAL:
-            # no RC: level attitude, zero pilot throttle
-            return quat_from_euler(0.0, 0.0, self.hold_yaw_rad), self.thrust_min_n, None, 0.0
-        if behaviour is Behaviour.RTL:
-            return self._rtl(dt_s, estimate)
-        return self.external_outer_loop(dt_s, estimate)
+        return self.navigator.climb_rate_thrust_n(dt_s, estimate, climb_rate_mps, q_sp)
 
     def on_takeoff_complete(self) -> None:
         """Takeoff altitude reached; personalities pick the next mode."""
 
-    def _rtl(self, dt_s: float, estimate: Estimate):
-        home = self.home_enu_m
-        position = estimate.position_enu_m
-        if self.rtl_phase == "start":
-            # climb to the return altitude, or stay higher if already above it
-            self.rtl_altitude_z_m = max(self.ground_z_m + self.rtl_altitude_m(), position[2])
-            self.rtl_phase = "climb"
-        target_z = self.rtl_altitude_z_m
-        if self.rtl_phase == "climb":
-            position_sp = np.array(
-                [self.hold_position_enu_m[0], self.hold_position_enu_m[1], target_z]
-            )
-            if position[2] >= target_z - 0.5:
-                self.rtl_phase = "return"
-        elif self.rtl_phase == "return":
-            to_home = home[:2] - position[:2]
-            distance = float(np.linalg.norm(to_home))
-            step = min(distance, self.cruise_speed_mps() / max(self.gains.xy_p, 1e-3))
-            xy = position[:2] + (to_home / distance * step if distance > 1e-6 else 0.0)
-            position_sp = np.array([xy[0], xy[1], target_z])
-            if distance < 1.0:
-                self.rtl_phase = "land"
-                self.hold_position_enu_m = np.array([home[0], home[1], position[2]])
-        else:
-            hold = self.hold_position_enu_m
-            position_sp = np.array([hold[0], hold[1], position[2]])
-            q_sp, thrust = self._hold_attitude_thrust(
-                dt_s,
-                estimate,
-                position_sp,
-                self.hold_yaw_rad,
-                np.array([0.0, 0.0, -self.land_speed_mps()]),
-            )
-            return q_sp, thrust, None, 0.0
-        q_sp, thrust = self._hold_attitude_thrust(dt_s, estimate, position_sp, self.hold_yaw_rad)
-        return q_sp, thrust, None, 0.0
-
-    def external_outer_loop(self, dt_s: float, estimate: Estimate):
-        """Offboard / guided: follow the external setpoint (personality-specific parts
-        in ``attitude_thrust_from_setpoint``)."""
-        sp = self.setpoint
-        if sp.kind is SetpointKind.ATTITUDE or sp.kind is SetpointKind.RATES:
-            return self.attitude_thrust_from_setpoint(dt_s, estimate, sp)
-        if sp.kind is SetpointKind.POSITION or sp.kind is SetpointKind.VELOCITY:
-            if sp.kind is SetpointKind.VELOCITY or sp.position_enu_m is None:
-                # velocity only: track the moving point the velocity integrates to
-                velocity = sp.velocity_enu_mps if sp.velocity_enu_mps is not None else np.zeros(3)
-                self.hold_position_enu_m = self.hold_position_enu_m + velocity * dt_s
-                position_sp = self.hold_position_enu_m
-                velocity_ff = velocity
-            else:
-                position_sp = sp.position_enu_m
-                velocity_ff = sp.velocity_enu_mps
-            if sp.yaw_rad is not None:
-                yaw = sp.yaw_rad
-            else:
-                # yaw ignored: a yaw rate turns the held heading
-                self.hold_yaw_rad = wrap_pi(self.hold_yaw_rad + (sp.yaw_rate_radps or 0.0) * dt_s)
-                yaw = self.hold_yaw_rad
-            q_sp, thrust = self._hold_attitude_thrust(
-                dt_s, estimate, position_sp, yaw, velocity_ff, sp.accel_enu_mps2
-            )
-            return q_sp, thrust, None, sp.yaw_rate_radps or 0.0
-        # no setpoint yet: hold
-        q_sp, thrust = self._hold_attitude_thrust(
-            dt_s, estimate, self.hold_position_enu_m, self.hold_yaw_rad
-        )
-        return q_sp, thrust, None, 0.0
-
-    def attitude_thrust_from_setpoint(self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint):
+    def attitude_thrust_from_setpoint(
+        self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint
+    ) -> OuterLoopOutput:
+        """An attitude or rates setpoint as the stack reads it (its thrust semantics)."""
         raise NotImplementedError
 
     def reposition(self, target_enu_m: np.ndarray) -> int:
@@ -770,19 +449,3 @@ class Autopilot:
 
     def pump_runs_disarmed(self) -> bool:
         return False
-
-
-def within_setpoint_limits(
-    position_enu_m: np.ndarray | None,
-    velocity_enu_mps: np.ndarray | None,
-    accel_enu_mps2: np.ndarray | None,
-) -> bool:
-    """Magnitudes no flight stack would act on (the loops would overflow on them)."""
-    checks = ((position_enu_m, 1e6), (velocity_enu_mps, 100.0), (accel_enu_mps2, 100.0))
-    return all(v is None or float(np.max(np.abs(v))) < limit for v, limit in checks)
-
-
-def _body_z_up(q_body_to_enu: np.ndarray) -> float:
-    """World-z component of the body z axis (cos of the tilt)."""
-    _w, x, y, _z = q_body_to_enu
-    return 1.0 - 2.0 * (x * x + y * y)

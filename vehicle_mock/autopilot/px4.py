@@ -10,8 +10,9 @@ import numpy as np
 from offboard.control import CascadeGains
 from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
-from vehicle_mock.autopilot.base import (
-    Autopilot,
+from vehicle_mock.autopilot.base import Autopilot
+from vehicle_mock.autopilot.navigator import OuterLoopOutput
+from vehicle_mock.autopilot.types import (
     Behaviour,
     Estimate,
     ExternalSetpoint,
@@ -375,7 +376,9 @@ class Px4Autopilot(Autopilot):
         )
         return True
 
-    def attitude_thrust_from_setpoint(self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint):
+    def attitude_thrust_from_setpoint(
+        self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint
+    ) -> OuterLoopOutput:
         thrust = sp.thrust_n or 0.0
         if sp.kind is SetpointKind.RATES:
             return estimate.q_body_to_enu, thrust, np.asarray(sp.rates_flu_radps), 0.0

@@ -12,7 +12,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from vehicle_mock.autopilot import Autopilot
-    from vehicle_mock.autopilot.base import Estimate
+    from vehicle_mock.autopilot.types import Estimate
     from vehicle_mock.plant import QuadrotorPlant
     from vehicle_mock.profile import MockProfile
     from vehicle_mock.services.encoders import TelemetryEncoder

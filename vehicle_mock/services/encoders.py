@@ -35,7 +35,7 @@ from vehicle_mock.services.streams import (
 )
 
 if TYPE_CHECKING:
-    from vehicle_mock.autopilot.base import Estimate, StatusText
+    from vehicle_mock.autopilot.types import Estimate, StatusText
     from vehicle_mock.services.context import Vehicle
 
 MSG = mavlink

@@ -15,7 +15,7 @@ from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
 
 if TYPE_CHECKING:
-    from vehicle_mock.autopilot.base import Estimate
+    from vehicle_mock.autopilot.types import Estimate
     from vehicle_mock.services.context import Vehicle
 
 MSG = mavlink
