@@ -38,7 +38,7 @@ def _with_tank(params, **updates):
 
 
 def _with_wind(params, steady_enu_mps, gust_std_enu_mps, gust_time_constant_s):
-    from vehicle_mock.plant.params import WindParams
+    from vehicle_mock.plant.vehicle_config import WindParams
 
     wind = WindParams(
         steady_enu_mps=tuple(steady_enu_mps),

@@ -8,9 +8,9 @@ import numpy as np
 
 from vehicle_mock.autopilot.ardupilot import ArduPilotAutopilot, ardupilot_param_specs
 from vehicle_mock.autopilot.base import Autopilot
+from vehicle_mock.autopilot.parameter_table import ParamEncoding, ParameterStore
 from vehicle_mock.autopilot.px4 import Px4Autopilot, px4_custom_mode, px4_param_specs
 from vehicle_mock.autopilot.types import Behaviour, ModeKind, SetpointKind
-from vehicle_mock.params import ParamEncoding, ParameterStore
 from vehicle_mock.plant import QuadrotorPlant
 from vehicle_mock.profile import MockProfile
 

@@ -12,6 +12,7 @@ from offboard.frames import quat_conjugate, quat_from_euler, quat_multiply
 from offboard.mavlink import mavlink_dialect as mavlink
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
+from vehicle_mock.autopilot.parameter_table import INT8, INT16, INT32, REAL32, ParamSpec
 from vehicle_mock.autopilot.types import (
     Behaviour,
     Estimate,
@@ -21,7 +22,6 @@ from vehicle_mock.autopilot.types import (
     SetpointKind,
     within_setpoint_limits,
 )
-from vehicle_mock.params import INT8, INT16, INT32, REAL32, ParamSpec
 
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE, GUIDED_NOGPS = (
     0,

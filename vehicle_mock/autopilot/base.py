@@ -31,6 +31,7 @@ from vehicle_mock.autopilot.battery import Battery
 from vehicle_mock.autopilot.estimator import NoisyEstimator
 from vehicle_mock.autopilot.landed import LandedDetector
 from vehicle_mock.autopilot.navigator import Navigator, OuterLoopOutput
+from vehicle_mock.autopilot.parameter_table import ParameterStore
 from vehicle_mock.autopilot.types import (
     GRAVITY,
     Behaviour,
@@ -41,7 +42,6 @@ from vehicle_mock.autopilot.types import (
     ModeKind,
     StatusText,
 )
-from vehicle_mock.params import ParameterStore
 from vehicle_mock.plant import QuadrotorPlant
 from vehicle_mock.profile import MockProfile
 

@@ -12,6 +12,7 @@ from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
+from vehicle_mock.autopilot.parameter_table import INT32, REAL32, ParamSpec
 from vehicle_mock.autopilot.types import (
     Behaviour,
     Estimate,
@@ -21,7 +22,6 @@ from vehicle_mock.autopilot.types import (
     SetpointKind,
     within_setpoint_limits,
 )
-from vehicle_mock.params import INT32, REAL32, ParamSpec
 
 # main modes (bits 16-23) and AUTO sub modes (bits 24-31)
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (

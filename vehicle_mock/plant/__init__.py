@@ -7,13 +7,6 @@
 Model, frames and sources: docs/model.md.
 """
 
-from .params import (
-    DischargeModel,
-    RotorLayout,
-    TankShape,
-    VehicleParams,
-    load_vehicle,
-)
 from .plant import (
     DisturbanceTruth,
     ExternalLoads,
@@ -27,6 +20,13 @@ from .plant import (
     slosh_mode,
 )
 from .scenario import PaperScenarioLoads, body_rates_from_euler_rates, paper_initial_state
+from .vehicle_config import (
+    DischargeModel,
+    RotorLayout,
+    TankShape,
+    VehicleParams,
+    load_vehicle,
+)
 
 __all__ = [
     "DischargeModel",

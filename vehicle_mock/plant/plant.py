@@ -15,7 +15,7 @@ from offboard.configuration import ConfigError
 from offboard.frames import quat_normalize, quat_to_rotation_matrix
 
 from . import core
-from .params import DischargeModel, RotorLayout, TankShape, VehicleParams, inertia_matrix
+from .vehicle_config import DischargeModel, RotorLayout, TankShape, VehicleParams, inertia_matrix
 
 
 def _vec(values, size: int, name: str) -> np.ndarray:

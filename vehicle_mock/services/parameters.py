@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from offboard.mavlink import mavlink_dialect as mavlink
-from vehicle_mock.params import ParamError
+from vehicle_mock.autopilot.parameter_table import ParamError
 
 if TYPE_CHECKING:
     from vehicle_mock.services.context import Vehicle

@@ -10,7 +10,7 @@ import pytest
 
 from offboard.mavlink import mavlink_dialect as mav
 from tests.vehicle_mock.conftest import Harness
-from vehicle_mock.params import (
+from vehicle_mock.autopilot.parameter_table import (
     INT32,
     REAL32,
     ParamEncoding,
