@@ -10,6 +10,7 @@ import numpy as np
 from offboard.control import CascadeGains
 from offboard.frames import quat_conjugate, quat_from_euler, quat_multiply
 from offboard.mavlink import mavlink_dialect as mavlink
+from offboard.mavlink.modes import ArduCopterMode, ardupilot_mode_name
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import INT8, INT16, INT32, REAL32, ParamSpec
@@ -23,17 +24,18 @@ from vehicle_mock.autopilot.types import (
     within_setpoint_limits,
 )
 
+Mode = ArduCopterMode
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE, GUIDED_NOGPS = (
-    0,
-    2,
-    3,
-    4,
-    5,
-    6,
-    9,
-    16,
-    17,
-    20,
+    int(Mode.STABILIZE),
+    int(Mode.ALT_HOLD),
+    int(Mode.AUTO),
+    int(Mode.GUIDED),
+    int(Mode.LOITER),
+    int(Mode.RTL),
+    int(Mode.LAND),
+    int(Mode.POSHOLD),
+    int(Mode.BRAKE),
+    int(Mode.GUIDED_NOGPS),
 )
 GUID_OPTION_THRUST = 8  # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust
 FORCE_MAGIC = 21196
@@ -66,17 +68,25 @@ ARDUPILOT_STREAM_GROUPS = {
 # BATT2_MONITOR values that make the second monitor a fuel level (the tank)
 FUEL_LEVEL_MONITORS = (11, 12, 24)
 
-ARDUPILOT_MODES = {
-    STABILIZE: ModeInfo("STABILIZE", ModeKind.MANUAL, _STAB | _MAN),
-    ALT_HOLD: ModeInfo("ALT_HOLD", ModeKind.ALT_HOLD, _STAB | _MAN),
-    GUIDED: ModeInfo("GUIDED", ModeKind.EXTERNAL, _STAB | _GUIDED),
-    LOITER: ModeInfo("LOITER", ModeKind.POSITION, _STAB | _MAN | _GUIDED),
-    RTL: ModeInfo("RTL", ModeKind.RTL, _STAB | _GUIDED | _AUTO),
-    LAND: ModeInfo("LAND", ModeKind.LAND, _STAB | _GUIDED | _AUTO),
-    POSHOLD: ModeInfo("POSHOLD", ModeKind.POSITION, _STAB | _MAN | _GUIDED),
-    BRAKE: ModeInfo("BRAKE", ModeKind.HOLD, _STAB | _GUIDED),
-    GUIDED_NOGPS: ModeInfo("GUIDED_NOGPS", ModeKind.EXTERNAL, _STAB | _GUIDED),
-}
+
+def _mode(number: int, kind: ModeKind, base_mode_flags: int) -> tuple[int, ModeInfo]:
+    return int(number), ModeInfo(ardupilot_mode_name(number), kind, base_mode_flags)
+
+
+# the modes the mock flies (names from the shared mode map)
+ARDUPILOT_MODES = dict(
+    [
+        _mode(STABILIZE, ModeKind.MANUAL, _STAB | _MAN),
+        _mode(ALT_HOLD, ModeKind.ALT_HOLD, _STAB | _MAN),
+        _mode(GUIDED, ModeKind.EXTERNAL, _STAB | _GUIDED),
+        _mode(LOITER, ModeKind.POSITION, _STAB | _MAN | _GUIDED),
+        _mode(RTL, ModeKind.RTL, _STAB | _GUIDED | _AUTO),
+        _mode(LAND, ModeKind.LAND, _STAB | _GUIDED | _AUTO),
+        _mode(POSHOLD, ModeKind.POSITION, _STAB | _MAN | _GUIDED),
+        _mode(BRAKE, ModeKind.HOLD, _STAB | _GUIDED),
+        _mode(GUIDED_NOGPS, ModeKind.EXTERNAL, _STAB | _GUIDED),
+    ]
+)
 
 
 def ardupilot_param_specs(

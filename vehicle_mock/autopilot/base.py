@@ -25,7 +25,7 @@ from offboard.control import (
     RateControl,
     TiltThrustLimits,
 )
-from offboard.frames import euler_from_quat, quat_from_euler
+from offboard.frames import GRAVITY_MPS2, euler_from_quat, quat_from_euler
 from offboard.mavlink import mavlink_dialect as mavlink
 from vehicle_mock.autopilot.battery import Battery
 from vehicle_mock.autopilot.estimator import NoisyEstimator
@@ -33,7 +33,6 @@ from vehicle_mock.autopilot.landed import LandedDetector
 from vehicle_mock.autopilot.navigator import Navigator, OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import ParameterStore
 from vehicle_mock.autopilot.types import (
-    GRAVITY,
     Behaviour,
     Counters,
     Estimate,
@@ -181,7 +180,7 @@ class Autopilot:
     @property
     def believed_mass_kg(self) -> float:
         """The mass the position controller assumes: hover thrust parameter x max thrust."""
-        return self.hover_thrust_fraction() * self.thrust_max_n / GRAVITY
+        return self.hover_thrust_fraction() * self.thrust_max_n / GRAVITY_MPS2
 
     # --- state queries ------------------------------------------------------------------
 
@@ -406,7 +405,7 @@ class Autopilot:
         self._reset_loops()
         self.setpoint = ExternalSetpoint(received_t_s=self.setpoint.received_t_s)
         self.hold_position_enu_m = estimate.position_enu_m.copy()
-        hover_n = self.believed_mass_kg * GRAVITY
+        hover_n = self.believed_mass_kg * GRAVITY_MPS2
         level = quat_from_euler(0.0, 0.0, estimate.yaw_rad)
         rate_sp = self.attitude_ctrl.update(estimate.q_body_to_enu, level, 0.0)
         torque = self.rate_ctrl.update(dt_s, estimate.omega_body_flu_radps, rate_sp)

@@ -3,7 +3,7 @@ pushing up hard, for a moment; airborne once clearly above the ground."""
 
 from __future__ import annotations
 
-from vehicle_mock.autopilot.types import GRAVITY
+from offboard.frames import GRAVITY_MPS2
 from vehicle_mock.plant import PlantState
 
 # near the ground: within this height and slower than this climb rate
@@ -36,7 +36,7 @@ class LandedDetector:
         near_ground = state.on_ground or (
             height < NEAR_GROUND_M and abs(state.velocity_enu_mps[2]) < NEAR_GROUND_CLIMB_MPS
         )
-        weight_n = state.total_mass_kg * GRAVITY
+        weight_n = state.total_mass_kg * GRAVITY_MPS2
         maybe = near_ground and (not armed or thrust_n < LIFT_OFF_THRUST_RATIO * weight_n)
         if maybe:
             if self._maybe_landed_since_t_s is None:

@@ -10,8 +10,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from offboard.control import force_to_attitude_thrust
-from offboard.frames import quat_from_euler, wrap_pi
-from vehicle_mock.autopilot.types import GRAVITY, Behaviour, Estimate, SetpointKind
+from offboard.frames import GRAVITY_MPS2, quat_from_euler, wrap_pi
+from vehicle_mock.autopilot.types import Behaviour, Estimate, SetpointKind
 
 if TYPE_CHECKING:
     from vehicle_mock.autopilot.base import Autopilot
@@ -46,7 +46,7 @@ class Navigator:
             velocity_ff,
             accel_ff,
         )
-        return ap.believed_mass_kg * (acc + np.array([0.0, 0.0, GRAVITY]))
+        return ap.believed_mass_kg * (acc + np.array([0.0, 0.0, GRAVITY_MPS2]))
 
     def hold_attitude_thrust(
         self,

@@ -1,11 +1,7 @@
-"""Autopilot parameters and their MAVLink parameter-protocol encoding.
+"""The autopilot's parameter table: typed values, ranges, persistence, wire values.
 
-Two encodings exist on the wire (PARAM_VALUE / PARAM_SET carry a float):
-
-* PX4 ("bytewise", ``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``): an INT32
-  parameter's four bytes are copied into the float field unchanged;
-* ArduPilot ("C cast", ``..._PARAM_ENCODE_C_CAST``): integers are sent as the
-  float of the same numeric value.
+The wire encoding (PX4 bytewise, ArduPilot C cast) is the shared codec of
+:mod:`offboard.mavlink.params`; the table picks the one of its stack.
 
 A :class:`ParameterStore` holds typed values, enforces ranges, and persists
 changed values to a JSON file between runs (SITL keeps its parameters in
@@ -16,31 +12,36 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from enum import Enum
 from pathlib import Path
 
 from offboard.mavlink import mavlink_dialect as mavlink
+from offboard.mavlink.params import (
+    INTEGER_PARAM_TYPES,
+    ParamEncoding,
+    decode_param_value,
+    encode_param_value,
+    integer_range,
+)
 
-INT_TYPES = {
-    mavlink.MAV_PARAM_TYPE_UINT8: (0, 255),
-    mavlink.MAV_PARAM_TYPE_INT8: (-128, 127),
-    mavlink.MAV_PARAM_TYPE_UINT16: (0, 65535),
-    mavlink.MAV_PARAM_TYPE_INT16: (-32768, 32767),
-    mavlink.MAV_PARAM_TYPE_UINT32: (0, 2**32 - 1),
-    mavlink.MAV_PARAM_TYPE_INT32: (-(2**31), 2**31 - 1),
-}
+__all__ = [
+    "INT8",
+    "INT16",
+    "INT32",
+    "REAL32",
+    "ParamEncoding",
+    "ParamError",
+    "ParamSpec",
+    "ParameterStore",
+    "decode_param_value",
+    "encode_param_value",
+]
+
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 INT16 = mavlink.MAV_PARAM_TYPE_INT16
 INT8 = mavlink.MAV_PARAM_TYPE_INT8
-
-
-class ParamEncoding(Enum):
-    BYTEWISE = "bytewise"  # PX4
-    C_CAST = "c_cast"  # ArduPilot
 
 
 @dataclass(frozen=True)
@@ -60,37 +61,11 @@ class ParamSpec:
 
     @property
     def is_integer(self) -> bool:
-        return self.param_type in INT_TYPES
+        return self.param_type in INTEGER_PARAM_TYPES
 
 
 class ParamError(ValueError):
     pass
-
-
-def encode_param_value(value: float, param_type: int, encoding: ParamEncoding) -> float:
-    """The float that goes into PARAM_VALUE.param_value."""
-    if param_type in INT_TYPES and encoding is ParamEncoding.BYTEWISE:
-        signed = param_type in (
-            mavlink.MAV_PARAM_TYPE_INT8,
-            mavlink.MAV_PARAM_TYPE_INT16,
-            mavlink.MAV_PARAM_TYPE_INT32,
-        )
-        raw = struct.pack("<i" if signed else "<I", int(value))
-        return struct.unpack("<f", raw)[0]
-    return float(value)
-
-
-def decode_param_value(wire_value: float, param_type: int, encoding: ParamEncoding) -> float:
-    """The parameter value meant by a PARAM_SET.param_value of ``param_type``."""
-    if param_type in INT_TYPES and encoding is ParamEncoding.BYTEWISE:
-        raw = struct.pack("<f", wire_value)
-        signed = param_type in (
-            mavlink.MAV_PARAM_TYPE_INT8,
-            mavlink.MAV_PARAM_TYPE_INT16,
-            mavlink.MAV_PARAM_TYPE_INT32,
-        )
-        return float(struct.unpack("<i" if signed else "<I", raw)[0])
-    return float(wire_value)
 
 
 class ParameterStore:
@@ -147,7 +122,7 @@ class ParameterStore:
         if not math.isfinite(value):
             raise ParamError(f"{name}: value must be finite")
         if spec.is_integer:
-            low, high = INT_TYPES[spec.param_type]
+            low, high = integer_range(spec.param_type)
             value = float(round(value))
             if not low <= value <= high:
                 raise ParamError(f"{name}: {value} does not fit its integer type")
@@ -167,7 +142,7 @@ class ParameterStore:
     def value_from_wire(self, name: str, wire_value: float, param_type: int) -> float:
         spec = self.specs[name]
         # The sender's declared type decides how it packed the float; fall back to ours.
-        declared = param_type if param_type in INT_TYPES or param_type == REAL32 else None
+        declared = param_type if param_type in INTEGER_PARAM_TYPES or param_type == REAL32 else None
         return decode_param_value(wire_value, declared or spec.param_type, self.encoding)
 
     def changed(self) -> dict[str, float]:

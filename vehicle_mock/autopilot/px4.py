@@ -10,6 +10,12 @@ import numpy as np
 from offboard.control import CascadeGains
 from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
+from offboard.mavlink.modes import (
+    Px4AutoSubMode,
+    Px4MainMode,
+    px4_custom_mode,
+    px4_mode_name,
+)
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import INT32, REAL32, ParamSpec
@@ -23,58 +29,49 @@ from vehicle_mock.autopilot.types import (
     within_setpoint_limits,
 )
 
-# main modes (bits 16-23) and AUTO sub modes (bits 24-31)
-MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = (
-    1,
-    2,
-    3,
-    4,
-    5,
-    6,
-    7,
-)
-SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+Main = Px4MainMode
+Sub = Px4AutoSubMode
 
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    return (main << 16) | (sub << 24)
-
-
-def px4_decode_custom_mode(custom_mode: int) -> tuple[int, int]:
-    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-
-
-_MANUAL = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+_MANUAL_INPUT = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+_MANUAL = _MANUAL_INPUT | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
 _AUTO = (
     mavlink.MAV_MODE_FLAG_AUTO_ENABLED
     | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
     | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
 )
 
-OFFBOARD = px4_custom_mode(MAIN_OFFBOARD)
-HOLD = px4_custom_mode(MAIN_AUTO, SUB_LOITER)
-POSCTL = px4_custom_mode(MAIN_POSCTL)
-ALTCTL = px4_custom_mode(MAIN_ALTCTL)
-STABILIZED = px4_custom_mode(MAIN_STABILIZED)
-TAKEOFF = px4_custom_mode(MAIN_AUTO, SUB_TAKEOFF)
-LAND = px4_custom_mode(MAIN_AUTO, SUB_LAND)
-RTL = px4_custom_mode(MAIN_AUTO, SUB_RTL)
+OFFBOARD = px4_custom_mode(Main.OFFBOARD)
+HOLD = px4_custom_mode(Main.AUTO, Sub.LOITER)
+POSCTL = px4_custom_mode(Main.POSCTL)
+ALTCTL = px4_custom_mode(Main.ALTCTL)
+STABILIZED = px4_custom_mode(Main.STABILIZED)
+TAKEOFF = px4_custom_mode(Main.AUTO, Sub.TAKEOFF)
+LAND = px4_custom_mode(Main.AUTO, Sub.LAND)
+RTL = px4_custom_mode(Main.AUTO, Sub.RTL)
 
-PX4_MODES = {
-    px4_custom_mode(MAIN_MANUAL): ModeInfo("MANUAL", ModeKind.MANUAL, _MANUAL),
-    ALTCTL: ModeInfo("ALTCTL", ModeKind.ALT_HOLD, _MANUAL),
-    POSCTL: ModeInfo("POSCTL", ModeKind.POSITION, _MANUAL | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED),
-    px4_custom_mode(MAIN_ACRO): ModeInfo(
-        "ACRO", ModeKind.MANUAL, mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-    ),
-    STABILIZED: ModeInfo("STABILIZED", ModeKind.MANUAL, _MANUAL),
-    OFFBOARD: ModeInfo("OFFBOARD", ModeKind.EXTERNAL, _AUTO),
-    px4_custom_mode(MAIN_AUTO, SUB_READY): ModeInfo("AUTO.READY", ModeKind.HOLD, _AUTO),
-    TAKEOFF: ModeInfo("AUTO.TAKEOFF", ModeKind.TAKEOFF, _AUTO),
-    HOLD: ModeInfo("AUTO.LOITER", ModeKind.HOLD, _AUTO),
-    RTL: ModeInfo("AUTO.RTL", ModeKind.RTL, _AUTO),
-    LAND: ModeInfo("AUTO.LAND", ModeKind.LAND, _AUTO),
-}
+
+def _mode(custom_mode: int, kind: ModeKind, base_mode_flags: int) -> tuple[int, ModeInfo]:
+    return custom_mode, ModeInfo(px4_mode_name(custom_mode), kind, base_mode_flags)
+
+
+# the modes the mock flies (names from the shared mode map: OFFBOARD, AUTO.LOITER, ...)
+PX4_MODES = dict(
+    [
+        _mode(px4_custom_mode(Main.MANUAL), ModeKind.MANUAL, _MANUAL),
+        _mode(ALTCTL, ModeKind.ALT_HOLD, _MANUAL),
+        _mode(POSCTL, ModeKind.POSITION, _MANUAL | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED),
+        _mode(
+            px4_custom_mode(Main.ACRO), ModeKind.MANUAL, mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        ),
+        _mode(STABILIZED, ModeKind.MANUAL, _MANUAL),
+        _mode(OFFBOARD, ModeKind.EXTERNAL, _AUTO),
+        _mode(px4_custom_mode(Main.AUTO, Sub.READY), ModeKind.HOLD, _AUTO),
+        _mode(TAKEOFF, ModeKind.TAKEOFF, _AUTO),
+        _mode(HOLD, ModeKind.HOLD, _AUTO),
+        _mode(RTL, ModeKind.RTL, _AUTO),
+        _mode(LAND, ModeKind.LAND, _AUTO),
+    ]
+)
 
 # COM_OBL_RC_ACT: what follows an offboard loss
 OBL_ACTIONS = {
@@ -457,12 +454,14 @@ class Px4Autopilot(Autopilot):
         if not base & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return R.MAV_RESULT_DENIED
         main = int(p[1]) if math.isfinite(p[1]) else 0
-        sub = int(p[2]) if math.isfinite(p[2]) and main == MAIN_AUTO else 0
-        if main == MAIN_AUTO and sub == 0:
-            sub = SUB_LOITER
+        sub = int(p[2]) if math.isfinite(p[2]) and main == Main.AUTO else 0
+        if main == Main.AUTO and sub == 0:
+            sub = Sub.LOITER
+        if not (0 <= main <= 0xFF and 0 <= sub <= 0xFF):
+            return R.MAV_RESULT_UNSUPPORTED  # no such custom_mode word
         custom = px4_custom_mode(main, sub)
         if custom not in self.modes:
-            if main == MAIN_AUTO and sub == SUB_MISSION:
+            if main == Main.AUTO and sub == Sub.MISSION:
                 self.say(R.MAV_SEVERITY_CRITICAL, "Mission mode denied: no valid mission")
                 return R.MAV_RESULT_TEMPORARILY_REJECTED
             return R.MAV_RESULT_UNSUPPORTED

@@ -10,8 +10,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-GRAVITY = 9.80665
-
 
 class Behaviour(enum.Enum):
     """What the controllers do (the HEARTBEAT mode may say something else)."""

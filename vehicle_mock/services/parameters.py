@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from offboard.mavlink import mavlink_dialect as mavlink
+from offboard.mavlink.params import decode_param_id, encode_param_id
 from vehicle_mock.autopilot.parameter_table import ParamError
 
 if TYPE_CHECKING:
@@ -23,7 +24,7 @@ class ParameterService:
         params = self.vehicle.ap.params
         spec = params.specs[name]
         return MSG.MAVLink_param_value_message(
-            name.encode(),
+            encode_param_id(name),
             params.wire_value(name),
             spec.param_type,
             len(params.names),
@@ -46,7 +47,7 @@ class ParameterService:
                 return
             name = params.names[msg.param_index]
         else:
-            name = _param_name(msg.param_id)
+            name = decode_param_id(msg.param_id)
             if name not in params:
                 return  # unknown: PX4 and ArduPilot stay silent
         link.send(self.param_value(name), peer=getattr(msg, "_peer", None))
@@ -57,7 +58,7 @@ class ParameterService:
             return
         ap = vehicle.ap
         params = ap.params
-        name = _param_name(msg.param_id)
+        name = decode_param_id(msg.param_id)
         if name not in params:
             ap.counters.count("param_set_unknown")
             return
@@ -71,9 +72,3 @@ class ParameterService:
         for each in vehicle.links:
             each.send(self.param_value(name))
         vehicle.streams.flush_events()
-
-
-def _param_name(raw: Any) -> str:
-    if isinstance(raw, bytes | bytearray):
-        raw = raw.split(b"\x00", 1)[0].decode("ascii", errors="replace")
-    return str(raw).split("\x00", 1)[0].strip()

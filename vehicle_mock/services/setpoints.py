@@ -16,6 +16,29 @@ if TYPE_CHECKING:
     from vehicle_mock.services.streams import Link
 
 MSG = mavlink
+ROLL_RATE_IGNORE = MSG.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+PITCH_RATE_IGNORE = MSG.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+YAW_RATE_IGNORE = MSG.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+RATES_IGNORE = ROLL_RATE_IGNORE | PITCH_RATE_IGNORE | YAW_RATE_IGNORE
+# ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET (common.xml, newer than this pymavlink dialect)
+THRUST_BODY_SET = 32
+POSITION_IGNORE = (
+    MSG.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | MSG.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | MSG.POSITION_TARGET_TYPEMASK_Z_IGNORE
+)
+VELOCITY_IGNORE = (
+    MSG.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | MSG.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | MSG.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+)
+TARGET_YAW_IGNORE = MSG.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+TARGET_YAW_RATE_IGNORE = MSG.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+ACCEL_IGNORE = (
+    MSG.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | MSG.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | MSG.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+)
 
 
 class SetpointService:
@@ -36,23 +59,18 @@ class SetpointService:
             q_wire = np.asarray(msg.q, dtype=float)
             q_enu = quat_ned_frd_to_enu_flu(q_wire) if np.all(np.isfinite(q_wire)) else q_wire
         rates_flu = None
-        rate_bits = (
-            MSG.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-            | MSG.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-            | MSG.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
-        )
-        if (mask & rate_bits) != rate_bits:
+        if (mask & RATES_IGNORE) != RATES_IGNORE:
             rates_frd = np.array(
                 [
-                    0.0 if mask & 1 else msg.body_roll_rate,
-                    0.0 if mask & 2 else msg.body_pitch_rate,
-                    0.0 if mask & 4 else msg.body_yaw_rate,
+                    0.0 if mask & ROLL_RATE_IGNORE else msg.body_roll_rate,
+                    0.0 if mask & PITCH_RATE_IGNORE else msg.body_pitch_rate,
+                    0.0 if mask & YAW_RATE_IGNORE else msg.body_yaw_rate,
                 ]
             )
             rates_flu = frd_to_flu(rates_frd)
         thrust = None if mask & MSG.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else msg.thrust
         thrust_body_z = None
-        if mask & 32 and thrust is not None:  # THRUST_BODY_SET (MAVLink 2 extension)
+        if mask & THRUST_BODY_SET and thrust is not None:
             thrust_body = getattr(msg, "thrust_body", None) or (0.0, 0.0, 0.0)
             thrust_body_z = float(thrust_body[2])
         if vehicle.ap.set_attitude_target(q_enu, rates_flu, thrust, thrust_body_z):
@@ -73,11 +91,15 @@ class SetpointService:
             return
         mask = msg.type_mask
         origin = ap.home_origin_enu_m
-        position = None if mask & 0b111 else ned_to_enu([msg.x, msg.y, msg.z]) + origin
-        velocity = None if mask & 0b111000 else ned_to_enu([msg.vx, msg.vy, msg.vz])
-        accel = None if mask & 0b111000000 else ned_to_enu([msg.afx, msg.afy, msg.afz])
-        yaw = None if mask & 1024 else wrap_pi(math.pi / 2 - msg.yaw)
-        yaw_rate = None if mask & 2048 else -msg.yaw_rate
+        position = None if mask & POSITION_IGNORE else ned_to_enu([msg.x, msg.y, msg.z]) + origin
+        velocity = None if mask & VELOCITY_IGNORE else ned_to_enu([msg.vx, msg.vy, msg.vz])
+        accel = None if mask & ACCEL_IGNORE else ned_to_enu([msg.afx, msg.afy, msg.afz])
+        yaw = (
+            None
+            if mask & MSG.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            else wrap_pi(math.pi / 2 - msg.yaw)
+        )
+        yaw_rate = None if mask & TARGET_YAW_RATE_IGNORE else -msg.yaw_rate
         if ap.set_position_target(position, velocity, accel, yaw, yaw_rate):
             vehicle.stats.setpoints_accepted += 1
         if vehicle.on_setpoint is not None:  # lockstep also steps on position targets
