@@ -140,6 +140,12 @@ async def _serve(
     runner = VehicleRunner(
         vehicle, speedup=speedup, lockstep=lockstep, tlog_path=tlog, signing=signing
     )
+    # compiled before the links open: a client must not meet a stalled first tick
+    warm_up_s = runner.warm_up()
+    if not quiet:
+        typer.echo(
+            f"vehicle-mock: plant compiled (or loaded from cache) in {warm_up_s:.2f} s", err=True
+        )
     await runner.open_links(links)
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -92,8 +92,21 @@ class VehicleRunner:
         self.started_wall_s = 0.0
         self.sim_started_s = 0.0
         self.in_lockstep = False
+        # wall seconds the plant's JIT kernels took to compile or load, once done
+        self.warm_up_s: float | None = None
+
+    def warm_up(self) -> float:
+        """Compile the plant (or load numba's cache) before any link opens or the clock
+        starts, so that no client meets a first tick stalled for seconds; the wall
+        seconds it took (measured once)."""
+        if self.warm_up_s is None:
+            started = time.perf_counter()
+            self.vehicle.warm_up()
+            self.warm_up_s = time.perf_counter() - started
+        return self.warm_up_s
 
     async def open_links(self, links: list[LinkSettings]) -> None:
+        self.warm_up()
         for settings in links:
             endpoint = await MavlinkEndpoint.open(
                 settings.url,
@@ -111,6 +124,7 @@ class VehicleRunner:
 
     async def run(self, duration_s: float | None = None) -> None:
         """Run until :meth:`stop` (or ``duration_s`` of simulated time)."""
+        self.warm_up()
         loop = asyncio.get_running_loop()
         vehicle = self.vehicle
         period = vehicle.period_s

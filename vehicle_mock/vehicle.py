@@ -114,6 +114,10 @@ class MockVehicle:
             "PING": self.microservices.on_ping,
         }
 
+    def warm_up(self) -> None:
+        """Compile the plant's kernels (or load them from the cache) without stepping it."""
+        self.plant.warm_up()
+
     # --- links ---------------------------------------------------------------------------
 
     def add_link(self, endpoint: Any, mode: str = "normal", name: str = "") -> Link:

@@ -417,6 +417,16 @@ class QuadrotorPlant:
         first, then thrust, then yaw)."""
         return self._mixer.allocate(collective_thrust_n, torque_body_nm)
 
+    def warm_up(self) -> None:
+        """Compile the JIT kernels (or load them from numba's cache) by stepping a scratch
+        plant of the same vehicle: this plant's state, time and random streams stay as
+        they are. A first compile takes seconds; call this before any deadline starts."""
+        scratch = QuadrotorPlant(
+            self.params, physics_hz=self.physics_hz, fixed_base=self.fixed_base
+        )
+        weight_n = scratch.state.total_mass_kg * self.params.gravity_mps2
+        scratch.step(scratch.dt_s, scratch.allocate(weight_n, np.zeros(3)))
+
     def hover_rotor_speed_radps(self) -> float:
         """Equal rotor speed whose thrust carries the current total mass."""
         mass = self.params.airframe.mass_kg + self._x[core.S_LIQUID]

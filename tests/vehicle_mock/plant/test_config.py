@@ -72,3 +72,19 @@ def test_scripted_liquid_mass_beyond_capacity_is_refused(sprayer):
         plant.set_liquid_mass_kg(sprayer.tank.capacity_kg + 1.0)
     with pytest.raises(ConfigError, match="liquid_mass_kg"):
         plant.set_liquid_mass_kg(-1.0)
+
+
+def test_warm_up_leaves_state_time_and_random_streams_untouched():
+    """Gusts draw from the plant's random stream: a warmed plant flies the same."""
+    gusty = load_vehicle(SPRAYER)
+    gusty = with_changes(gusty, wind={"gust_std_enu_mps": [1.0, 1.0, 0.5]})
+    warmed = QuadrotorPlant(gusty, physics_hz=1000, seed=3)
+    cold = QuadrotorPlant(gusty, physics_hz=1000, seed=3)
+    warmed.warm_up()
+    assert warmed.t_s == 0.0
+    hover = warmed.allocate(warmed.state.total_mass_kg * gusty.gravity_mps2 * 1.1, [0, 0, 0])
+    for plant in (warmed, cold):
+        plant.step(0.5, hover)
+    assert warmed.state.position_enu_m[2] > 0.0  # it flew, in gusts
+    assert (warmed.state.position_enu_m == cold.state.position_enu_m).all()
+    assert (warmed.state.velocity_enu_mps == cold.state.velocity_enu_mps).all()
