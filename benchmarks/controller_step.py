@@ -16,17 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from offboard.control import (
-    AipiSmc,
-    AipiSmcGains,
-    CascadeGains,
-    Channels,
-    PidController,
-    PidGains,
-    Px4CascadeController,
-    ReferenceController,
-    TrueDisturbance,
-)
+from offboard.control import AipiSmc, AipiSmcGains, Channels, PidController, PidGains
+from vehicle_mock.autopilot.cascade import CascadeGains, Px4CascadeController
+from vehicle_mock.study.reference_controller import ReferenceController, TrueDisturbance
 
 MASS_KG = 17.0
 INERTIA = (1.5, 1.5, 3.0)

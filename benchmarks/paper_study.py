@@ -25,11 +25,11 @@ sys.path.insert(0, str(ROOT))
 from rich.console import Console  # noqa: E402
 
 from offboard.configuration import ConfigError  # noqa: E402
-from study.cli import _table  # noqa: E402
-from study.registry import CONTROLLERS, TUNED_DIR, tuned_path  # noqa: E402
-from study.report import json_safe  # noqa: E402
-from study.scenarios import paper_scenario, spray_scenario  # noqa: E402
-from study.study_api import compare, make_progress  # noqa: E402
+from vehicle_mock.study.cli import _table  # noqa: E402
+from vehicle_mock.study.registry import CONTROLLERS, TUNED_DIR, tuned_path  # noqa: E402
+from vehicle_mock.study.report import json_safe  # noqa: E402
+from vehicle_mock.study.scenario_catalogue import paper_scenario, spray_scenario  # noqa: E402
+from vehicle_mock.study.study_api import compare, make_progress  # noqa: E402
 
 PAPER_TARGETS = {"x": 41.4, "y": 53.8}  # % IAE reduction vs tuned PID (paper section 6.3)
 ROTATIONAL_TOLERANCE = 1.10  # roll/pitch/yaw IAE at most 10 % above PID's

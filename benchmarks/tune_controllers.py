@@ -25,11 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from offboard.configuration import ConfigError  # noqa: E402
-from study import tomlio  # noqa: E402
-from study.registry import CONTROLLERS, TUNED_DIR, tuned_path  # noqa: E402
-from study.report import json_safe  # noqa: E402
-from study.scenarios import nominal_scenarios  # noqa: E402
-from study.tuning import tune  # noqa: E402
+from vehicle_mock.study import tomlio  # noqa: E402
+from vehicle_mock.study.registry import CONTROLLERS, TUNED_DIR, tuned_path  # noqa: E402
+from vehicle_mock.study.report import json_safe  # noqa: E402
+from vehicle_mock.study.scenario_catalogue import nominal_scenarios  # noqa: E402
+from vehicle_mock.study.tuning import tune  # noqa: E402
 
 VEHICLES = ("paper-table1", "sprayer-30kg")
 

@@ -123,7 +123,7 @@ class MqttConfig(StrictModel):
 
 
 class TankEstimatorTuning(StrictModel):
-    """Sensor and model tuning of the tank estimator (see offboard.estimation.tank)."""
+    """Sensor and model tuning of the tank estimator (see offboard.estimation.liquid_mass)."""
 
     pump_time_constant_s: float = Field(0.3, gt=0.0)
     level_noise_l: float = Field(0.25, gt=0.0)

@@ -1,7 +1,9 @@
 """The architecture's import rules, checked on the source tree.
 
 A field deployment carries ``offboard`` alone, so it must never import
-``vehicle_mock`` or ``study``; the pure cores must not reach for I/O.
+``vehicle_mock`` (which holds the simulated side: the plant, the autopilot
+personalities and the in-process study); the mock itself never depends on the
+study; the pure cores must not reach for I/O.
 """
 
 import ast
@@ -10,7 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("offboard", "vehicle_mock", "study")
+PACKAGES = ("offboard", "vehicle_mock")
+STUDY = "vehicle_mock/study"
 IO_MODULES = {"asyncio", "socket", "serial", "aiomqtt", "paho", "pymavlink", "mavsdk", "subprocess"}
 PURE_CORES = ("offboard/control", "offboard/estimation", "offboard/missions", "vehicle_mock/plant")
 
@@ -41,18 +44,25 @@ def test_packages_exist():
 
 
 @pytest.mark.parametrize("path", python_files("offboard"), ids=lambda p: str(p.relative_to(ROOT)))
-def test_offboard_never_imports_the_mock_or_the_study(path):
+def test_offboard_never_imports_the_simulated_side(path):
     for name in imported_modules(path):
         top = name.split(".")[0]
         assert top not in {"vehicle_mock", "study"}, f"{path.relative_to(ROOT)} imports {name}"
 
 
+def test_there_is_no_top_level_study_package():
+    assert not (ROOT / "study").exists()
+    assert (ROOT / STUDY / "__init__.py").is_file()
+
+
 @pytest.mark.parametrize(
-    "path", python_files("vehicle_mock"), ids=lambda p: str(p.relative_to(ROOT))
+    "path",
+    [p for p in python_files("vehicle_mock") if not p.is_relative_to(ROOT / STUDY)],
+    ids=lambda p: str(p.relative_to(ROOT)),
 )
 def test_mock_never_imports_the_study(path):
     for name in imported_modules(path):
-        assert name.split(".")[0] != "study", f"{path.relative_to(ROOT)} imports {name}"
+        assert not name.startswith("vehicle_mock.study"), f"{path.relative_to(ROOT)} imports {name}"
 
 
 @pytest.mark.parametrize(

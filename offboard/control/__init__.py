@@ -1,4 +1,4 @@
-"""Controllers as a pure library: AIPI-SMC, its baselines, the PX4-style cascade.
+"""Controllers as a pure library: AIPI-SMC, its PID baseline, force -> attitude/thrust.
 
 Everything here is plain numpy over world ENU / body FLU (see ``common`` for the state
 layout); no I/O, no clocks. ``docs/control.md`` describes the control laws with the
@@ -6,13 +6,6 @@ paper's equation numbers and every departure from the printed text.
 """
 
 from offboard.control.aipi_smc import AipiSmc, AipiSmcGains
-from offboard.control.cascade import (
-    AttitudeControl,
-    CascadeGains,
-    PositionCascade,
-    Px4CascadeController,
-    RateControl,
-)
 from offboard.control.common import (
     GRAVITY_MPS2,
     Channels,
@@ -29,15 +22,12 @@ from offboard.control.mapping import (
     force_to_attitude_thrust,
 )
 from offboard.control.pid import PidController, PidGains
-from offboard.control.reference import ReferenceController, ReferenceGains, TrueDisturbance
 
 __all__ = [
     "GRAVITY_MPS2",
     "AipiSmc",
     "AipiSmcGains",
-    "AttitudeControl",
     "AttitudeThrustSetpoint",
-    "CascadeGains",
     "Channels",
     "Controller",
     "ControllerError",
@@ -45,13 +35,7 @@ __all__ = [
     "NonFiniteOutputError",
     "PidController",
     "PidGains",
-    "PositionCascade",
-    "Px4CascadeController",
-    "RateControl",
-    "ReferenceController",
-    "ReferenceGains",
     "TiltThrustLimits",
-    "TrueDisturbance",
     "body_rates_to_euler_rates",
     "euler_rates_to_body_rates",
     "force_to_attitude_thrust",

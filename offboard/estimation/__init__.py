@@ -1,7 +1,7 @@
 """Pure estimators: liquid mass from tank level + pump model, thrust model learning."""
 
 from offboard.estimation.hover_thrust import GRAVITY_MPS2, HoverThrustConfig, HoverThrustEstimator
-from offboard.estimation.tank import (
+from offboard.estimation.liquid_mass import (
     LPM_TO_LPS,
     MassEstimate,
     TankEstimatorConfig,

@@ -6,7 +6,7 @@ world ENU. See each module for the exact geometry and timing.
 
 from offboard.missions.csv_reference import CsvReference, CsvReferenceError
 from offboard.missions.paper import PaperTrajectory
-from offboard.missions.reference import HoverReference, Reference, ReferenceSample
+from offboard.missions.references import HoverReference, Reference, ReferenceSample
 from offboard.missions.spray_pass import SprayPass, SprayPassConfig
 
 __all__ = [

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from offboard.frames import wrap_pi
-from offboard.missions.reference import ReferenceSample
+from offboard.missions.references import ReferenceSample
 
 
 class CsvReferenceError(ValueError):

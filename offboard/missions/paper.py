@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard.missions.reference import ReferenceSample
+from offboard.missions.references import ReferenceSample
 
 
 @dataclass(frozen=True)

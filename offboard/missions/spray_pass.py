@@ -38,7 +38,7 @@ from pydantic import Field, model_validator
 
 from offboard.configuration import StrictModel, validate_config
 from offboard.frames import wrap_pi
-from offboard.missions.reference import ReferenceSample
+from offboard.missions.references import ReferenceSample
 
 _EPS = 1e-9
 

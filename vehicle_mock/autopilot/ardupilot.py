@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 
-from offboard.control import CascadeGains
 from offboard.frames import quat_conjugate, quat_from_euler, quat_multiply
 from offboard.mavlink import mavlink_dialect as mavlink
 from vehicle_mock.autopilot.base import (
@@ -20,6 +19,7 @@ from vehicle_mock.autopilot.base import (
     SetpointKind,
     within_setpoint_limits,
 )
+from vehicle_mock.autopilot.cascade import CascadeGains
 from vehicle_mock.params import INT8, INT16, INT32, REAL32, ParamSpec
 
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE, GUIDED_NOGPS = (

@@ -22,14 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from offboard.control import (
-    AttitudeControl,
-    CascadeGains,
-    PositionCascade,
-    RateControl,
-    TiltThrustLimits,
-    force_to_attitude_thrust,
-)
+from offboard.control import TiltThrustLimits, force_to_attitude_thrust
 from offboard.frames import (
     euler_from_quat,
     quat_from_euler,
@@ -38,6 +31,12 @@ from offboard.frames import (
     wrap_pi,
 )
 from offboard.mavlink import mavlink_dialect as mavlink
+from vehicle_mock.autopilot.cascade import (
+    AttitudeControl,
+    CascadeGains,
+    PositionCascade,
+    RateControl,
+)
 from vehicle_mock.params import ParameterStore
 from vehicle_mock.plant import QuadrotorPlant
 from vehicle_mock.profile import BatterySettings, MockProfile

@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 
-from offboard.control import CascadeGains
 from offboard.mavlink import mavlink_dialect as mavlink
 from vehicle_mock.autopilot.base import (
     Autopilot,
@@ -19,6 +18,7 @@ from vehicle_mock.autopilot.base import (
     SetpointKind,
     within_setpoint_limits,
 )
+from vehicle_mock.autopilot.cascade import CascadeGains
 from vehicle_mock.params import INT32, REAL32, ParamSpec
 
 # main modes (bits 16-23) and AUTO sub modes (bits 24-31)

@@ -8,7 +8,7 @@ import numpy as np
 
 from offboard.control import TiltThrustLimits
 from offboard.estimation import TankEstimatorConfig
-from study.sensing import TankLevelSensorModel
+from vehicle_mock.study.sensing import TankLevelSensorModel
 
 
 def rotor_thrust_range_n(params) -> tuple[float, float]:

@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from study.trace import SUBSYSTEMS, Trace
+from vehicle_mock.study.trace import SUBSYSTEMS, Trace
 
 _AXES = ("x", "y", "z")
 _ANGLES = ("roll", "pitch", "yaw")

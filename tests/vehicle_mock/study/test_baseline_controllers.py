@@ -10,16 +10,14 @@ from offboard.control import (
     GRAVITY_MPS2,
     AipiSmc,
     AipiSmcGains,
-    CascadeGains,
     Channels,
     Controller,
     NonFiniteInputError,
     PidController,
     PidGains,
-    Px4CascadeController,
-    ReferenceController,
-    TrueDisturbance,
 )
+from vehicle_mock.autopilot.cascade import CascadeGains, Px4CascadeController
+from vehicle_mock.study.reference_controller import ReferenceController, TrueDisturbance
 
 MASS = 12.0
 E3 = np.array([0.0, 0.0, 1.0])

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from study.trace import SUBSYSTEMS
+from vehicle_mock.study.trace import SUBSYSTEMS
 
 RUN_SCHEMA = "sprayer-study-run/1"
 COMPARISON_SCHEMA = "sprayer-study-comparison/1"

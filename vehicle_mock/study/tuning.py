@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from study.registry import make_factory
-from study.runner import run_study
-from study.trace import SUBSYSTEMS
+from vehicle_mock.study.registry import make_factory
+from vehicle_mock.study.runner import run_study
+from vehicle_mock.study.trace import SUBSYSTEMS
 
 
 def _scaled(values, factor: float, indices) -> tuple[float, ...]:
@@ -121,9 +121,9 @@ def _aipi_apply(base, m):
 
 def parametrisations() -> dict[str, Parametrisation]:
     from offboard.control.aipi_smc import AipiSmcGains
-    from offboard.control.cascade import CascadeGains
     from offboard.control.pid import PidGains
-    from offboard.control.reference import ReferenceGains
+    from vehicle_mock.autopilot.cascade import CascadeGains
+    from vehicle_mock.study.reference_controller import ReferenceGains
 
     return {
         "pid": Parametrisation(

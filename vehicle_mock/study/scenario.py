@@ -18,7 +18,7 @@ import numpy as np
 
 from offboard.estimation import TankEstimatorConfig
 from offboard.missions import Reference
-from study.sensing import TankLevelSensorModel
+from vehicle_mock.study.sensing import TankLevelSensorModel
 
 # (t_s, plant state) -> scripted external loads held over the next control period
 LoadSource = Callable[[float, Any], Any]

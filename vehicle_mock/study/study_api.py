@@ -9,11 +9,11 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from study import plots
-from study.registry import make_factory
-from study.report import comparison, run_report, write_json
-from study.runner import StudyResult, run_study
-from study.scenario import Scenario
+from vehicle_mock.study import plots
+from vehicle_mock.study.registry import make_factory
+from vehicle_mock.study.report import comparison, run_report, write_json
+from vehicle_mock.study.runner import StudyResult, run_study
+from vehicle_mock.study.scenario import Scenario
 
 
 @dataclass

@@ -14,8 +14,8 @@ from rich.console import Console
 from rich.table import Table
 
 from offboard.configuration import ConfigError
-from study.registry import CONTROLLERS, EXTRA_CONTROLLERS
-from study.trace import SUBSYSTEMS
+from vehicle_mock.study.registry import CONTROLLERS, EXTRA_CONTROLLERS
+from vehicle_mock.study.trace import SUBSYSTEMS
 
 app = typer.Typer(add_completion=False, help=__doc__)
 
@@ -72,8 +72,8 @@ def run(
     seed: Annotated[int | None, typer.Option(help="override the disturbance seed")] = None,
 ) -> None:
     """Run the study and write per-run reports, plots and a comparison."""
-    from study.scenarios import SCENARIOS
-    from study.study_api import compare
+    from vehicle_mock.study.scenario_catalogue import SCENARIOS
+    from vehicle_mock.study.study_api import compare
 
     console = Console()
     names: list[str] = []

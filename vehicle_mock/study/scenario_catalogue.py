@@ -16,9 +16,9 @@ import numpy as np
 
 from offboard.frames import quat_to_rotation_matrix
 from offboard.missions import CsvReference, PaperTrajectory, ReferenceSample, SprayPass
-from study.scenario import InitialState, Scenario
-from study.sensing import TankLevelSensorModel
-from study.vehicle import tank_estimator_config
+from vehicle_mock.study.scenario import InitialState, Scenario
+from vehicle_mock.study.sensing import TankLevelSensorModel
+from vehicle_mock.study.vehicle import tank_estimator_config
 
 # paper section 5.1: xi_r = [0.2, -0.2, 2, 2, 0.2, 0], xi_w = [-0.1, 0, 0.3, 0.2, 0.1, 0.2]
 PAPER_INITIAL_XI = np.array([0.2, -0.2, 2.0, 2.0, 0.2, 0.0, -0.1, 0.0, 0.3, 0.2, 0.1, 0.2])

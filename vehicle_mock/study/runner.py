@@ -26,12 +26,12 @@ import numpy as np
 
 from offboard.control import body_rates_to_euler_rates, euler_rates_to_body_rates
 from offboard.frames import euler_from_quat, quat_from_euler
-from study.controllers import ControlInput, StudyController, wrap_near
-from study.metrics import summarise
-from study.scenario import Scenario
-from study.sensing import MassSensing, truth_estimate
-from study.trace import Trace, TraceRecorder
-from study.vehicle import (
+from vehicle_mock.study.controllers import ControlInput, StudyController, wrap_near
+from vehicle_mock.study.metrics import summarise
+from vehicle_mock.study.scenario import Scenario
+from vehicle_mock.study.sensing import MassSensing, truth_estimate
+from vehicle_mock.study.trace import Trace, TraceRecorder
+from vehicle_mock.study.vehicle import (
     InertiaModel,
     max_torque_nm,
     tank_estimator_config,

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from study.trace import SUBSYSTEMS, Trace
+from vehicle_mock.study.trace import SUBSYSTEMS, Trace
 
 GRAVITY_MPS2 = 9.80665
 

@@ -5,16 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from offboard.control import (
+from offboard.control import Channels, NonFiniteInputError
+from offboard.frames import quat_from_euler, quat_multiply, quat_normalize
+from vehicle_mock.autopilot.cascade import (
     AttitudeControl,
     CascadeGains,
-    Channels,
-    NonFiniteInputError,
     PositionCascade,
     Px4CascadeController,
     RateControl,
 )
-from offboard.frames import quat_from_euler, quat_multiply, quat_normalize
 
 G = CascadeGains()
 

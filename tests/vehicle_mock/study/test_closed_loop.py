@@ -11,10 +11,10 @@ import pytest
 
 from offboard.frames import quat_from_euler, quat_to_rotation_matrix
 from offboard.missions import HoverReference
-from study.registry import CONTROLLERS, make_factory
-from study.runner import run_study
-from study.scenario import InitialState, Scenario
-from study.scenarios import paper_scenario
+from vehicle_mock.study.registry import CONTROLLERS, make_factory
+from vehicle_mock.study.runner import run_study
+from vehicle_mock.study.scenario import InitialState, Scenario
+from vehicle_mock.study.scenario_catalogue import paper_scenario
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +134,7 @@ def test_a_failing_controller_ends_the_run_with_a_reason(sprayer):
 
 def test_tuning_never_returns_worse_than_the_defaults(sprayer):
     from offboard.control.pid import PidGains
-    from study.tuning import tune
+    from vehicle_mock.study.tuning import tune
 
     scenario = _custom_scenario(sprayer, duration_s=1.5, name="tiny")
     result = tune("pid", scenario, max_evaluations=3)
@@ -147,7 +147,7 @@ def test_tuning_never_returns_worse_than_the_defaults(sprayer):
 def test_cli_writes_reports(tmp_path):
     from typer.testing import CliRunner
 
-    from study.cli import app
+    from vehicle_mock.study.cli import app
 
     result = CliRunner().invoke(
         app,

@@ -14,9 +14,9 @@ import numpy as np
 
 from offboard.configuration import load_config
 from offboard.control import Channels
-from study.controllers import SixChannelAdapter
+from vehicle_mock.study.controllers import SixChannelAdapter
 
-TUNED_DIR = Path(__file__).resolve().parents[1] / "configs" / "study"
+TUNED_DIR = Path(__file__).resolve().parents[2] / "configs" / "study"
 CONTROLLERS = ("aipi_smc", "pid", "px4_cascade", "reference")
 EXTRA_CONTROLLERS = ("aipi_smc_paper",)
 
@@ -71,7 +71,7 @@ def make_factory(name: str, gains: Any = None, directory: Path | None = None):
                 diagnostic_keys=AIPI_DIAGNOSTIC_KEYS, report_applied_force=True,
             )  # fmt: skip
         if name == "px4_cascade":
-            from offboard.control import CascadeGains, Px4CascadeController
+            from vehicle_mock.autopilot.cascade import CascadeGains, Px4CascadeController
 
             chosen = _gains(CascadeGains, name, context, directory, gains) or CascadeGains()
             controller = Px4CascadeController(
@@ -89,7 +89,7 @@ def make_factory(name: str, gains: Any = None, directory: Path | None = None):
             controller = PidController(chosen, channels=Channels.ALL)
             return SixChannelAdapter(name, controller, context.limits)
         if name == "reference":
-            from offboard.control.reference import ReferenceController, ReferenceGains
+            from vehicle_mock.study.reference_controller import ReferenceController, ReferenceGains
 
             chosen = _gains(ReferenceGains, name, context, directory, gains) or ReferenceGains()
             controller = ReferenceController(
@@ -127,8 +127,8 @@ def feed_true_disturbance(controller, inp) -> None:
       feedback like every other controller (docs/study.md). Zero on ``paper``.
     * True total mass, inertia about the body origin, mass rate.
     """
-    from offboard.control.reference import TrueDisturbance
     from offboard.frames import quat_to_rotation_matrix
+    from vehicle_mock.study.reference_controller import TrueDisturbance
 
     truth, state = inp.truth, inp.plant_state
     extras = inp.truth_extras or {}

@@ -9,12 +9,12 @@ import tomllib
 import numpy as np
 import pytest
 
-from study import tomlio
-from study.controllers import AttitudeCommandShaper, wrap_near
-from study.metrics import iae, integral_abs, peak_errors_after_events, summarise
-from study.plots import plot_iae_comparison, plot_run
-from study.report import comparison, json_safe, reduction_pct
-from study.trace import SUBSYSTEMS, TraceRecorder
+from vehicle_mock.study import tomlio
+from vehicle_mock.study.controllers import AttitudeCommandShaper, wrap_near
+from vehicle_mock.study.metrics import iae, integral_abs, peak_errors_after_events, summarise
+from vehicle_mock.study.plots import plot_iae_comparison, plot_run
+from vehicle_mock.study.report import comparison, json_safe, reduction_pct
+from vehicle_mock.study.trace import SUBSYSTEMS, TraceRecorder
 
 
 def test_integral_abs_of_a_sine_over_a_period_is_four():
