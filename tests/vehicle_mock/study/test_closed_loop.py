@@ -134,14 +134,28 @@ def test_a_failing_controller_ends_the_run_with_a_reason(sprayer):
 
 def test_tuning_never_returns_worse_than_the_defaults(sprayer):
     from offboard.control.pid import PidGains
-    from vehicle_mock.study.tuning import tune
+    from vehicle_mock.study.tuning import cost_of, tune
 
     scenario = _custom_scenario(sprayer, duration_s=1.5, name="tiny")
     result = tune("pid", scenario, max_evaluations=3)
     assert result.evaluations == 3
     assert isinstance(result.gains, PidGains)
-    assert result.cost <= result.default_cost
-    assert result.cost == min(entry["cost"] for entry in result.history)
+
+    def flown_cost(gains):
+        run = run_study(scenario, make_factory("pid", gains=gains), truth_every=50)
+        return cost_of(run, scenario.duration_s)
+
+    # fly the returned gains and the library defaults again, independently of the
+    # search's own bookkeeping: the gains it hands back are no worse than the defaults
+    # and are the ones its reported cost belongs to
+    default_cost = flown_cost(PidGains())
+    tuned_cost = flown_cost(result.gains)
+    assert result.default_cost == pytest.approx(default_cost, rel=1e-9)
+    assert result.cost == pytest.approx(tuned_cost, rel=1e-9)
+    assert tuned_cost <= default_cost
+    assert result.history[0]["multipliers"] == dict.fromkeys(result.multipliers, 1.0)
+    if tuned_cost < default_cost:
+        assert result.gains != PidGains()
 
 
 def test_cli_writes_reports(tmp_path):
