@@ -35,7 +35,7 @@ PX4 Hold after a take-off in real time, default onboard rates, no setpoints
 
     python benchmarks/mock_link.py [--json OUT.json] [--quick]
 
-Targets (issue 4): real-time round trip p99 < 5 ms, 1 kHz sustained.
+Targets: real-time round trip p99 < 5 ms, 1 kHz sustained.
 """
 
 from __future__ import annotations

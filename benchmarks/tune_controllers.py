@@ -4,7 +4,7 @@
         [--vehicles paper-table1 sprayer-30kg] [--max-evaluations 80] [--seed 0]
         [--out-dir configs/study] [--json OUT.json]
 
-The procedure (study/tuning.py, docs/study.md): log-scale multipliers on groups of
+The procedure (vehicle_mock/study/tuning.py, docs/study.md): log-scale multipliers on groups of
 each controller's default gains, deterministic seeded coordinate search, cost = sum
 of the paper's IAE over the six subsystems on ``nominal_paper`` (Table-1 vehicle) or
 ``nominal_spray`` (sprayer) — scenarios that share no trajectory, disturbance

@@ -1,6 +1,7 @@
 """AIPI-SMC: adaptive integral sliding-mode control with an NN slosh identifier, a
 nonlinear disturbance observer and an adaptive PI nominal controller (the paper's
-section 4, on the consistent reading in ``aipi-smc-reading.md``).
+section 4; where its printed equations contradict each other or the stability proof,
+the corrected form is used and named below, ``docs/control.md`` gives the reasons).
 
 Per step (``AipiSmc.update``), with ``z = xi - y_r`` and ``g = diag(1/M, .., 1/I)``:
 
