@@ -61,7 +61,8 @@ class AttitudeThrustSetpoint:
         cp, sp = math.cos(self.pitch_rad), math.sin(self.pitch_rad)
         cy, sy = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         direction = np.array([cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr])
-        return direction * self.thrust_n
+        force: np.ndarray = direction * self.thrust_n
+        return force
 
 
 def _finite_component(value: float, bound: float) -> tuple[float, bool]:

@@ -60,7 +60,9 @@ class CsvReference:
         self._load(text, default_yaw_rad)
 
     @classmethod
-    def from_text(cls, text: str, name: str = "<csv>", default_yaw_rad: float = 0.0):
+    def from_text(
+        cls, text: str, name: str = "<csv>", default_yaw_rad: float = 0.0
+    ) -> CsvReference:
         self = cls.__new__(cls)
         self.path = Path(name)
         self._load(text, default_yaw_rad)
@@ -126,7 +128,7 @@ class CsvReference:
                 if dt <= 0:
                     raise self._fail(number, "time must increase strictly from row to row")
         else:
-            times = [0.0]
+            knots = [0.0]
             for (number, values), leg in zip(
                 data[1:], np.linalg.norm(np.diff(points, axis=0), axis=1), strict=True
             ):
@@ -136,8 +138,8 @@ class CsvReference:
                     raise self._fail(number, "waypoint repeats the previous one")
                 # a Hermite leg that starts/ends at rest peaks at 1.5x its mean speed;
                 # the time is set from the mean so the leg takes leg/speed seconds
-                times.append(times[-1] + leg / values["speed"])
-            times = np.array(times)
+                knots.append(knots[-1] + leg / values["speed"])
+            times = np.array(knots)
         self._times = times
         self._points = points
         yaws = np.array([v.get("yaw", default_yaw_rad) for _, v in data])
@@ -156,7 +158,8 @@ class CsvReference:
     @property
     def times_s(self) -> np.ndarray:
         """Knot times relative to the start of the reference."""
-        return self._times - self._t0
+        relative: np.ndarray = self._times - self._t0
+        return relative
 
     def sample(self, t_s: float) -> ReferenceSample:
         t = min(max(float(t_s) + self._t0, self._times[0]), self._times[-1])

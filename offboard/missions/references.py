@@ -14,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 
-def _vector3(values, name: str) -> np.ndarray:
+def _vector3(values: object, name: str) -> np.ndarray:
     array = np.array(values, dtype=float).reshape(-1)
     if array.shape != (3,):
         raise ValueError(f"{name} must have 3 components, got {array.shape}")

@@ -31,7 +31,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -94,7 +94,9 @@ class _Trapezoid:
     t_decel: float
 
     @staticmethod
-    def build(length_m: float, v_start: float, v_end: float, v_max: float, accel: float):
+    def build(
+        length_m: float, v_start: float, v_end: float, v_max: float, accel: float
+    ) -> _Trapezoid:
         if v_max <= 0 or length_m <= 0:
             raise ValueError("segment needs positive length and speed")
         d_accel = (v_max**2 - v_start**2) / (2 * accel)
@@ -160,7 +162,9 @@ class _Line:
     # pump window along the segment (distance range inside the field), or None
     pump_window_m: tuple[float, float] | None
 
-    def geometry(self, s: float):
+    def geometry(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Position, unit tangent, centripetal direction per unit speed^2, yaw rate per
+        unit speed at arc length ``s``."""
         return self.start + self.direction * s, self.direction, np.zeros(3), 0.0
 
 
@@ -172,7 +176,7 @@ class _Arc:
     sense: float  # +1 counter-clockwise, -1 clockwise (seen from above)
     length_m: float
 
-    def geometry(self, s: float):
+    def geometry(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         angle = self.angle0_rad + self.sense * s / self.radius_m
         radial = np.array([math.cos(angle), math.sin(angle), 0.0])
         tangent = self.sense * np.array([-math.sin(angle), math.cos(angle), 0.0])
@@ -197,8 +201,8 @@ class _Rotate:
 class _Timed:
     t_start_s: float
     duration_s: float
-    segment: object
-    profile: _Trapezoid | None
+    segment: _Line | _Arc | _Rotate
+    profile: _Trapezoid | None  # None only for a rotation in place
 
 
 def _heading(direction: np.ndarray) -> float:
@@ -208,7 +212,7 @@ def _heading(direction: np.ndarray) -> float:
 class SprayPass:
     """Lawnmower spray pass reference (see module docstring for the geometry)."""
 
-    def __init__(self, config: SprayPassConfig | None = None, **kwargs) -> None:
+    def __init__(self, config: SprayPassConfig | None = None, **kwargs: Any) -> None:
         if config is None:
             config = validate_config(SprayPassConfig, kwargs, "SprayPass")
         elif kwargs:
@@ -234,9 +238,19 @@ class SprayPass:
         cfg = self.config
         return max(1, math.floor(cfg.width_m / cfg.line_spacing_m + 1e-9))
 
-    def _append(self, segment, profile: _Trapezoid | None = None, duration_s: float | None = None):
+    def _append(
+        self,
+        segment: _Line | _Arc | _Rotate,
+        profile: _Trapezoid | None = None,
+        duration_s: float | None = None,
+    ) -> None:
         t0 = self._timeline[-1].t_start_s + self._timeline[-1].duration_s if self._timeline else 0.0
-        duration = profile.duration_s if profile is not None else float(duration_s)
+        if profile is not None:
+            duration = profile.duration_s
+        elif duration_s is not None:
+            duration = float(duration_s)
+        else:
+            raise TypeError("a segment needs a speed profile or a duration")
         self._timeline.append(_Timed(t0, duration, segment, profile))
         self._starts.append(t0)
 
@@ -248,7 +262,17 @@ class SprayPass:
             self._append(_Rotate(position.copy(), yaw_from, delta, duration), duration_s=duration)
         return yaw_from + delta
 
-    def _line(self, start, end, v0, v1, vmax, accel, yaw, pump_window=None):
+    def _line(
+        self,
+        start: np.ndarray,
+        end: np.ndarray,
+        v0: float,
+        v1: float,
+        vmax: float,
+        accel: float,
+        yaw: float,
+        pump_window: tuple[float, float] | None = None,
+    ) -> None:
         vector = end - start
         length = float(np.linalg.norm(vector))
         if length < 1e-6:
@@ -257,14 +281,22 @@ class SprayPass:
         line = _Line(start.copy(), direction, length, yaw, pump_window)
         self._append(line, _Trapezoid.build(length, v0, v1, vmax, accel))
 
-    def _arc(self, start, direction, sense, radius, sweep, speed):
+    def _arc(
+        self,
+        start: np.ndarray,
+        direction: np.ndarray,
+        sense: float,
+        radius: float,
+        sweep: float,
+        speed: float,
+    ) -> np.ndarray:
         left = np.array([-direction[1], direction[0], 0.0])
         center = start + sense * radius * left
         offset = start - center
         arc = _Arc(center, radius, math.atan2(offset[1], offset[0]), sense, radius * sweep)
         self._append(arc, _Trapezoid.build(arc.length_m, speed, speed, speed, 1.0))
         angle = arc.angle0_rad + sense * sweep
-        end = center + radius * np.array([math.cos(angle), math.sin(angle), 0.0])
+        end: np.ndarray = center + radius * np.array([math.cos(angle), math.sin(angle), 0.0])
         return end
 
     def _build(self) -> None:
@@ -278,7 +310,7 @@ class SprayPass:
         run_stop = speed**2 / (2 * accel) + cfg.headland_margin_m
         n_lines = self.line_count
 
-        def line_yaw(direction):
+        def line_yaw(direction: np.ndarray) -> float:
             return _heading(direction) if cfg.yaw_mode == "along_track" else cfg.heading_rad
 
         # take-off: vertical climb holding the initial yaw
@@ -339,7 +371,9 @@ class SprayPass:
     def duration_s(self) -> float:
         return self._motion_end_s + self.config.hold_s
 
-    def _evaluate(self, timed: _Timed, tau: float):
+    def _evaluate(
+        self, timed: _Timed, tau: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float, float, bool]:
         """(position, velocity, acceleration, yaw, yaw_rate, yaw_accel, pump_on)."""
         seg = timed.segment
         if isinstance(seg, _Rotate):
@@ -350,7 +384,9 @@ class SprayPass:
             yaw_accel = seg.yaw_delta_rad * math.cos(math.pi * x) * scale**2 / 2
             zero = np.zeros(3)
             return seg.position.copy(), zero, zero, yaw, rate, yaw_accel, False
-        s, v, a_t = timed.profile.at(tau)
+        profile = timed.profile
+        assert profile is not None  # every segment but a rotation in place has one
+        s, v, a_t = profile.at(tau)
         position, tangent, normal_per_v2, yaw_rate_per_v = seg.geometry(s)
         velocity = tangent * v
         acceleration = tangent * a_t + normal_per_v2 * v * v
