@@ -8,7 +8,6 @@ before it may leave the process.
 
 from __future__ import annotations
 
-import inspect
 import math
 from dataclasses import dataclass
 
@@ -16,10 +15,12 @@ import numpy as np
 
 from offboard.autopilot.telemetry import VehicleState
 from offboard.control import (
+    ControlInput,
     Controller,
     ControllerError,
     TiltThrustLimits,
     force_to_attitude_thrust,
+    state_vector,
 )
 from offboard.estimation import GRAVITY_MPS2, HoverThrustEstimator, MassEstimate
 from offboard.frames import quat_conjugate, quat_multiply, quat_normalize, quat_to_rotation_matrix
@@ -46,11 +47,6 @@ class Command:
     force_world_n: np.ndarray
     saturated: bool
     slew_limited: bool
-
-
-def translational_xi(position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-    """The paper's state order ``[x, vx, y, vy, z, vz]``."""
-    return np.array([position[0], velocity[0], position[1], velocity[1], position[2], velocity[2]])
 
 
 def slew_limit(
@@ -87,11 +83,6 @@ class ControlStep:
         self._last_thrust_norm: float | None = None
         self._last_thrust_n: float | None = None
         self._last_velocity: np.ndarray | None = None
-        # AIPI-SMC's observer must integrate the force actually produced, not the one
-        # asked for (the autopilot's attitude loop lags, our clamps bite): docs/control.md
-        self._takes_applied_input = controller is not None and (
-            "applied_input_prev" in inspect.signature(controller.update).parameters
-        )
 
     def reset(self, q_body_to_enu: np.ndarray | None = None) -> None:
         if self.controller is not None:
@@ -125,7 +116,8 @@ class ControlStep:
         if self._last_thrust_n is None:
             return None
         body_z = quat_to_rotation_matrix(state.q_body_to_enu)[:, 2]
-        return body_z * self._last_thrust_n
+        force: np.ndarray = body_z * self._last_thrust_n
+        return force
 
     def learn(self, dt_s: float, state: VehicleState, mass: MassEstimate, airborne: bool) -> None:
         """Thrust-map learning from the thrust we sent last tick and the acceleration seen."""
@@ -142,23 +134,22 @@ class ControlStep:
     def compute(
         self, dt_s: float, state: VehicleState, ref: ReferenceSample, mass: MassEstimate
     ) -> Command:
-        xi = translational_xi(state.position_enu_m, state.velocity_enu_mps)
-        xi_ref = translational_xi(ref.position_enu_m, ref.velocity_enu_mps)
-        extra = {}
-        if self._takes_applied_input:
-            applied = self.applied_force_n(state)
-            if applied is not None:
-                extra["applied_input_prev"] = applied
+        if self.controller is None:
+            raise ControlFault("no control law: the autopilot's own position loop flies")
+        # an observer (AIPI-SMC's) must integrate the force actually produced, not the
+        # one asked for (the autopilot's attitude loop lags, our clamps bite):
+        # docs/control.md
+        inp = ControlInput(
+            dt_s=dt_s,
+            xi=state_vector(state.position_enu_m, state.velocity_enu_mps),
+            xi_ref=state_vector(ref.position_enu_m, ref.velocity_enu_mps),
+            accel_ref=ref.acceleration_enu_mps2,
+            mass_kg=mass.total_mass_kg,
+            mass_rate_kgps=mass.liquid_mass_rate_kgps,
+            applied_input_prev=self.applied_force_n(state),
+        )
         try:
-            force = self.controller.update(
-                dt_s,
-                xi,
-                xi_ref,
-                ref.acceleration_enu_mps2,
-                mass.total_mass_kg,
-                mass.liquid_mass_rate_kgps,
-                **extra,
-            )
+            force = self.controller.step(inp)
         except (ControllerError, ValueError, FloatingPointError) as exc:
             raise ControlFault(f"controller: {exc}") from exc
         except Exception as exc:  # a bug in a control law must still end in a hand-back

@@ -9,10 +9,12 @@ from offboard.control.aipi_smc import AipiSmc, AipiSmcGains
 from offboard.control.common import (
     GRAVITY_MPS2,
     Channels,
+    ControlInput,
     Controller,
     ControllerError,
     NonFiniteInputError,
     NonFiniteOutputError,
+    state_vector,
 )
 from offboard.control.mapping import (
     AttitudeThrustSetpoint,
@@ -29,6 +31,7 @@ __all__ = [
     "AipiSmcGains",
     "AttitudeThrustSetpoint",
     "Channels",
+    "ControlInput",
     "Controller",
     "ControllerError",
     "NonFiniteInputError",
@@ -39,4 +42,5 @@ __all__ = [
     "body_rates_to_euler_rates",
     "euler_rates_to_body_rates",
     "force_to_attitude_thrust",
+    "state_vector",
 ]

@@ -3,14 +3,13 @@ last interval (explicit Euler on the derivatives stored by the previous call; th
 observer's ``Lambda (z - zeta)`` relaxation integrated exactly) and evaluates eq. 43.
 
 Layout (n = 2p state rows, p channels, h hidden units):
-``scal``   : [s0, s1, n1, alpha_o, lambda_b, theta_max, integral_limit, gravity,
-              feedforward, mass_scaled, per_channel_switching, structured_ks,
-              realised_thrust, adaptation_per_channel, switching_filter_s]
+``params`` : one :data:`KERNEL_PARAMETERS` record (a structured array of length 1):
+             the scalar gains, the switches and the output limits, by name
+``realised_thrust``: this call integrates the last force as realised along the
+             measured thrust axis (eq. 14) rather than as commanded
 ``theta_cap``: (p, p) bound on |Theta_hat| entries
 ``phys``   : [M, Mdot, Ix, Iy, Iz, Ixdot, Iydot, Izdot]
 ``pvec``   : (4, p) rows iota, k_s, Gamma_p, integral zone (0: always integrate)
-``lim``    : [force_limited, thrust_min, thrust_max, tan_tilt_max, torque_limited,
-              tau_max_x, tau_max_y, tau_max_z]
 ``vstate`` : (9, n) rows zeta, s_int, z0, z_int, d_zeta_rest, d_s_int, z_prev,
               saturated (first p entries, 1.0 where the output was clamped or the
               applied input fell short of it), filtered switching term (first p)
@@ -29,34 +28,64 @@ import math
 import numpy as np
 from numba import njit
 
+# The kernel's scalar parameters by name (one record; a structured array costs one
+# argument at the call, as the flat array it replaces did).
+KERNEL_PARAMETERS = np.dtype(
+    [
+        ("pi_s0", np.float64),  # s0: adaptive PI gain scale (eq. 35)
+        ("pi_s1", np.float64),  # s1: Theta leakage towards Theta_0
+        ("nn_leakage", np.float64),  # n1 (eq. 30, leakage sign)
+        ("switching_rate", np.float64),  # alpha_o (eq. 29)
+        ("switching_leakage", np.float64),  # lambda_b (eq. 29)
+        ("integral_limit", np.float64),  # clamp of int z
+        ("gravity_mps2", np.float64),
+        ("switching_filter_s", np.float64),  # Remark 4.3 low-pass (0: none)
+        ("feedforward_known_dynamics", np.bool_),
+        ("nominal_mass_scaled", np.bool_),
+        ("switching_per_channel", np.bool_),
+        ("structured_sliding_damping", np.bool_),
+        ("pi_adaptation_per_channel", np.bool_),
+        # output limits: force through the tilt/thrust envelope, torque per axis
+        ("force_limited", np.bool_),
+        ("thrust_min_n", np.float64),
+        ("thrust_max_n", np.float64),
+        ("tan_tilt_max", np.float64),
+        ("torque_limited", np.bool_),
+        ("torque_max_x_nm", np.float64),
+        ("torque_max_y_nm", np.float64),
+        ("torque_max_z_nm", np.float64),
+    ],
+    align=True,
+)
+
 
 @njit(cache=True)
 def aipi_smc_step(
-    dt,
-    first,
-    xi,
-    xi_ref,
-    accel_ref,
-    phys,
-    scal,
-    v_in,
-    lam,
-    pvec,
-    ks_matrix,
-    r1,
-    r2,
-    k1,
-    gamma_n,
-    theta0,
-    theta_cap,
-    lim,
-    vstate,
-    w,
-    theta,
-    rhat,
-    u_out,
-    diag,
-):
+    dt: float,
+    first: bool,
+    realised_thrust: bool,
+    xi: np.ndarray,
+    xi_ref: np.ndarray,
+    accel_ref: np.ndarray,
+    phys: np.ndarray,
+    params: np.ndarray,
+    v_in: np.ndarray,
+    lam: np.ndarray,
+    pvec: np.ndarray,
+    ks_matrix: np.ndarray,
+    r1: np.ndarray,
+    r2: np.ndarray,
+    k1: np.ndarray,
+    gamma_n: np.ndarray,
+    theta0: np.ndarray,
+    theta_cap: np.ndarray,
+    vstate: np.ndarray,
+    w: np.ndarray,
+    theta: np.ndarray,
+    rhat: np.ndarray,
+    u_out: np.ndarray,
+    diag: np.ndarray,
+) -> int:
     n = xi.shape[0]
     p = n // 2
     h = v_in.shape[0]
@@ -72,20 +101,21 @@ def aipi_smc_step(
     if not (math.isfinite(dt) and dt > 0.0):
         return 1
 
-    s0 = scal[0]
-    s1 = scal[1]
-    n1 = scal[2]
-    alpha_o = scal[3]
-    lambda_b = scal[4]
-    integral_limit = scal[6]
-    gravity = scal[7]
-    feedforward = scal[8] > 0.5
-    mass_scaled = scal[9] > 0.5
-    per_channel = scal[10] > 0.5
-    structured_ks = scal[11] > 0.5
-    realised_thrust = scal[12] > 0.5 and p == 6
-    adaptation_per_channel = scal[13] > 0.5
-    switching_filter_s = scal[14]
+    par = params[0]
+    s0 = par.pi_s0
+    s1 = par.pi_s1
+    n1 = par.nn_leakage
+    alpha_o = par.switching_rate
+    lambda_b = par.switching_leakage
+    integral_limit = par.integral_limit
+    gravity = par.gravity_mps2
+    feedforward = par.feedforward_known_dynamics
+    mass_scaled = par.nominal_mass_scaled
+    per_channel = par.switching_per_channel
+    structured_ks = par.structured_sliding_damping
+    realised_thrust = realised_thrust and p == 6
+    adaptation_per_channel = par.pi_adaptation_per_channel
+    switching_filter_s = par.switching_filter_s
 
     mass = phys[0]
     mass_rate = phys[1]
@@ -255,23 +285,28 @@ def aipi_smc_step(
         if not math.isfinite(u_out[i]):
             return 2
         saturated[i] = 0.0
-    if lim[0] > 0.5:
+    if par.force_limited:
         # vertical first, then the horizontal magnitude (as force_to_attitude_thrust)
-        vertical = min(max(u_out[2], max(lim[1], 1e-6)), lim[2])
+        thrust_max = par.thrust_max_n
+        vertical = min(max(u_out[2], max(par.thrust_min_n, 1e-6)), thrust_max)
         if vertical != u_out[2]:
             saturated[2] = 1.0
             u_out[2] = vertical
         horizontal = math.sqrt(u_out[0] * u_out[0] + u_out[1] * u_out[1])
-        h_max = min(vertical * lim[3], math.sqrt(max(lim[2] * lim[2] - vertical * vertical, 0.0)))
+        h_max = min(
+            vertical * par.tan_tilt_max,
+            math.sqrt(max(thrust_max * thrust_max - vertical * vertical, 0.0)),
+        )
         if horizontal > h_max:
             scale = h_max / horizontal
             u_out[0] *= scale
             u_out[1] *= scale
             saturated[0] = 1.0
             saturated[1] = 1.0
-    if lim[4] > 0.5 and p == 6:
+    if par.torque_limited and p == 6:
+        bounds = (par.torque_max_x_nm, par.torque_max_y_nm, par.torque_max_z_nm)
         for i in range(3, 6):
-            bound = lim[5 + i - 3]
+            bound = bounds[i - 3]
             clamped = min(max(u_out[i], -bound), bound)
             if clamped != u_out[i]:
                 saturated[i] = 1.0

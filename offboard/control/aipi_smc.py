@@ -35,10 +35,11 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from offboard.configuration import StrictModel
-from offboard.control._aipi_core import aipi_smc_step
+from offboard.control._aipi_core import KERNEL_PARAMETERS, aipi_smc_step
 from offboard.control.common import (
     GRAVITY_MPS2,
     Channels,
+    ControlInput,
     NonFiniteInputError,
     NonFiniteOutputError,
     Positive,
@@ -187,16 +188,16 @@ class AipiSmcGains(StrictModel):
             nn_initial_weight_range=(0.0, 1.0),
             nn_learning_rate=3e-3,
             nn_leakage=0.5,
-            observer_gain=[15.0] * 6,
+            observer_gain=(15.0,) * 6,
             switching_rate=10.0,
             switching_leakage=0.7,
             switching_per_channel=False,
-            boundary_layer=[0.01] * 6,
-            integral_zone=[0.0] * 6,
+            boundary_layer=(0.01,) * 6,
+            integral_zone=(0.0,) * 6,
             pi_s0=14.0,
             pi_s1=1.8e-3,
-            pi_adaptation_rate=[1e-3] * 6,
-            pi_theta_initial=[0.0] * 6,
+            pi_adaptation_rate=(1e-3,) * 6,
+            pi_theta_initial=(0.0,) * 6,
             pi_theta_max=1e6,
             pi_theta_max_ratio=0.0,
             pi_adaptation_per_channel=False,
@@ -266,26 +267,39 @@ class AipiSmc:
         torque_limit_nm: np.ndarray | None = None,
     ):
         self.gains = gains or AipiSmcGains()
+        g = self.gains
+        params = np.zeros(1, dtype=KERNEL_PARAMETERS)
+        record = params[0]
+        record["pi_s0"] = g.pi_s0
+        record["pi_s1"] = g.pi_s1
+        record["nn_leakage"] = g.nn_leakage
+        record["switching_rate"] = g.switching_rate
+        record["switching_leakage"] = g.switching_leakage
+        record["integral_limit"] = g.integral_limit
+        record["gravity_mps2"] = g.gravity_mps2
+        record["switching_filter_s"] = g.switching_filter_s
+        record["feedforward_known_dynamics"] = g.feedforward_known_dynamics
+        record["nominal_mass_scaled"] = g.nominal_mass_scaled
+        record["switching_per_channel"] = g.switching_per_channel
+        record["structured_sliding_damping"] = g.structured_sliding_damping
+        record["pi_adaptation_per_channel"] = g.pi_adaptation_per_channel
         # What the vehicle can produce. The output is clamped to it and the observer,
         # the surface integral, int z and Theta see the clamped value (anti-windup).
-        self._lim = np.zeros(8)
         if limits is not None:
-            self._lim[:4] = [
-                1.0,
-                limits.thrust_min_n,
-                limits.thrust_max_n,
-                math.tan(limits.tilt_max_rad),
-            ]
+            record["force_limited"] = True
+            record["thrust_min_n"] = limits.thrust_min_n
+            record["thrust_max_n"] = limits.thrust_max_n
+            record["tan_tilt_max"] = math.tan(limits.tilt_max_rad)
         if torque_limit_nm is not None and channels is Channels.ALL:
             bounds = np.asarray(torque_limit_nm, dtype=float).reshape(3)
             if not np.all(np.isfinite(bounds)) or np.any(bounds <= 0.0):
                 raise ValueError(f"torque_limit_nm must be positive, got {bounds!r}")
-            self._lim[4] = 1.0
-            self._lim[5:8] = bounds
+            record["torque_limited"] = True
+            record["torque_max_x_nm"], record["torque_max_y_nm"], record["torque_max_z_nm"] = bounds
+        self._params = params
         self.channels = channels
         p = channels.count
         n = channels.state_size
-        g = self.gains
         full = g.matrices()
         self._v_in = np.ascontiguousarray(full["v_in"][:, :n])
         self._w0 = np.ascontiguousarray(full["w0"][:, :p])
@@ -301,25 +315,6 @@ class AipiSmc:
         self._pvec[1] = g.sliding_damping[:p]
         self._pvec[2] = g.pi_adaptation_rate[:p]
         self._pvec[3] = g.integral_zone[:p]
-        self._scal = np.array(
-            [
-                g.pi_s0,
-                g.pi_s1,
-                g.nn_leakage,
-                g.switching_rate,
-                g.switching_leakage,
-                g.pi_theta_max,
-                g.integral_limit,
-                g.gravity_mps2,
-                float(g.feedforward_known_dynamics),
-                float(g.nominal_mass_scaled),
-                float(g.switching_per_channel),
-                float(g.structured_sliding_damping),
-                0.0,  # realised thrust, set per call
-                float(g.pi_adaptation_per_channel),
-                g.switching_filter_s,
-            ]
-        )
         cap = np.full((p, p), g.pi_theta_max)
         if g.pi_theta_max_ratio > 0.0:
             for i in range(p):
@@ -358,14 +353,35 @@ class AipiSmc:
         inertia_rate_diag_kgm2ps: np.ndarray | None = None,
         applied_input_prev: np.ndarray | None = None,
     ) -> np.ndarray:
+        """:meth:`step` with the :class:`ControlInput` fields as arguments."""
+        return self.step(
+            ControlInput(
+                dt_s,
+                xi,
+                xi_ref,
+                accel_ref,
+                mass_kg,
+                mass_rate_kgps,
+                inertia_diag_kgm2,
+                inertia_rate_diag_kgm2ps,
+                applied_input_prev,
+            )
+        )
+
+    def step(self, inp: ControlInput) -> np.ndarray:
         """One control step; returns a new array ``u`` (3 or 6 entries).
 
-        ``applied_input_prev`` (optional, 3 or 6 entries, or just the 3 force entries)
-        is what the vehicle actually received over the last interval, e.g. the world
+        ``inp.applied_input_prev`` (3 or 6 entries, or just the 3 force entries) is
+        what the vehicle actually received over the last interval, e.g. the world
         force ``R_measured e3 T_sent`` when the force is realised through an attitude
         loop. The observer then integrates the true input and does not mistake the
         attitude loop's lag for a disturbance (see docs/control.md, "Bandwidths").
         """
+        dt_s, mass_kg, mass_rate_kgps = inp.dt_s, inp.mass_kg, inp.mass_rate_kgps
+        inertia_diag_kgm2 = inp.inertia_diag_kgm2
+        inertia_rate_diag_kgm2ps = inp.inertia_rate_diag_kgm2ps
+        applied_input_prev = inp.applied_input_prev
+        xi, xi_ref, accel_ref = inp.xi, inp.xi_ref, inp.accel_ref
         channels = self.channels
         xi_a = np.asarray(xi, dtype=float)
         ref_a = np.asarray(xi_ref, dtype=float)
@@ -396,19 +412,20 @@ class AipiSmc:
         )
         if non_positive and np.all(np.isfinite(phys)):
             raise ValueError(f"mass and inertia must be positive, got {phys[:5]!r}")
-        self._scal[12] = 0.0
+        realised_thrust = False
         if applied_input_prev is not None and not self._first:
             self._use_applied_input(applied_input_prev)
         elif self.gains.observer_realised_thrust:
-            self._scal[12] = 1.0
+            realised_thrust = True
         status = aipi_smc_step(
             float(dt_s),
             self._first,
+            realised_thrust,
             xi_a,
             ref_a,
             acc_a,
             phys,
-            self._scal,
+            self._params,
             self._v_in,
             self._lam,
             self._pvec,
@@ -419,7 +436,6 @@ class AipiSmc:
             self._gamma_n,
             self._theta0,
             self._theta_cap,
-            self._lim,
             self._vstate,
             self._w,
             self._theta,
@@ -441,7 +457,16 @@ class AipiSmc:
         self._ginv_prev[3:] = phys[2:5]
         return self._u.copy()
 
-    def _explain_bad_input(self, dt_s, xi, xi_ref, accel_ref, mass_kg, mass_rate, inertia) -> None:
+    def _explain_bad_input(
+        self,
+        dt_s: float,
+        xi: np.ndarray,
+        xi_ref: np.ndarray,
+        accel_ref: np.ndarray,
+        mass_kg: float,
+        mass_rate: float,
+        inertia: np.ndarray | None,
+    ) -> None:
         """Raise the error naming the bad argument; the fast path only knows *that* one is bad.
 
         The kernel checks finiteness itself so that a good step pays for no Python-level

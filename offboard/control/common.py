@@ -12,6 +12,8 @@ ENU force in N for x, y, z (gravity included, ``u_z ~ M g`` at hover) and, for
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Annotated, Protocol, runtime_checkable
 
 import numpy as np
@@ -50,13 +52,62 @@ class Channels(enum.Enum):
         return 2 * self.value
 
 
+def state_vector(
+    position: np.ndarray,
+    velocity: np.ndarray,
+    angles_rad: np.ndarray | None = None,
+    angle_rates_radps: np.ndarray | None = None,
+) -> np.ndarray:
+    """``xi`` in the paper's order (eq. 18): ``[x, vx, y, vy, z, vz]`` and, given the
+    ZYX Euler angles and their rates, ``[phi, p_phi, theta, p_theta, psi, p_psi]``.
+
+    The one place a state (or a reference) is laid out for the controllers: the
+    field's ``ControlStep`` builds the translational part, the study all twelve.
+    """
+    size = 6 if angles_rad is None else 12
+    xi = np.empty(size)
+    xi[0:6:2] = position
+    xi[1:6:2] = velocity
+    if angles_rad is not None:
+        xi[6::2] = angles_rad
+        xi[7::2] = angle_rates_radps
+    return xi
+
+
+@dataclass(slots=True)
+class ControlInput:
+    """What a controller is handed for one step.
+
+    ``xi`` / ``xi_ref`` in the layout above (6 or 12 entries), ``accel_ref`` one entry
+    per channel; mass, mass rate and inertia are the caller's estimates, never a
+    plant's truth. ``applied_input_prev`` is what the vehicle actually received over
+    the last interval (3 force entries, or one per channel), for a controller whose
+    observer integrates the input: the commanded force is realised through an
+    attitude loop that lags and through clamps. A controller without such an
+    observer ignores it.
+    """
+
+    dt_s: float
+    xi: np.ndarray
+    xi_ref: np.ndarray
+    accel_ref: np.ndarray
+    mass_kg: float
+    mass_rate_kgps: float
+    inertia_diag_kgm2: np.ndarray | None = None
+    inertia_rate_diag_kgm2ps: np.ndarray | None = None
+    applied_input_prev: np.ndarray | None = None
+
+
 @runtime_checkable
 class Controller(Protocol):
-    """The one update signature every controller in this package shares."""
+    """What every controller shares: ``step`` on a :class:`ControlInput`, and
+    ``update``, the same step with the input's fields as arguments."""
 
     channels: Channels
 
     def reset(self) -> None: ...
+
+    def step(self, inp: ControlInput) -> np.ndarray: ...
 
     def update(
         self,
@@ -73,7 +124,9 @@ class Controller(Protocol):
     def diagnostics(self) -> dict[str, np.ndarray]: ...
 
 
-def six_per_channel(minimum: float, strict: bool):
+def six_per_channel(
+    minimum: float, strict: bool
+) -> Callable[[tuple[float, ...]], tuple[float, ...]]:
     """A pydantic validator for a per-channel 6-tuple; one error message for the field."""
 
     def validate(value: tuple[float, ...]) -> tuple[float, ...]:
@@ -177,7 +230,7 @@ def known_acceleration(
     ``-(Idot/I) rate`` terms and the gyroscopic Euler-rate products.
     """
     velocity = xi[1:6:2]
-    f_trans = -(mass_rate_kgps / mass_kg) * velocity
+    f_trans: np.ndarray = -(mass_rate_kgps / mass_kg) * velocity
     f_trans[2] -= gravity_mps2
     if channels is Channels.TRANSLATIONAL:
         return f_trans

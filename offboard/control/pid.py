@@ -23,6 +23,7 @@ from offboard.configuration import StrictModel
 from offboard.control.common import (
     GRAVITY_MPS2,
     Channels,
+    ControlInput,
     NonFiniteInputError,
     Positive,
     SixNonNegative,
@@ -67,6 +68,20 @@ class PidController:
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:
         return dict(self._diagnostics)
+
+    def step(self, inp: ControlInput) -> np.ndarray:
+        """One step on a :class:`ControlInput`; the applied input is not used (a PID
+        has no observer that integrates it)."""
+        return self.update(
+            inp.dt_s,
+            inp.xi,
+            inp.xi_ref,
+            inp.accel_ref,
+            inp.mass_kg,
+            inp.mass_rate_kgps,
+            inp.inertia_diag_kgm2,
+            inp.inertia_rate_diag_kgm2ps,
+        )
 
     def update(
         self,
@@ -126,6 +141,6 @@ class PidController:
             )
         else:
             acceleration[2] += self.gains.gravity_mps2
-        u = ginv * acceleration
+        u: np.ndarray = ginv * acceleration
         self._diagnostics = {"integral": self.integral.copy(), "feedback": limited, "u": u.copy()}
         return u

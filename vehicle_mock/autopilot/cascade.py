@@ -22,6 +22,7 @@ from offboard.configuration import StrictModel
 from offboard.control.common import (
     GRAVITY_MPS2,
     Channels,
+    ControlInput,
     checked_inputs,
     checked_vector,
 )
@@ -505,6 +506,19 @@ class Px4CascadeController:
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:
         return dict(self._diagnostics)
+
+    def step(self, inp: ControlInput) -> np.ndarray:
+        """One step on a :class:`ControlInput` (PX4's cascade has no use for the
+        applied input: its loops close on the measured state)."""
+        return self.update(
+            inp.dt_s,
+            inp.xi,
+            inp.xi_ref,
+            inp.accel_ref,
+            inp.mass_kg,
+            inp.mass_rate_kgps,
+            inp.inertia_diag_kgm2,
+        )
 
     def update(
         self,

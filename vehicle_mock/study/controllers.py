@@ -24,16 +24,22 @@ from typing import Any, Protocol
 import numpy as np
 
 from offboard.control import (
+    ControlInput,
     TiltThrustLimits,
     body_rates_to_euler_rates,
     force_to_attitude_thrust,
+    state_vector,
 )
 from offboard.frames import quat_to_rotation_matrix
 from offboard.missions import ReferenceSample
 
 
 @dataclass
-class ControlInput:
+class StudyTick:
+    """What the study loop hands a controller adapter each control period: the
+    measured state and the estimates, plus the plant's truth for the one controller
+    allowed to read it."""
+
     t_s: float
     dt_s: float
     xi: np.ndarray  # (12,) measured state, yaw unwrapped next to the reference yaw
@@ -64,7 +70,7 @@ class StudyController(Protocol):
 
     def reset(self) -> None: ...
 
-    def step(self, inp: ControlInput) -> ControlOutput: ...
+    def step(self, inp: StudyTick) -> ControlOutput: ...
 
 
 class AttitudeCommandShaper:
@@ -140,39 +146,36 @@ class SixChannelAdapter:
         self._thrust_prev = float(thrust_n)
         self._torque_achieved = np.asarray(torque_body_nm, dtype=float).copy()
 
-    def step(self, inp: ControlInput) -> ControlOutput:
+    def step(self, inp: StudyTick) -> ControlOutput:
         ref = inp.reference
         dt = inp.dt_s
         shaper = self._shaper
         if not shaper.started:  # first step: start from the current attitude
             shaper.reset(np.array([inp.xi[6], inp.xi[8]]))
         angle, rate, accel = shaper.angle, shaper.rate, shaper.acceleration
-        xi_ref = np.array(
-            [
-                ref.position_enu_m[0], ref.velocity_enu_mps[0],
-                ref.position_enu_m[1], ref.velocity_enu_mps[1],
-                ref.position_enu_m[2], ref.velocity_enu_mps[2],
-                angle[0], rate[0],
-                angle[1], rate[1],
-                inp.yaw_ref_rad, ref.yaw_rate_radps,
-            ]
+        xi_ref = state_vector(
+            ref.position_enu_m, ref.velocity_enu_mps,
+            (angle[0], angle[1], inp.yaw_ref_rad), (rate[0], rate[1], ref.yaw_rate_radps),
         )  # fmt: skip
         accel_ref = np.array(
             [*ref.acceleration_enu_mps2, accel[0], accel[1], ref.yaw_acceleration_radps2]
         )
         if self.truth_feed is not None:
             self.truth_feed(self.controller, inp)
-        extra = {}
+        applied = None
         if self.report_applied_force and self._thrust_prev is not None:
             body_z = quat_to_rotation_matrix(inp.plant_state.q_body_to_enu)[:, 2]
             force = body_z * self._thrust_prev
-            extra["applied_input_prev"] = (
+            applied = (
                 force if self._torque_achieved is None
                 else np.concatenate([force, self._torque_achieved])
             )  # fmt: skip
-        u = self.controller.update(
-            dt, inp.xi, xi_ref, accel_ref, inp.mass.total_mass_kg,
-            inp.mass.liquid_mass_rate_kgps, inp.inertia_diag_kgm2, **extra,
+        u = self.controller.step(
+            ControlInput(
+                dt_s=dt, xi=inp.xi, xi_ref=xi_ref, accel_ref=accel_ref,
+                mass_kg=inp.mass.total_mass_kg, mass_rate_kgps=inp.mass.liquid_mass_rate_kgps,
+                inertia_diag_kgm2=inp.inertia_diag_kgm2, applied_input_prev=applied,
+            )
         )  # fmt: skip
         u = np.asarray(u, dtype=float)
         diagnostics = self.controller.diagnostics

@@ -36,6 +36,7 @@ from offboard.configuration import StrictModel
 from offboard.control.common import (
     GRAVITY_MPS2,
     Channels,
+    ControlInput,
     NonFiniteInputError,
     NonFiniteOutputError,
     SixNonNegative,
@@ -134,6 +135,20 @@ class ReferenceController:
         if self._torque_limit is not None:
             out[3:6] = np.clip(u[3:6], -self._torque_limit, self._torque_limit)
         return out
+
+    def step(self, inp: ControlInput) -> np.ndarray:
+        """One step on a :class:`ControlInput`, with the truth last handed to
+        :meth:`set_true_disturbance` (the applied input is not needed: the truth is)."""
+        return self.update(
+            inp.dt_s,
+            inp.xi,
+            inp.xi_ref,
+            inp.accel_ref,
+            inp.mass_kg,
+            inp.mass_rate_kgps,
+            inp.inertia_diag_kgm2,
+            inp.inertia_rate_diag_kgm2ps,
+        )
 
     def update(
         self,

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from offboard.control import body_rates_to_euler_rates, euler_rates_to_body_rates
+from offboard.control import body_rates_to_euler_rates, euler_rates_to_body_rates, state_vector
 from offboard.frames import euler_from_quat, quat_from_euler
-from vehicle_mock.study.controllers import ControlInput, StudyController, wrap_near
+from vehicle_mock.study.controllers import StudyController, StudyTick, wrap_near
 from vehicle_mock.study.metrics import summarise
 from vehicle_mock.study.scenario import Scenario
 from vehicle_mock.study.sensing import MassSensing, truth_estimate
@@ -125,14 +125,12 @@ def controller_context(scenario: Scenario, plant) -> ControllerContext:
     )
 
 
-def state_vector(state, yaw_center_rad: float) -> np.ndarray:
+def measured_xi(state, yaw_center_rad: float) -> np.ndarray:
+    """The plant state as the controllers see it (yaw unwrapped next to the reference)."""
     roll, pitch, yaw = euler_from_quat(state.q_body_to_enu)
     yaw = wrap_near(yaw, yaw_center_rad)
     rates = body_rates_to_euler_rates(roll, pitch, state.omega_body_flu_radps)
-    p, v = state.position_enu_m, state.velocity_enu_mps
-    return np.array(
-        [p[0], v[0], p[1], v[1], p[2], v[2], roll, rates[0], pitch, rates[1], yaw, rates[2]]
-    )
+    return state_vector(state.position_enu_m, state.velocity_enu_mps, (roll, pitch, yaw), rates)
 
 
 def run_study(
@@ -207,7 +205,7 @@ def run_study(
             if uses_truth
             else mass_est
         )  # fmt: skip
-        xi = state_vector(state, yaw_ref_unwrapped)
+        xi = measured_xi(state, yaw_ref_unwrapped)
         if not np.all(np.isfinite(xi)):
             diverged = f"non-finite state at t = {t:.3f} s"
             break
@@ -217,7 +215,7 @@ def run_study(
         extras = None
         if uses_truth:
             extras = {"loads": loads}
-        inp = ControlInput(
+        inp = StudyTick(
             t_s=t, dt_s=dt, xi=xi, reference=ref, yaw_ref_rad=yaw_ref_unwrapped, mass=mass,
             inertia_diag_kgm2=inertia_model.diag(mass.liquid_mass_kg), plant_state=state,
             truth=truth, truth_extras=extras,
