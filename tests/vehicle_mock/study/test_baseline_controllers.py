@@ -1,4 +1,5 @@
-"""PID and reference baselines; the shared Controller protocol and bad input."""
+"""The truth-fed reference controller; every controller the study flies shares the
+Controller protocol and rejects bad input; the baselines' gain files."""
 
 import math
 
@@ -40,26 +41,6 @@ def fly(controller, duration_s, disturbance, target, dt=0.01, truth=False):
         position = position + velocity * dt
         trace.append(position.copy())
     return np.array(trace)
-
-
-def test_pid_hover_feedforward_and_disturbance_rejection():
-    pid = PidController(PidGains(), Channels.TRANSLATIONAL)
-    u = pid.update(0.01, np.zeros(6), np.zeros(6), np.zeros(3), MASS, 0.0)
-    np.testing.assert_allclose(u, [0.0, 0.0, MASS * GRAVITY_MPS2])
-    trace = fly(PidController(PidGains(), Channels.TRANSLATIONAL), 30.0, np.array([5.0, -3.0, 8.0]),
-                np.array([1.0, 1.0, 1.0]))  # fmt: skip
-    np.testing.assert_allclose(trace[-1], [1.0, 1.0, 1.0], atol=5e-3)  # integral action
-
-
-def test_pid_anti_windup_holds_integrator_when_pinned():
-    gains = PidGains(feedback_limit=(0.5, 0.5, 0.5, 1.0, 1.0, 1.0))
-    pid = PidController(gains, Channels.TRANSLATIONAL)
-    xi_ref = np.array([100.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    for _ in range(500):
-        pid.update(0.01, np.zeros(6), xi_ref, np.zeros(3), MASS, 0.0)
-    assert pid.integral[0] == 0.0  # pinned at the limit: no windup
-    u = pid.update(0.01, np.zeros(6), xi_ref, np.zeros(3), MASS, 0.0)
-    assert u[0] == pytest.approx(MASS * 0.5)
 
 
 def test_reference_controller_cancels_disturbance_exactly():
