@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 
-from offboard.control import CascadeGains
 from offboard.frames import quat_conjugate, quat_from_euler, quat_multiply
 from offboard.mavlink import mavlink_dialect as mavlink
 from offboard.mavlink.modes import ArduCopterMode, ardupilot_mode_name
 from vehicle_mock.autopilot.base import Autopilot
+from vehicle_mock.autopilot.cascade import CascadeGains
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import INT8, INT16, INT32, REAL32, ParamSpec
 from vehicle_mock.autopilot.types import (

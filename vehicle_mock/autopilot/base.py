@@ -18,16 +18,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from offboard.control import (
+from offboard.control import TiltThrustLimits
+from offboard.frames import GRAVITY_MPS2, euler_from_quat, quat_from_euler
+from offboard.mavlink import mavlink_dialect as mavlink
+from vehicle_mock.autopilot.battery import Battery
+from vehicle_mock.autopilot.cascade import (
     AttitudeControl,
     CascadeGains,
     PositionCascade,
     RateControl,
-    TiltThrustLimits,
 )
-from offboard.frames import GRAVITY_MPS2, euler_from_quat, quat_from_euler
-from offboard.mavlink import mavlink_dialect as mavlink
-from vehicle_mock.autopilot.battery import Battery
 from vehicle_mock.autopilot.estimator import NoisyEstimator
 from vehicle_mock.autopilot.landed import LandedDetector
 from vehicle_mock.autopilot.navigator import Navigator, OuterLoopOutput

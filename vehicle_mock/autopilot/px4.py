@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 
-from offboard.control import CascadeGains
 from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
 from offboard.mavlink.modes import (
@@ -17,6 +16,7 @@ from offboard.mavlink.modes import (
     px4_mode_name,
 )
 from vehicle_mock.autopilot.base import Autopilot
+from vehicle_mock.autopilot.cascade import CascadeGains
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import INT32, REAL32, ParamSpec
 from vehicle_mock.autopilot.types import (
