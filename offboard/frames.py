@@ -23,6 +23,9 @@ import math
 
 import numpy as np
 
+# standard gravity (m/s^2): the one value every model, estimator and controller uses
+GRAVITY_MPS2 = 9.80665
+
 # ENU -> NED: swap east/north, flip up. A proper rotation (det +1): 180 deg about
 # the north-east bisector, so it is its own inverse.
 ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])

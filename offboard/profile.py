@@ -16,6 +16,7 @@ from pydantic import Field, model_validator
 
 from offboard.configuration import ConfigError, StrictModel, load_config, resolve_config_path
 from offboard.estimation import HoverThrustConfig, TankEstimatorConfig
+from offboard.frames import GRAVITY_MPS2
 from offboard.missions import SprayPassConfig
 
 HandBackAction = Literal["hold", "land", "return"]
@@ -96,7 +97,7 @@ class VehicleConfig(StrictModel):
 
     @model_validator(mode="after")
     def _can_hover(self) -> VehicleConfig:
-        if self.max_thrust_n <= self.dry_mass_kg * 9.80665:
+        if self.max_thrust_n <= self.dry_mass_kg * GRAVITY_MPS2:
             raise ValueError("max_thrust_n cannot lift dry_mass_kg")
         return self
 

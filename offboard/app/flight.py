@@ -64,7 +64,6 @@ mav = mavlink_dialect
 ATTITUDE_TYPE_MASK_IGNORE_RATES = 0b0000_0111
 # SET_POSITION_TARGET_LOCAL_NED: position + velocity + acceleration + yaw, no yaw rate
 POSITION_TYPE_MASK = 0b0000_1000_0000_0000
-MAV_FRAME_LOCAL_NED = 1
 EMPTY_TANK_L = 0.05
 # before arming, stale telemetry delays the take-off for up to this long, then aborts
 GROUND_TELEMETRY_PATIENCE_S = 5.0
@@ -838,7 +837,7 @@ class Flight:
             0,
             self.link.target_system or 1,
             self.link.target_component,
-            MAV_FRAME_LOCAL_NED,
+            mav.MAV_FRAME_LOCAL_NED,
             POSITION_TYPE_MASK,
             *values,
             yaw_ned,

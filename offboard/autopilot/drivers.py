@@ -1,7 +1,7 @@
 """How each autopilot stack wants to be flown in attitude offboard.
 
 * PX4: the SET_ATTITUDE_TARGET stream must already run (> 1 s) before
-  ``DO_SET_MODE`` (176, p1 = 1 custom, p2 = 6 OFFBOARD) is accepted; thrust is
+  ``DO_SET_MODE`` (p1 = custom mode enabled, p2 = main mode OFFBOARD) is accepted; thrust is
   0..1 collective. Stream loss beyond ``COM_OF_LOSS_T`` triggers
   ``COM_OBL_RC_ACT``.
 * ArduPilot: telemetry only flows once requested (SET_MESSAGE_INTERVAL);
@@ -21,27 +21,29 @@ from dataclasses import dataclass, field
 from offboard.autopilot.link import CommandResult, VehicleLink
 from offboard.autopilot.telemetry import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS, mavlink_dialect
+from offboard.mavlink.modes import (
+    ArduCopterMode,
+    Px4AutoSubMode,
+    Px4MainMode,
+    ardupilot_mode_name,
+    px4_is_main_mode,
+    px4_mode_name,
+)
 
 logger = logging.getLogger(__name__)
 mav = mavlink_dialect
 
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-MAV_CMD_DO_SET_ACTUATOR = 187
-MAV_CMD_DO_SPRAYER = 216
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-
-PX4_MAIN_MODE_AUTO = 4
-PX4_MAIN_MODE_OFFBOARD = 6
-PX4_SUB_MODE_LOITER = 3
-PX4_SUB_MODE_RTL = 5
-PX4_SUB_MODE_LAND = 6
-PX4_OFFBOARD_CUSTOM_MODE = PX4_MAIN_MODE_OFFBOARD << 16
-
-ARDUPILOT_GUIDED = 4
-ARDUPILOT_GUIDED_NOGPS = 20
-ARDUPILOT_MODES = {"hold": 5, "land": 9, "return": 6}  # LOITER, LAND, RTL
-ARDUPILOT_ALT_HOLD = 2
+# the stack's own mode for each hand-back action
+PX4_HAND_BACK_SUB_MODES = {
+    "hold": Px4AutoSubMode.LOITER,
+    "land": Px4AutoSubMode.LAND,
+    "return": Px4AutoSubMode.RTL,
+}
+ARDUPILOT_HAND_BACK_MODES = {
+    "hold": ArduCopterMode.LOITER,
+    "land": ArduCopterMode.LAND,
+    "return": ArduCopterMode.RTL,
+}
 GUID_OPTIONS_THRUST_BIT = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
 
 
@@ -107,7 +109,7 @@ class AutopilotDriver:
         raise NotImplementedError
 
     async def arm(self, arm: bool = True) -> CommandResult:
-        return await self.link.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+        return await self.link.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
 
     async def hand_back(self, action: str) -> CommandResult:
         raise NotImplementedError
@@ -165,20 +167,22 @@ class Px4Driver(AutopilotDriver):
 
     def is_engaged(self) -> bool:
         hb = self.link.heartbeat
-        return hb is not None and (hb.custom_mode & 0x00FF0000) == PX4_OFFBOARD_CUSTOM_MODE
+        return hb is not None and px4_is_main_mode(hb.custom_mode, Px4MainMode.OFFBOARD)
 
     async def engage(self) -> CommandResult:
         return await self.link.command(
-            MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_MODE_OFFBOARD, 0
+            mav.MAV_CMD_DO_SET_MODE,
+            mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            Px4MainMode.OFFBOARD,
+            0,
         )
 
     async def hand_back(self, action: str) -> CommandResult:
-        sub = {"hold": PX4_SUB_MODE_LOITER, "land": PX4_SUB_MODE_LAND, "return": PX4_SUB_MODE_RTL}
         return await self.link.command(
-            MAV_CMD_DO_SET_MODE,
-            MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            PX4_MAIN_MODE_AUTO,
-            sub[action],
+            mav.MAV_CMD_DO_SET_MODE,
+            mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            Px4MainMode.AUTO,
+            PX4_HAND_BACK_SUB_MODES[action],
             retries=2,
         )
 
@@ -190,19 +194,13 @@ class Px4Driver(AutopilotDriver):
             values[self.actuator_index - 1] = fraction if on else 0.0
         else:
             values[self.actuator_index - 1] = (2.0 * fraction - 1.0) if on else -1.0
-        return await self.link.command(MAV_CMD_DO_SET_ACTUATOR, *values, 0.0, retries=2)
+        return await self.link.command(mav.MAV_CMD_DO_SET_ACTUATOR, *values, 0.0, retries=2)
 
     def mode_name(self) -> str:
         hb = self.link.heartbeat
         if hb is None:
             return "?"
-        main, sub = (hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF
-        names = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
-        if main == 4:
-            return {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}.get(
-                sub, f"AUTO.{sub}"
-            )
-        return names.get(main, f"{hb.custom_mode:#x}")
+        return px4_mode_name(hb.custom_mode)
 
 
 class ArduPilotDriver(AutopilotDriver):
@@ -221,7 +219,7 @@ class ArduPilotDriver(AutopilotDriver):
 
     @property
     def guided_mode(self) -> int:
-        return ARDUPILOT_GUIDED if self.position_targets else ARDUPILOT_GUIDED_NOGPS
+        return ArduCopterMode.GUIDED if self.position_targets else ArduCopterMode.GUIDED_NOGPS
 
     def pump_flow_lpm(
         self, on: bool, ground_speed_mps: float, commanded_lpm: float, max_flow_lpm: float
@@ -286,44 +284,35 @@ class ArduPilotDriver(AutopilotDriver):
 
     async def engage(self) -> CommandResult:
         return await self.link.command(
-            MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.guided_mode
+            mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, self.guided_mode
         )
 
     async def hand_back(self, action: str) -> CommandResult:
         result = await self.link.command(
-            MAV_CMD_DO_SET_MODE,
-            MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            ARDUPILOT_MODES[action],
+            mav.MAV_CMD_DO_SET_MODE,
+            mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            ARDUPILOT_HAND_BACK_MODES[action],
             retries=2,
         )
         if not result.ok and action == "hold":
             # LOITER needs a position estimate; ALT_HOLD does not
             result = await self.link.command(
-                MAV_CMD_DO_SET_MODE,
-                MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                ARDUPILOT_ALT_HOLD,
+                mav.MAV_CMD_DO_SET_MODE,
+                mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                ArduCopterMode.ALT_HOLD,
                 retries=1,
             )
         return result
 
     async def pump(self, on: bool, fraction: float) -> CommandResult:
         # the flow is ArduPilot's own (SPRAY_PUMP_RATE, scaled by ground speed)
-        return await self.link.command(MAV_CMD_DO_SPRAYER, 1.0 if on else 0.0, retries=2)
+        return await self.link.command(mav.MAV_CMD_DO_SPRAYER, 1.0 if on else 0.0, retries=2)
 
     def mode_name(self) -> str:
         hb = self.link.heartbeat
         if hb is None:
             return "?"
-        names = {
-            0: "STABILIZE",
-            2: "ALT_HOLD",
-            4: "GUIDED",
-            5: "LOITER",
-            6: "RTL",
-            9: "LAND",
-            20: "GUIDED_NOGPS",
-        }
-        return names.get(hb.custom_mode, str(hb.custom_mode))
+        return ardupilot_mode_name(hb.custom_mode)
 
 
 def driver_for(

@@ -13,7 +13,6 @@ import asyncio
 import contextlib
 import enum
 import logging
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,12 +25,19 @@ from offboard.autopilot.telemetry import (
     TelemetryDecoder,
 )
 from offboard.mavlink import MavlinkEndpoint, mavlink_dialect
+from offboard.mavlink.params import (
+    ParamEncoding,
+    decode_param_id,
+    decode_param_value,
+    encode_param_id,
+    encode_param_value,
+)
 
 logger = logging.getLogger(__name__)
 
 mav = mavlink_dialect
-MAV_PARAM_TYPE_INT32 = 6
-MAV_PARAM_TYPE_REAL32 = 9
+# common.xml's MAV_RESULT_CANCELLED, which the pymavlink 2.4 dialects do not carry yet
+MAV_RESULT_CANCELLED = getattr(mav, "MAV_RESULT_CANCELLED", 6)
 
 
 class CommandResult(enum.Enum):
@@ -50,13 +56,13 @@ class CommandResult(enum.Enum):
 
 
 _RESULTS = {
-    0: CommandResult.ACCEPTED,
-    1: CommandResult.TEMPORARILY_REJECTED,
-    2: CommandResult.DENIED,
-    3: CommandResult.UNSUPPORTED,
-    4: CommandResult.FAILED,
-    5: CommandResult.IN_PROGRESS,
-    6: CommandResult.CANCELLED,
+    mav.MAV_RESULT_ACCEPTED: CommandResult.ACCEPTED,
+    mav.MAV_RESULT_TEMPORARILY_REJECTED: CommandResult.TEMPORARILY_REJECTED,
+    mav.MAV_RESULT_DENIED: CommandResult.DENIED,
+    mav.MAV_RESULT_UNSUPPORTED: CommandResult.UNSUPPORTED,
+    mav.MAV_RESULT_FAILED: CommandResult.FAILED,
+    mav.MAV_RESULT_IN_PROGRESS: CommandResult.IN_PROGRESS,
+    MAV_RESULT_CANCELLED: CommandResult.CANCELLED,
 }
 
 
@@ -138,7 +144,7 @@ class VehicleLink:
                     future.set_result(result)
             return
         if kind == "PARAM_VALUE":
-            name = _param_name(msg.param_id)
+            name = decode_param_id(msg.param_id)
             future = self._params.get(name)
             if future is not None and not future.done():
                 future.set_result(self._param_value(msg))
@@ -228,19 +234,20 @@ class VehicleLink:
 
     async def read_param(self, name: str, retries: int | None = None) -> float | None:
         request = mav.MAVLink_param_request_read_message(
-            self.target_system or 1, self.target_component, name.encode(), -1
+            self.target_system or 1, self.target_component, encode_param_id(name), -1
         )
         return await self._param_exchange(name, request, retries)
 
     async def set_param(self, name: str, value: float, integer: bool = True) -> float | None:
         """PARAM_SET and wait for the PARAM_VALUE echo; returns the value it reports."""
-        param_type = MAV_PARAM_TYPE_INT32 if integer else MAV_PARAM_TYPE_REAL32
-        wire_value = float(value)
-        if integer and self.autopilot == MAV_AUTOPILOT_PX4:
-            # PX4 carries INT32 bytewise in the float field
-            wire_value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        param_type = mav.MAV_PARAM_TYPE_INT32 if integer else mav.MAV_PARAM_TYPE_REAL32
+        wire_value = encode_param_value(value, param_type, self.param_encoding)
         request = mav.MAVLink_param_set_message(
-            self.target_system or 1, self.target_component, name.encode(), wire_value, param_type
+            self.target_system or 1,
+            self.target_component,
+            encode_param_id(name),
+            wire_value,
+            param_type,
         )
         return await self._param_exchange(name, request, None)
 
@@ -261,18 +268,16 @@ class VehicleLink:
                     del self._params[name]
         return None
 
+    @property
+    def param_encoding(self) -> ParamEncoding:
+        """How this autopilot carries integer parameters in the float field."""
+        if self.autopilot == MAV_AUTOPILOT_PX4:
+            return ParamEncoding.BYTEWISE
+        return ParamEncoding.C_CAST
+
     def _param_value(self, msg: Any) -> float:
-        value = float(msg.param_value)
-        if self.autopilot == MAV_AUTOPILOT_PX4 and int(msg.param_type) in (1, 2, 3, 4, 5, 6):
-            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
-        return value
+        return decode_param_value(float(msg.param_value), int(msg.param_type), self.param_encoding)
 
     async def set_message_interval(self, message_id: int, rate_hz: float) -> CommandResult:
         interval_us = 1e6 / rate_hz if rate_hz > 0 else -1
         return await self.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, interval_us)
-
-
-def _param_name(raw: Any) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode(errors="replace")
-    return str(raw).rstrip("\x00")

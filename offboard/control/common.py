@@ -17,7 +17,7 @@ from typing import Annotated, Protocol, runtime_checkable
 import numpy as np
 from pydantic import AfterValidator, Field
 
-GRAVITY_MPS2 = 9.80665
+from offboard.frames import GRAVITY_MPS2 as GRAVITY_MPS2
 
 
 class ControllerError(ArithmeticError):

@@ -28,8 +28,7 @@ import math
 from pydantic import Field
 
 from offboard.configuration import StrictModel
-
-GRAVITY_MPS2 = 9.80665
+from offboard.frames import GRAVITY_MPS2 as GRAVITY_MPS2
 
 
 class HoverThrustConfig(StrictModel):

@@ -3,7 +3,7 @@ includes ``common``) plus ``FUEL_STATUS`` (id 371).
 
 ``FUEL_STATUS`` is a common-set message that the pymavlink 2.4.x dialects on PyPI
 do not carry yet. It is defined here with exactly the upstream wire format
-(fields, wire order, length 26, CRC extra 10 — ``tests/mock/test_dialect.py``
+(fields, wire order, length 26, CRC extra 10 — ``tests/offboard/mavlink/test_dialect.py``
 checks it against pymavlink's own ``mavgen`` output) and registered in the
 ardupilotmega module's ``mavlink_map`` so that every parser of that module —
 ours and pymavlink's ``mavutil`` — decodes it. Registering is idempotent and

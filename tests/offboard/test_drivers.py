@@ -7,14 +7,7 @@ import struct
 
 import pytest
 
-from offboard.autopilot.drivers import (
-    MAV_CMD_DO_SET_ACTUATOR,
-    MAV_CMD_DO_SET_MODE,
-    MAV_CMD_DO_SPRAYER,
-    ArduPilotDriver,
-    PrepareReport,
-    Px4Driver,
-)
+from offboard.autopilot.drivers import ArduPilotDriver, PrepareReport, Px4Driver
 from offboard.autopilot.link import CommandResult, VehicleLink
 from offboard.autopilot.telemetry import TelemetryDecoder
 from offboard.mavlink import mavlink_dialect as mav
@@ -46,7 +39,7 @@ async def test_px4_pump_actuator_ranges():
     await Px4Driver(link, 50.0, actuator_index=2, actuator_range="zero_to_one").pump(True, 0.75)
     await Px4Driver(link, 50.0, actuator_index=2).pump(False, 0.75)
     (c1, p1), (c2, p2), (_, p3) = link.commands
-    assert c1 == c2 == MAV_CMD_DO_SET_ACTUATOR
+    assert c1 == c2 == mav.MAV_CMD_DO_SET_ACTUATOR
     assert p1[1] == pytest.approx(0.5) and p2[1] == pytest.approx(0.75) and p3[1] == -1.0
     assert math.isnan(p1[0]) and all(math.isnan(v) for v in p1[2:6])  # others unchanged
 
@@ -58,7 +51,7 @@ async def test_hand_back_modes():
         await ArduPilotDriver(ardupilot, 50.0, "refuse").hand_back(action)
     assert [p[1:3] for _, p in px4.commands] == [(4, 3), (4, 6), (4, 5)]  # AUTO.LOITER/LAND/RTL
     assert [p[1] for _, p in ardupilot.commands] == [5, 9, 6]  # LOITER, LAND, RTL
-    assert {c for c, _ in px4.commands + ardupilot.commands} == {MAV_CMD_DO_SET_MODE}
+    assert {c for c, _ in px4.commands + ardupilot.commands} == {mav.MAV_CMD_DO_SET_MODE}
 
 
 async def test_ardupilot_sprayer_flow_follows_its_spray_parameters():
@@ -76,7 +69,7 @@ async def test_ardupilot_sprayer_flow_follows_its_spray_parameters():
     assert driver.pump_flow_lpm(True, 20.0, 6.0, 8.0) == pytest.approx(8.0)  # 100 % cap
     assert driver.pump_flow_lpm(False, 4.0, 6.0, 8.0) == 0.0
     await driver.pump(True, 0.5)
-    assert link.commands[-1] == (MAV_CMD_DO_SPRAYER, (1.0,))
+    assert link.commands[-1] == (mav.MAV_CMD_DO_SPRAYER, (1.0,))
 
 
 @pytest.mark.parametrize(("options", "policy", "ok", "after"), [
