@@ -61,6 +61,12 @@ class AutopilotConfig(StrictModel):
     # read the autopilot's own loss-of-offboard parameters and refuse if they are unsafe
     check_failsafe_params: bool = True
     ready_timeout_s: float = Field(30.0, gt=0.0)  # waiting for telemetry / pre-arm
+    # a mode change the autopilot rejects for the moment (firmware still booting, estimator
+    # not settled) is asked again, with the stream running, for this long
+    engage_patience_s: float = Field(10.0, gt=0.0, le=120.0)
+    # before take-off a telemetry or heartbeat gap restarts the pre-stream; one that lasts
+    # this long ends the attempt (a first boot compiles and loads for seconds)
+    ground_stall_patience_s: float = Field(10.0, gt=0.0, le=120.0)
 
 
 class GainFiles(StrictModel):

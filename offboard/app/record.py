@@ -18,6 +18,12 @@ from typing import Any
 
 import numpy as np
 
+from offboard.app.step import Command
+from offboard.autopilot import VehicleState
+from offboard.estimation import MassEstimate
+from offboard.frames import euler_from_quat
+from offboard.missions import ReferenceSample
+
 COLUMNS = (
     "t_s",  # flight time (since arming), vehicle clock in lockstep, else wall
     "vehicle_time_s",
@@ -186,3 +192,69 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     return value
+
+
+def tick_row(
+    flight_t: float,
+    phase: str,
+    state: VehicleState,
+    ref: ReferenceSample | None,
+    mass: MassEstimate,
+    command: Command | None,
+    pump_on: bool,
+    tank_reported_l: float,
+    thrust_scale_n: float,
+    period_s: float | None,
+    state_age_s: float,
+) -> dict[str, Any]:
+    """One CSV row (all but ``compute_ms``) of the tick's state, reference and command."""
+    roll, pitch, yaw = euler_from_quat(state.q_body_to_enu)
+    values: dict[str, Any] = {
+        "t_s": flight_t,
+        "vehicle_time_s": state.vehicle_time_s,
+        "phase": phase,
+        "x_m": state.position_enu_m[0],
+        "y_m": state.position_enu_m[1],
+        "z_m": state.position_enu_m[2],
+        "vx_mps": state.velocity_enu_mps[0],
+        "vy_mps": state.velocity_enu_mps[1],
+        "vz_mps": state.velocity_enu_mps[2],
+        "roll_rad": roll,
+        "pitch_rad": pitch,
+        "yaw_rad": yaw,
+        "pump_cmd": float(pump_on),
+        "liquid_mass_est_kg": mass.liquid_mass_kg,
+        "liquid_mass_rate_est_kgps": mass.liquid_mass_rate_kgps,
+        "total_mass_est_kg": mass.total_mass_kg,
+        "tank_reported_l": tank_reported_l,
+        "tank_est_l": mass.liquid_volume_l,
+        "tank_fault": mass.fault.value,
+        "thrust_scale_n": thrust_scale_n,
+        "period_ms": math.nan if period_s is None else period_s * 1e3,
+        "state_age_ms": state_age_s * 1e3,
+    }
+    if ref is not None:
+        values.update(
+            x_ref_m=ref.position_enu_m[0],
+            y_ref_m=ref.position_enu_m[1],
+            z_ref_m=ref.position_enu_m[2],
+            vx_ref_mps=ref.velocity_enu_mps[0],
+            vy_ref_mps=ref.velocity_enu_mps[1],
+            vz_ref_mps=ref.velocity_enu_mps[2],
+            yaw_ref_rad=ref.yaw_rad,
+            pump_ref=float(ref.pump_on),
+        )
+    if command is not None:
+        values.update(
+            force_x_n=command.force_world_n[0],
+            force_y_n=command.force_world_n[1],
+            force_z_n=command.force_world_n[2],
+            thrust_n=command.thrust_n,
+            thrust_norm=command.thrust_norm,
+            q_sp_w=command.q_body_to_enu[0],
+            q_sp_x=command.q_body_to_enu[1],
+            q_sp_y=command.q_body_to_enu[2],
+            q_sp_z=command.q_body_to_enu[3],
+            saturated=float(command.saturated),
+        )
+    return values

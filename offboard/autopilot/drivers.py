@@ -81,6 +81,8 @@ class AutopilotDriver:
     def __init__(self, link: VehicleLink, telemetry_rate_hz: float) -> None:
         self.link = link
         self.telemetry_rate_hz = telemetry_rate_hz
+        # True: the autopilot's own position controller flies our position targets
+        self.position_targets = False
 
     async def request_streams(self, tank_source: str) -> None:
         rate = self.telemetry_rate_hz
@@ -213,9 +215,9 @@ class ArduPilotDriver(AutopilotDriver):
         super().__init__(link, telemetry_rate_hz)
         self.guid_options_policy = guid_options_policy
         self.spray_params: dict[str, float] | None = None
-        # position targets (the autopilot's own controller flies) need GUIDED, which
-        # needs a position estimate; attitude + thrust needs none: GUIDED_NOGPS
-        self.position_targets = False
+
+    # position targets (the autopilot's own controller flies) need GUIDED, which
+    # needs a position estimate; attitude + thrust needs none: GUIDED_NOGPS
 
     @property
     def guided_mode(self) -> int:

@@ -92,7 +92,7 @@ async def test_killed_offboard_leaves_the_vehicle_to_the_autopilot_failsafe(pers
     async with running_mock(personality, tmp_path) as (vehicle, _runner, url):
         flight = Flight(profile, options(tmp_path, connect_url=url))
         task = asyncio.create_task(flight.run())
-        await wait_for(lambda: flight._flight_time_s > 8.0, timeout_s=60.0)
+        await wait_for(lambda: flight.flight_time_s > 8.0, timeout_s=60.0)
         altitude_m = vehicle.plant.state.position_enu_m[2]
         assert altitude_m > 2.0
         task.cancel()  # like kill -9: no hand-back, the stream just stops
@@ -260,7 +260,7 @@ async def test_interrupt_hands_back_in_hold(tmp_path):
     async with running_mock("px4", tmp_path) as (vehicle, _runner, url):
         flight = Flight(profile, options(tmp_path, connect_url=url))
         task = asyncio.create_task(flight.run())
-        await wait_for(lambda: flight._flight_time_s > 6.0, timeout_s=60.0)
+        await wait_for(lambda: flight.flight_time_s > 6.0, timeout_s=60.0)
         flight.request_stop("signal SIGINT")
         result = await task
         await wait_for(lambda: vehicle.ap.mode.name == "AUTO.LOITER", timeout_s=10.0)

@@ -1,0 +1,69 @@
+"""The live one-line status on the terminal (rich), refreshed a few times a second."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from offboard.app.step import Command
+from offboard.app.timing import LoopStats
+from offboard.autopilot import VehicleState
+from offboard.estimation import MassEstimate
+from offboard.missions import ReferenceSample
+
+
+class ConsoleStatus:
+    """Shows one line on a terminal; does nothing when disabled or not a terminal."""
+
+    def __init__(self, enabled: bool) -> None:
+        self._live: Any = None
+        self._text: Any = None
+        self._last = 0.0
+        if enabled:
+            from rich.console import Console
+            from rich.live import Live
+            from rich.text import Text
+
+            self._text = Text
+            console = Console(stderr=True)
+            if console.is_terminal:
+                self._live = Live(Text(""), console=console, refresh_per_second=4, transient=False)
+                self._live.start()
+
+    def due(self) -> bool:
+        return self._live is not None and time.monotonic() - self._last > 0.25
+
+    def update(self, line: str) -> None:
+        if self._live is None:
+            return
+        self._last = time.monotonic()
+        self._live.update(self._text(line))
+
+    def stop(self) -> None:
+        if self._live is not None:
+            self._live.stop()
+
+
+def status_line(
+    mode_name: str,
+    phase: str,
+    flight_t: float,
+    state: VehicleState,
+    ref: ReferenceSample,
+    mass: MassEstimate,
+    command: Command | None,
+    stats: LoopStats,
+) -> str:
+    err = float(np.linalg.norm(state.position_enu_m - ref.position_enu_m))
+    thrust = "-" if command is None else f"{command.thrust_norm:.2f}"
+    recent = stats.periods_s[-500:]
+    p99_ms = float(np.percentile(recent, 99)) * 1e3 if recent else math.nan
+    return (
+        f"{mode_name} {phase} t={flight_t:.0f}s z={state.position_enu_m[2]:.1f}m "
+        f"err={err:.2f}m tank={mass.liquid_volume_l:.1f}L"
+        f"{'' if mass.healthy else '(' + mass.fault.value + ')'} "
+        f"thr={thrust} p99={p99_ms:.1f}ms"
+    )

@@ -1,0 +1,332 @@
+"""The flight's state machine: phases, failsafes, pilot takeover, touchdown.
+
+Pure: each control tick the flight hands a :class:`Snapshot` of what it knows
+(clock, telemetry ages, heartbeat, the side tasks' progress, where the vehicle
+is against the plan) to :meth:`FlightSupervisor.step` and gets a
+:class:`Decision` back. No asyncio, no I/O, no clock of its own, so every
+transition is a table row in the tests.
+
+Phases::
+
+    PRESTREAM --(stream ran offboard_prestream_s)--> ENGAGING
+    ENGAGING  --(mode + arm confirmed)----------------> FLYING
+    FLYING    --(touched down and held still)---------> LANDED
+    LANDED    --(disarm confirmed / given up)---------> done (COMPLETE)
+
+Before take-off a stall (telemetry gap, heartbeat gap, our own loop pausing)
+starts the pre-stream again, because the autopilot did not see an unbroken
+stream; it ends the attempt only once it has lasted
+``autopilot.ground_stall_patience_s``. In the air each of them hands the vehicle
+back with the profile's failsafe action.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+from offboard.estimation import TankFault
+from offboard.profile import Profile
+
+# a heartbeat that says "not ours" for this long (wall) is a takeover, not a glitch
+TAKEOVER_GRACE_S = 0.1
+# below this height above the start ground, with little vertical speed, is touchdown
+TOUCHDOWN_HEIGHT_M = 0.25
+# after touchdown: idle this long before asking to disarm
+DISARM_DELAY_S = 0.5
+# ... and give up waiting for the disarm confirmation after this long
+DISARM_CONFIRM_TIMEOUT_S = 10.0
+
+
+class Outcome(enum.Enum):
+    COMPLETED = "completed"
+    DRY_RUN_OK = "dry_run_ok"
+    REFUSED = "refused"  # pre-flight checks failed; nothing was armed
+    HANDED_BACK = "handed_back"  # a failsafe handed the vehicle to the autopilot
+    PILOT_TOOK_OVER = "pilot_took_over"
+    ABORTED = "aborted"  # stopped before take-off (Ctrl-C while waiting ...)
+
+    @property
+    def exit_code(self) -> int:
+        return {
+            Outcome.COMPLETED: 0,
+            Outcome.DRY_RUN_OK: 0,
+            Outcome.REFUSED: 3,
+            Outcome.HANDED_BACK: 4,
+            Outcome.PILOT_TOOK_OVER: 4,
+            Outcome.ABORTED: 5,
+        }[self]
+
+
+class Phase(enum.Enum):
+    PRESTREAM = "prestream"  # idle setpoints, counting the unbroken stream
+    ENGAGING = "engaging"  # mode change and arming run as a side task; still idle
+    FLYING = "flying"
+    LANDED = "landed"  # on the ground after the plan; idle, then disarm
+
+
+class EngageStatus(enum.Enum):
+    NOT_STARTED = "not_started"
+    RUNNING = "running"
+    DONE = "done"
+    FAILED = "failed"
+
+
+class Do(enum.Enum):
+    """What the flight does this tick."""
+
+    SKIP = "skip"  # no new telemetry yet (vehicle clock, nothing started): wait
+    PRESTREAM = "prestream"  # send an idle setpoint, record the row
+    START_ENGAGE = "start_engage"  # spawn the mode change + arming task (and idle)
+    RESTART_PRESTREAM = "restart_prestream"  # cancel any engage task, idle, count again
+    TAKE_OFF = "take_off"  # build the plan; the same tick continues in FLYING
+    FLY = "fly"  # control step and setpoint
+    LANDED = "landed"  # idle on the ground
+    DISARM = "disarm"  # idle on the ground and ask to disarm (once)
+    HAND_BACK = "hand_back"  # stop the stream, hand back with ``action``
+    COMPLETE = "complete"  # the flight is over, successfully
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What the flight knows at one tick (times in seconds)."""
+
+    now: float  # the loop clock: vehicle time (lockstep) or wall time
+    wall_s: float
+    telemetry_fresh: bool = True  # vehicle clock: a new position arrived in time
+    state_age_s: float = 0.0  # wall age of the latest position/attitude
+    vehicle_age_s: float = 0.0  # how far the state lags the newest vehicle timestamp
+    heartbeat_age_s: float = 0.0  # NaN: no heartbeat yet
+    loop_gap_s: float = 0.0  # wall time since the previous tick
+    armed: bool | None = None  # the autopilot's heartbeat says armed (None: no heartbeat)
+    engaged: bool = False  # the autopilot is in our offboard / guided mode
+    mode_name: str = "?"  # the autopilot's mode, for the takeover message
+    stop_reason: str | None = None  # Ctrl-C / SIGTERM
+    watchdog_reason: str | None = None  # the setpoint watchdog has already handed back
+    engage: EngageStatus = EngageStatus.NOT_STARTED
+    engage_error: str | None = None
+    # flying only: the plan's phase now, and where the vehicle is against the start
+    plan_phase: str | None = None
+    height_above_ground_m: float = 0.0
+    vertical_speed_mps: float = 0.0
+    distance_from_start_m: float = 0.0
+    height_above_start_m: float = 0.0
+    tank_fault: TankFault | None = None  # a tank-sensor fault the mass estimate reports
+
+
+@dataclass(frozen=True)
+class Decision:
+    do: Do
+    reason: str = ""
+    action: str | None = None  # HAND_BACK: hold / land / return, None: nothing to hand
+    outcome: Outcome | None = None  # HAND_BACK / COMPLETE
+    events: tuple[tuple[str, str], ...] = ()  # (kind, text) for the flight record
+
+
+@dataclass
+class _Memory:
+    phase: Phase = Phase.PRESTREAM
+    stream_t0: float | None = None
+    t0: float | None = None
+    armed_once: bool = False
+    not_engaged_since: float | None = None
+    touchdown_since: float | None = None
+    landed_at: float | None = None
+    disarm_requested: bool = False
+    tank_fault_reported: TankFault | None = None
+    events: list[tuple[str, str]] = field(default_factory=list)
+
+
+class FlightSupervisor:
+    """One flight's phases and failsafes; ``step`` once per tick."""
+
+    def __init__(
+        self, profile: Profile, *, vehicle_clock: bool, vehicle_clock_wall_timeout_s: float = 1.0
+    ) -> None:
+        self.profile = profile
+        self.vehicle_clock = vehicle_clock
+        self.vehicle_clock_wall_timeout_s = vehicle_clock_wall_timeout_s
+        self._m = _Memory()
+
+    # --- what the flight reads ----------------------------------------------------------
+
+    @property
+    def phase(self) -> Phase:
+        return self._m.phase
+
+    @property
+    def armed_once(self) -> bool:
+        """The vehicle was armed in our mode: from here on a failsafe hands it back."""
+        return self._m.armed_once
+
+    @property
+    def flying(self) -> bool:
+        return self._m.phase in (Phase.FLYING, Phase.LANDED)
+
+    def flight_time_s(self, now: float) -> float:
+        """Seconds since take-off on the loop clock (0 before)."""
+        return 0.0 if self._m.t0 is None else now - self._m.t0
+
+    # --- the step -----------------------------------------------------------------------
+
+    def step(self, snap: Snapshot) -> Decision:
+        decision = self._step(snap)
+        if self._m.events:
+            decision = Decision(
+                decision.do,
+                decision.reason,
+                decision.action,
+                decision.outcome,
+                tuple(self._m.events) + decision.events,
+            )
+            self._m.events.clear()
+        return decision
+
+    def _step(self, snap: Snapshot) -> Decision:
+        m = self._m
+        failsafe = self.profile.failsafe
+        if not snap.telemetry_fresh:
+            if self.flying:
+                return self._hand_back(failsafe.on_telemetry_lost, "telemetry lost (no position)")
+            if m.phase is Phase.PRESTREAM and m.stream_t0 is None:
+                return Decision(Do.SKIP)
+            return self._ground_stall(snap.state_age_s, "telemetry lost before take-off")
+        if m.stream_t0 is None:
+            m.stream_t0 = snap.now
+        if snap.watchdog_reason is not None:
+            return self._hand_back(None, snap.watchdog_reason)  # it has handed back already
+        if snap.stop_reason is not None:
+            if m.armed_once:
+                return self._hand_back(failsafe.on_interrupt, snap.stop_reason)
+            return self._hand_back(None, snap.stop_reason, Outcome.ABORTED)
+        wall_limit_s = failsafe.telemetry_timeout_s
+        if self.vehicle_clock:
+            wall_limit_s = max(wall_limit_s, self.vehicle_clock_wall_timeout_s)
+        stale = snap.state_age_s > wall_limit_s or snap.vehicle_age_s > failsafe.telemetry_timeout_s
+        if stale:
+            why = f"telemetry stale ({snap.state_age_s * 1e3:.0f} ms)"
+            if m.armed_once:
+                return self._hand_back(failsafe.on_telemetry_lost, why)
+            return self._ground_stall(snap.state_age_s, why)
+        if snap.heartbeat_age_s > self.profile.connection.heartbeat_lost_s:
+            if m.armed_once:
+                return self._hand_back(failsafe.on_heartbeat_lost, "autopilot heartbeat lost")
+            return self._ground_stall(snap.heartbeat_age_s, "autopilot heartbeat lost")
+        if not self.flying and snap.loop_gap_s > failsafe.setpoint_watchdog_s:
+            # our own loop paused: the autopilot saw a gap in the pre-stream
+            return self._restart_prestream(f"setpoint stream paused {snap.loop_gap_s:.2f} s")
+        if m.phase is Phase.PRESTREAM:
+            if snap.now - m.stream_t0 >= self.profile.autopilot.offboard_prestream_s:
+                m.phase = Phase.ENGAGING
+                return Decision(Do.START_ENGAGE)
+            return Decision(Do.PRESTREAM)
+        if m.phase is Phase.ENGAGING:
+            if snap.engage is EngageStatus.FAILED:
+                return self._hand_back(None, f"engage failed: {snap.engage_error}", Outcome.REFUSED)
+            if snap.engage is EngageStatus.DONE:
+                m.phase = Phase.FLYING
+                m.armed_once = True
+                m.t0 = snap.now
+                return Decision(Do.TAKE_OFF)
+            return Decision(Do.PRESTREAM)
+        return self._in_flight(snap)
+
+    def _in_flight(self, snap: Snapshot) -> Decision:
+        m = self._m
+        profile = self.profile
+        if not snap.engaged or snap.armed is False:
+            if m.not_engaged_since is None:
+                m.not_engaged_since = snap.wall_s
+            if snap.wall_s - m.not_engaged_since > TAKEOVER_GRACE_S and m.landed_at is None:
+                return self._hand_back(
+                    None,
+                    f"pilot or autopilot took over (mode {snap.mode_name})",
+                    Outcome.PILOT_TOOK_OVER,
+                )
+        else:
+            m.not_engaged_since = None
+        fence = profile.geofence
+        if fence.enabled:
+            if snap.distance_from_start_m > fence.max_radius_m:
+                return self._hand_back(
+                    profile.failsafe.on_geofence,
+                    f"geofence: {snap.distance_from_start_m:.1f} m from start",
+                )
+            height = snap.height_above_start_m
+            if height > fence.max_altitude_m or height < fence.min_altitude_m:
+                return self._hand_back(
+                    profile.failsafe.on_geofence, f"geofence: height {height:.1f} m"
+                )
+        if snap.plan_phase == "hold" and profile.flight.landing != "offboard":
+            return self._hand_back(profile.flight.landing, "mission complete", Outcome.COMPLETED)
+        if snap.tank_fault is not None:
+            fault = snap.tank_fault
+            if m.tank_fault_reported is not fault:
+                m.tank_fault_reported = fault
+                m.events.append(("tank_fault", f"{fault.value}: mass from the pump model"))
+            action = profile.failsafe.on_tank_fault
+            if action != "warn":
+                return self._hand_back(action, f"tank sensor fault: {fault.value}")
+        if snap.plan_phase == "landed" and m.landed_at is None:
+            slow = abs(snap.vertical_speed_mps) < profile.flight.touchdown_speed_mps
+            low = snap.height_above_ground_m < TOUCHDOWN_HEIGHT_M
+            if slow and low:
+                if m.touchdown_since is None:
+                    m.touchdown_since = snap.now
+                if snap.now - m.touchdown_since >= profile.flight.touchdown_hold_s:
+                    m.landed_at = snap.now
+                    m.phase = Phase.LANDED
+                    m.events.append(("touchdown", "landed; disarming"))
+            else:
+                m.touchdown_since = None
+        if m.landed_at is None:
+            return Decision(Do.FLY)
+        on_ground_s = snap.now - m.landed_at
+        if on_ground_s > DISARM_DELAY_S and snap.armed is False:
+            return Decision(
+                Do.COMPLETE,
+                "landed and disarmed",
+                outcome=Outcome.COMPLETED,
+                events=(("disarmed", "flight complete"),),
+            )
+        if on_ground_s > DISARM_CONFIRM_TIMEOUT_S:
+            return Decision(Do.COMPLETE, "landed (disarm not confirmed)", outcome=Outcome.COMPLETED)
+        if on_ground_s > DISARM_DELAY_S and not m.disarm_requested:
+            m.disarm_requested = True
+            return Decision(Do.DISARM)
+        return Decision(Do.LANDED)
+
+    # --- transitions ----------------------------------------------------------------------
+
+    def _ground_stall(self, stalled_s: float, why: str) -> Decision:
+        """A gap before take-off: start the pre-stream again, unless it lasts too long."""
+        if stalled_s > self.profile.autopilot.ground_stall_patience_s:
+            return self._hand_back(None, why, Outcome.ABORTED)
+        return self._restart_prestream(why)
+
+    def _restart_prestream(self, why: str) -> Decision:
+        m = self._m
+        m.phase = Phase.PRESTREAM
+        m.stream_t0 = None
+        return Decision(Do.RESTART_PRESTREAM, why)
+
+    def _hand_back(
+        self, action: str | None, reason: str, outcome: Outcome = Outcome.HANDED_BACK
+    ) -> Decision:
+        if outcome is Outcome.HANDED_BACK and not self._m.armed_once:
+            outcome = Outcome.ABORTED  # nothing was armed: nothing to hand back
+            action = None
+        return Decision(Do.HAND_BACK, reason, action, outcome)
+
+
+__all__ = [
+    "DISARM_CONFIRM_TIMEOUT_S",
+    "DISARM_DELAY_S",
+    "Decision",
+    "Do",
+    "EngageStatus",
+    "FlightSupervisor",
+    "Outcome",
+    "Phase",
+    "Snapshot",
+]
