@@ -47,21 +47,17 @@ from offboard.autopilot import (
     VehicleLink,
     VehicleState,
 )
+from offboard.autopilot.setpoints import attitude_target, position_target_message
 from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import HoverThrustEstimator, TankFault, TankMassEstimator
-from offboard.frames import quat_enu_flu_to_ned_frd, quat_from_euler
-from offboard.mavlink import MavlinkEndpoint, mavlink_dialect
+from offboard.frames import quat_from_euler
+from offboard.mavlink import MavlinkEndpoint
 from offboard.missions import ReferenceSample
 from offboard.profile import Profile
 
 logger = logging.getLogger(__name__)
-mav = mavlink_dialect
 
-# SET_ATTITUDE_TARGET type_mask: ignore the three body rates, use attitude + thrust
-ATTITUDE_TYPE_MASK_IGNORE_RATES = 0b0000_0111
-# SET_POSITION_TARGET_LOCAL_NED: position + velocity + acceleration + yaw, no yaw rate
-POSITION_TYPE_MASK = 0b0000_1000_0000_0000
 EMPTY_TANK_L = 0.05
 
 
@@ -715,54 +711,43 @@ class Flight:
                 self._event(self._flight_time_s, "hand_back", f"{action}: {result.value}")
                 return
 
+    def _connected(self) -> tuple[VehicleLink, AutopilotDriver]:
+        if self.session is None or self.driver is None:
+            raise RuntimeError("no autopilot connected")
+        return self.session.link, self.driver
+
     def _send(self, command: Command, state: VehicleState) -> None:
-        q_ned_frd = quat_enu_flu_to_ned_frd(command.q_body_to_enu)
-        thrust = float(self.driver.thrust_to_wire(command.thrust_norm))
+        link, driver = self._connected()
+        target = attitude_target(command.q_body_to_enu, driver.thrust_to_wire(command.thrust_norm))
+        limits = self.profile.limits
         problem = check_setpoint(
-            q_ned_frd, thrust, self.profile.limits.max_tilt_rad, self.profile.limits.max_thrust_norm
+            target.q_frd_to_ned, target.thrust, limits.max_tilt_rad, limits.max_thrust_norm
         )
         if problem is not None:
             raise HandBack(self.profile.failsafe.on_control_fault, f"setpoint guard: {problem}")
         if not self._streaming:
             return
-        time_boot_ms = int(max(state.vehicle_time_s, 0.0) * 1000) & 0xFFFFFFFF
-        msg = mav.MAVLink_set_attitude_target_message(
-            time_boot_ms,
-            self.link.target_system or 1,
-            self.link.target_component,
-            ATTITUDE_TYPE_MASK_IGNORE_RATES,
-            [float(v) for v in q_ned_frd],
-            0.0,
-            0.0,
-            0.0,
-            thrust,
+        link.send(
+            target.message(state.vehicle_time_s, link.target_system or 1, link.target_component)
         )
-        self.link.send(msg)
         self._last_setpoint_s = time.monotonic()
 
     def _send_position(self, ref: ReferenceSample) -> None:
         """The autopilot's own position controller flies the reference (baseline)."""
-        from offboard.frames import enu_to_ned, wrap_pi
-
-        p = enu_to_ned(ref.position_enu_m)
-        v = enu_to_ned(ref.velocity_enu_mps)
-        a = enu_to_ned(ref.acceleration_enu_mps2)
-        yaw_ned = wrap_pi(math.pi / 2 - ref.yaw_rad)
-        values = [*p, *v, *a]
-        if not all(math.isfinite(x) for x in values):
-            raise HandBack(self.profile.failsafe.on_control_fault, "non-finite position setpoint")
-        msg = mav.MAVLink_set_position_target_local_ned_message(
-            0,
-            self.link.target_system or 1,
-            self.link.target_component,
-            mav.MAV_FRAME_LOCAL_NED,
-            POSITION_TYPE_MASK,
-            *values,
-            yaw_ned,
-            0.0,
-        )
+        link, _ = self._connected()
+        try:
+            msg = position_target_message(
+                ref.position_enu_m,
+                ref.velocity_enu_mps,
+                ref.acceleration_enu_mps2,
+                ref.yaw_rad,
+                link.target_system or 1,
+                link.target_component,
+            )
+        except ValueError as exc:
+            raise HandBack(self.profile.failsafe.on_control_fault, str(exc)) from None
         if self._streaming:
-            self.link.send(msg)
+            link.send(msg)
             self._last_setpoint_s = time.monotonic()
 
     async def _pump(self, on: bool) -> None:
