@@ -71,8 +71,6 @@ class FlightOptions:
     controller: str | None = None  # override the profile's
     install_signal_handlers: bool = True
     spin_s: float = 0.0015  # busy-wait before each wall-clock deadline
-    cut_telemetry_at_s: float | None = None  # fault injection (tests): drop position/attitude
-    freeze_tank_at_s: float | None = None  # fault injection (tests): the tank reading freezes
     # --clock vehicle: how long (wall) without a fresh position counts as lost; longer
     # than the wall timeout because a loaded simulator may run slower than real time
     vehicle_clock_wall_timeout_s: float = 1.0
@@ -137,7 +135,6 @@ class Flight:
         self.plan: FlightPlan | None = None
         self._pending_tank: list[tuple[float, float, str]] = []
         self._last_tank_reported_l = math.nan
-        self._frozen_tank_l: float | None = None
         self._streaming = False
         self._last_setpoint_s = math.nan
         self._flight_time_s = 0.0
@@ -275,15 +272,6 @@ class Flight:
     def _queue_tank(
         self, received_s: float, volume_l: float, source: str, stamp: float | None
     ) -> None:
-        freeze_at = self.options.freeze_tank_at_s
-        if (
-            freeze_at is not None
-            and self.supervisor.armed_once
-            and self._flight_time_s >= freeze_at
-        ):
-            if self._frozen_tank_l is None:
-                self._frozen_tank_l = volume_l
-            volume_l = self._frozen_tank_l
         self._pending_tank.append((received_s if stamp is None else stamp, volume_l, source))
         self._last_tank_reported_l = volume_l
 
@@ -405,13 +393,6 @@ class Flight:
                 dt = min(max(dt, 0.2 * self.period_s), 5.0 * self.period_s)
                 last_now = now
             self._flight_time_s = supervisor.flight_time_s(now)
-            if (
-                self.options.cut_telemetry_at_s is not None
-                and self._flight_time_s >= self.options.cut_telemetry_at_s
-            ):
-                link.drop_types = frozenset(
-                    {"LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION"}
-                )
             hb = link.heartbeat
             if vehicle_clock and hb is not None:
                 heartbeat_age_s = decoder.latest_vehicle_time_s - hb.vehicle_time_s

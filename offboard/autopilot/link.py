@@ -99,8 +99,6 @@ class VehicleLink:
         self._acks: dict[int, asyncio.Future] = {}
         self._params: dict[str, asyncio.Future] = {}
         self._heartbeat_task: asyncio.Task | None = None
-        # fault injection (tests): message types dropped on receipt, e.g. a telemetry cut
-        self.drop_types: frozenset[str] = frozenset()
         endpoint.add_handler(self._on_message)
 
     # --- receive ----------------------------------------------------------------------
@@ -119,8 +117,6 @@ class VehicleLink:
 
     def _on_message(self, msg: Any) -> None:
         kind = msg.get_type()
-        if kind in self.drop_types:
-            return
         now = self.clock()
         if kind == "HEARTBEAT":
             if int(msg.autopilot) in (MAV_AUTOPILOT_PX4, MAV_AUTOPILOT_ARDUPILOTMEGA) and (

@@ -14,6 +14,7 @@ import pytest
 from offboard.app.flight import EMPTY_TANK_L, Flight, FlightOptions, Outcome
 from offboard.mavlink import read_tlog
 from offboard.profile import HoverMission
+from tests.offboard.faulty_endpoint import FaultInjector
 from tests.offboard.mock_harness import SHORT_PASS, running_mock, sim_profile, wait_for
 
 PERSONALITIES = ["px4", "ardupilot"]
@@ -123,9 +124,13 @@ async def test_killed_offboard_leaves_the_vehicle_to_the_autopilot_failsafe(pers
 async def test_telemetry_cut_hands_the_vehicle_back(personality, tmp_path):
     profile = sim_profile(personality, mission={"kind": "spray_pass", "spray_pass": SHORT_PASS})
     async with running_mock(personality, tmp_path) as (vehicle, _runner, url):
-        result = await Flight(
-            profile, options(tmp_path, connect_url=url, cut_telemetry_at_s=8.0)
-        ).run()
+        faults = FaultInjector()
+        flight = Flight(profile, options(tmp_path, connect_url=url), open_endpoint=faults.open)
+        faults.drop(
+            {"LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION"},
+            when=lambda: flight.flight_time_s >= 8.0,
+        )
+        result = await flight.run()
         await wait_for(lambda: vehicle.ap.mode.name in ("LAND", "AUTO.LAND"), timeout_s=10.0)
         mode = vehicle.ap.mode.name
     assert result.outcome is Outcome.HANDED_BACK
@@ -138,7 +143,13 @@ async def test_telemetry_cut_hands_the_vehicle_back(personality, tmp_path):
 async def test_frozen_tank_sensor_is_caught_in_flight(tmp_path):
     profile = sim_profile("px4", mission={"kind": "spray_pass", "spray_pass": SHORT_PASS})
     async with running_mock("px4", tmp_path, liquid_l=3.0) as (vehicle, _runner, url):
-        flight = Flight(profile, options(tmp_path, connect_url=url, freeze_tank_at_s=8.0))
+        faults = FaultInjector()
+        flight = Flight(profile, options(tmp_path, connect_url=url), open_endpoint=faults.open)
+        faults.freeze(
+            {"FUEL_STATUS"},
+            ("remaining_fuel", "consumed_fuel", "percent_remaining"),
+            when=lambda: flight.flight_time_s >= 8.0,
+        )
         result = await flight.run()
         truth_l = vehicle.plant.state.liquid_volume_l
     assert result.outcome is Outcome.COMPLETED, result.reason
