@@ -1,6 +1,6 @@
 """The README's main command: the bundled mock and a full sprayer flight on loopback.
 
-    python -m offboard.demo [--autopilot px4|ardupilot] [--real-time] [--record-dir DIR]
+    python scripts/demo.py [--autopilot px4|ardupilot] [--real-time] [--record-dir DIR]
 
 Starts ``vehicle-mock`` (the chosen personality, its SITL-like links, so it
 sends to udp 14550 like PX4 SITL) and then runs exactly
@@ -14,7 +14,8 @@ went. By default the mock runs in lockstep and offboard on the vehicle clock
 runs both in real time with offboard's fixed-rate scheduler, as on a vehicle.
 
 The mock is a separate process started by its own command line: ``offboard``
-never imports it (a field deployment carries ``offboard`` alone).
+never imports it (a field deployment carries ``offboard`` alone, and this
+script, which only the simulated setup needs, lives outside the package).
 """
 
 from __future__ import annotations
@@ -31,9 +32,7 @@ GCS_PORT = 14550
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m offboard.demo", description=__doc__.split("\n\n")[0]
-    )
+    parser = argparse.ArgumentParser(prog="scripts/demo.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     parser.add_argument("--real-time", action="store_true", help="no lockstep; wall clock")
     parser.add_argument("--record-dir", type=Path, default=Path("records"))
@@ -73,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             time.sleep(0.5)
             if mock.poll() is not None:
-                print("offboard.demo: vehicle-mock did not start", file=sys.stderr)
+                print("demo: vehicle-mock did not start", file=sys.stderr)
                 return 1
             print("$ " + " ".join(["offboard", *offboard_command[3:]]), flush=True)
             return subprocess.call(offboard_command)
