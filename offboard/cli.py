@@ -75,6 +75,8 @@ def run(
     except ConfigError as exc:
         typer.echo(f"offboard: {exc}".replace("\n", "; "), err=True)
         raise typer.Exit(2) from None
+    # before the link opens: no deadline may start while the control law compiles
+    typer.echo(f"offboard: control kernels ready in {flight.compile_kernels():.1f} s")
     result = asyncio.run(flight.run())
     tracking = result.summary.get("tracking") or {}
     timing = result.summary.get("timing") or {}

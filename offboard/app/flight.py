@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from offboard.app.arming import engage_and_arm
 from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import make_controller
 from offboard.app.mission_factory import build_mission
@@ -41,7 +42,6 @@ from offboard.app.supervisor import Decision, Do, EngageStatus, FlightSupervisor
 from offboard.app.timing import LoopStats, VehicleTicker, WallTicker
 from offboard.autopilot import (
     AutopilotDriver,
-    CommandResult,
     PreflightRefused,
     TelemetryDecoder,
     VehicleLink,
@@ -138,6 +138,7 @@ class Flight:
         self._streaming = False
         self._last_setpoint_s = math.nan
         self._flight_time_s = 0.0
+        self.kernels_compile_s: float | None = None
         self._vehicle_ticker = VehicleTicker(self.stats) if self.clock_mode == "vehicle" else None
         self.supervisor = FlightSupervisor(
             profile,
@@ -166,6 +167,19 @@ class Flight:
             ),
             learn_thrust=profile.vehicle.learn_thrust,
         )
+
+    def compile_kernels(self) -> float:
+        """Compile (or load from the numba cache) the control law's machine code; seconds.
+
+        A cold cache costs seconds of one CPU: that must happen before the link opens
+        and any deadline (pre-stream, telemetry timeouts, the watchdog) starts.
+        """
+        if self.kernels_compile_s is None:
+            started = time.perf_counter()
+            if self.controller is not None:
+                self.step.warm_up(self.tank_estimator.estimate)
+            self.kernels_compile_s = time.perf_counter() - started
+        return self.kernels_compile_s
 
     @property
     def link(self) -> VehicleLink | None:
@@ -205,6 +219,10 @@ class Flight:
         mqtt_task = None
         result: FlightResult
         try:
+            compile_s = self.compile_kernels()
+            recorder.summary["compile_s"] = round(compile_s, 3)
+            recorder.event(0.0, "compile", f"control kernels ready in {compile_s:.2f} s")
+            logger.info("control kernels ready in %.2f s", compile_s)
             self.session = await open_session(
                 profile,
                 self.url,
@@ -306,8 +324,6 @@ class Flight:
     # --- the loop ---------------------------------------------------------------------
 
     async def _control_loop(self, session: Session, driver: AutopilotDriver) -> FlightResult:
-        if self.controller is not None:
-            self.step.warm_up(self.tank_estimator.estimate)
         ticker = WallTicker(self.period_s, self.stats, spin_s=self.options.spin_s)
         status = ConsoleStatus(self.console_enabled)
         self._set_realtime_priority()
@@ -379,6 +395,7 @@ class Flight:
         est = self.tank_estimator
         q_idle: np.ndarray | None = None
         dt = self.period_s
+        stalled = False
         while True:
             tick = await self._next_tick(ticker, decoder)
             state, now = tick.state, tick.now
@@ -440,12 +457,24 @@ class Flight:
                     if engage_task is not None and not engage_task.done():
                         engage_task.cancel()
                     engage_task = None
+                    if not stalled:  # one event per stall, however many ticks it lasts
+                        self._event(0.0, "prestream", f"restarted: {decision.reason}")
+                        logger.warning("pre-stream restarted: %s", decision.reason)
+                    stalled = True
                     self._send(self.step.idle(quat_from_euler(0.0, 0.0, state.yaw_rad)), state)
                     continue
+                stalled = False
                 self._update_mass(est, dt, state, driver, pump_on)
                 mass = est.estimate
                 if decision.do is Do.START_ENGAGE:
-                    engage_task = self._spawn(self._engage_and_arm(driver, link, decoder))
+                    engage_task = self._spawn(
+                        engage_and_arm(
+                            driver,
+                            decoder,
+                            profile.flight,
+                            profile.autopilot.engage_patience_s,
+                        )
+                    )
                 if decision.do is not Do.TAKE_OFF:
                     airborne_start = profile.flight.takeoff == "airborne"
                     hover = (
@@ -624,57 +653,9 @@ class Flight:
             logger.warning("cannot get real-time priority %d: %s", priority, exc)
             self._event(0.0, "realtime", f"SCHED_FIFO {priority} refused: {exc}")
 
-    async def _engage_and_arm(
-        self, driver: AutopilotDriver, link: VehicleLink, decoder: TelemetryDecoder
-    ) -> None:
-        """Mode first (PX4 wants the stream running), then arm (or wait for the pilot).
-
-        Arming waits for the autopilot's pre-arm checks (SYS_STATUS pre-arm bit, where
-        reported) and retries a temporary refusal until ``flight.arm_timeout_s``.
-        """
-        profile = self.profile
-        result = await driver.engage()
-        if not result.ok:
-            raise RuntimeError(f"mode change refused ({result.value})")
-        deadline = time.monotonic() + profile.flight.arm_timeout_s
-        if profile.flight.arming == "offboard":
-            while True:
-                hb = link.heartbeat
-                if hb is not None and hb.armed:
-                    break
-                if decoder.prearm_ok is False:
-                    result = None  # pre-arm checks still failing: do not even ask
-                else:
-                    result = await driver.arm(True)
-                    if result.ok:
-                        break
-                    if result not in (
-                        CommandResult.TEMPORARILY_REJECTED,
-                        CommandResult.DENIED,
-                        CommandResult.FAILED,
-                    ):
-                        raise RuntimeError(f"arming refused ({result.value})")
-                if time.monotonic() > deadline:
-                    why = "pre-arm checks failing" if result is None else result.value
-                    raise RuntimeError(f"arming refused ({why})")
-                await asyncio.sleep(0.5)
-                if not driver.is_engaged():
-                    await driver.engage()
-        while True:
-            hb = link.heartbeat
-            if hb is not None and hb.armed and driver.is_engaged():
-                return
-            if time.monotonic() > deadline:
-                raise RuntimeError("not armed in offboard mode in time")
-            await asyncio.sleep(0.02)
-
     async def _setpoint_watchdog(self, driver: AutopilotDriver) -> None:
         """The loop must send a setpoint at least every ``setpoint_watchdog_s``."""
-        limit = self.profile.failsafe.setpoint_watchdog_s
-        if self.clock_mode == "vehicle":
-            # ticks follow the telemetry: a simulator that pauses is not our fault, the
-            # telemetry timeout covers a stream that stops
-            limit = max(limit, self.options.vehicle_clock_wall_timeout_s + 0.25)
+        limit = self.supervisor.setpoint_gap_limit_s
         while True:
             await asyncio.sleep(limit / 4)
             if not self._streaming or math.isnan(self._last_setpoint_s):
@@ -685,6 +666,11 @@ class Flight:
                 self._event(
                     self._flight_time_s, "watchdog", f"no setpoint for {silence * 1e3:.0f} ms"
                 )
+                if not self.supervisor.armed_once:
+                    # on the ground the loop's next tick sees the gap and starts the
+                    # pre-stream again; nothing to hand back
+                    self._last_setpoint_s = math.nan
+                    continue
                 self._watchdog_reason = f"setpoint watchdog: no setpoint for {silence * 1e3:.0f} ms"
                 self._streaming = False
                 action = self.profile.failsafe.on_control_fault

@@ -160,6 +160,16 @@ class FlightSupervisor:
         return self._m.armed_once
 
     @property
+    def setpoint_gap_limit_s(self) -> float:
+        """The longest wall-time pause of the setpoint stream that is not a stall."""
+        limit = self.profile.failsafe.setpoint_watchdog_s
+        if self.vehicle_clock:
+            # ticks follow the telemetry: a simulator that pauses is not our fault, the
+            # telemetry timeout covers a stream that stops
+            limit = max(limit, self.vehicle_clock_wall_timeout_s + 0.25)
+        return limit
+
+    @property
     def flying(self) -> bool:
         return self._m.phase in (Phase.FLYING, Phase.LANDED)
 
@@ -212,7 +222,7 @@ class FlightSupervisor:
             if m.armed_once:
                 return self._hand_back(failsafe.on_heartbeat_lost, "autopilot heartbeat lost")
             return self._ground_stall(snap.heartbeat_age_s, "autopilot heartbeat lost")
-        if not self.flying and snap.loop_gap_s > failsafe.setpoint_watchdog_s:
+        if not self.flying and snap.loop_gap_s > self.setpoint_gap_limit_s:
             # our own loop paused: the autopilot saw a gap in the pre-stream
             return self._restart_prestream(f"setpoint stream paused {snap.loop_gap_s:.2f} s")
         if m.phase is Phase.PRESTREAM:

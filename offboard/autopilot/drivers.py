@@ -77,6 +77,11 @@ class PrepareReport:
 class AutopilotDriver:
     name = "generic"
     autopilot_id = -1
+    # answers to engage() that may turn into an acceptance if asked again: the stack
+    # is not ready yet (or, booting, did not answer at all)
+    transient_engage_refusals = frozenset(
+        {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT}
+    )
 
     def __init__(self, link: VehicleLink, telemetry_rate_hz: float) -> None:
         self.link = link
@@ -208,6 +213,10 @@ class Px4Driver(AutopilotDriver):
 class ArduPilotDriver(AutopilotDriver):
     name = "ardupilot"
     autopilot_id = MAV_AUTOPILOT_ARDUPILOTMEGA
+    # ArduCopter answers FAILED to a mode it cannot enter yet (not ready, EKF settling)
+    transient_engage_refusals = frozenset(
+        {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT, CommandResult.FAILED}
+    )
 
     def __init__(
         self, link: VehicleLink, telemetry_rate_hz: float, guid_options_policy: str

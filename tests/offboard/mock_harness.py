@@ -35,10 +35,19 @@ async def running_mock(
     lockstep: bool = True,
     liquid_l: float | None = None,
     params: dict[str, float] | None = None,
+    mock_sections: dict[str, dict] | None = None,
 ):
-    """Yields ``(vehicle, runner, url_for_offboard)``."""
+    """Yields ``(vehicle, runner, url_for_offboard)``; ``mock_sections`` replace fields
+    of the mock profile's sections (e.g. ``{"px4": {"offboard_stream_min_s": 3.0}}``)."""
     port = free_udp_port()
     mock_profile, path = load_mock_profile(REPO / "configs" / "mock" / "fast-test")
+    if mock_sections:
+        mock_profile = mock_profile.model_copy(
+            update={
+                section: getattr(mock_profile, section).model_copy(update=fields)
+                for section, fields in mock_sections.items()
+            }
+        )
     vehicle = MockVehicle(
         personality,
         mock_profile,

@@ -92,6 +92,8 @@ def test_signed_dry_run_against_the_mock(tmp_path, signed_mock):
     assert result.returncode == 0, result.stdout + result.stderr
     assert "dry_run_ok" in result.stdout
     assert "flight record in" in result.stdout
+    # the control law is compiled before the link opens, and the time is told
+    assert result.stdout.index("control kernels ready in") < result.stdout.index("dry_run_ok")
 
 
 def test_wrong_signing_key_hears_no_autopilot(tmp_path, signed_mock):

@@ -291,3 +291,11 @@ def test_no_heartbeat_is_not_a_disarm():
     sup = landed(t=40.0)
     assert sup.step(snap(42.0, **{**ON_GROUND, "armed": None})).do is not Do.COMPLETE
     assert math.isfinite(sup.flight_time_s(42.0))
+
+
+def test_in_lockstep_a_slow_simulator_is_not_a_loop_stall():
+    sup = supervisor(vehicle_clock=True)
+    sup.step(snap(0.0))
+    # a loaded machine: 0.6 s of wall time between two vehicle-clock ticks
+    assert sup.step(snap(0.01, loop_gap_s=0.6)).do is Do.PRESTREAM
+    assert sup.step(snap(0.02, loop_gap_s=1.5)).do is Do.RESTART_PRESTREAM
