@@ -59,7 +59,8 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
     norm = float(np.linalg.norm(q))
     if not math.isfinite(norm) or norm < 1e-9:
         raise ValueError(f"cannot normalise quaternion {q!r}")
-    return np.asarray(q, dtype=float) / norm
+    normalized: np.ndarray = np.asarray(q, dtype=float) / norm
+    return normalized
 
 
 def quat_to_rotation_matrix(q: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
@@ -298,7 +298,7 @@ def load_profile(path: str | Path) -> Profile:
     resolved = resolve_config_path(path, search_dir="configs")
     profile = load_config(Profile, resolved)
     base = resolved.parent
-    updates: dict = {}
+    updates: dict[str, Any] = {}
     gains = {
         name: _resolve_near(base, path)
         for name, path in profile.control.gains.model_dump().items()

@@ -210,7 +210,7 @@ class Flight:
         record_root = self.options.record_dir or profile.record.dir
         recorder = self.recorder = FlightRecorder(record_root, profile.name)
         loop = asyncio.get_running_loop()
-        installed: list[int] = []
+        installed: list[signal.Signals] = []
         if self.options.install_signal_handlers:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
@@ -396,6 +396,7 @@ class Flight:
         q_idle: np.ndarray | None = None
         dt = self.period_s
         stalled = False
+        command: Command | None
         while True:
             tick = await self._next_tick(ticker, decoder)
             state, now = tick.state, tick.now

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -125,5 +126,5 @@ class FlightPlan:
         return ReferenceSample(p, v, a, self.last_yaw_rad, 0.0, False)
 
 
-def finite(values) -> bool:
+def finite(values: Any) -> bool:
     return all(math.isfinite(float(v)) for v in np.ravel(values))

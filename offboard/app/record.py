@@ -50,7 +50,7 @@ class FlightRecorder:
             folder = base.with_name(f"{base.name}-{n}")
         folder.mkdir(parents=True)
         self.folder = folder
-        self.rows: list[tuple] = []
+        self.rows: list[tuple[Any, ...]] = []
         self.events: list[dict[str, Any]] = []
         self.summary: dict[str, Any] = {}
 

@@ -96,9 +96,9 @@ class VehicleLink:
         self.status_texts: list[StatusText] = []
         self.autopilot_heartbeat = asyncio.Event()
         self._listeners: list[Callable[[str, Any], None]] = []
-        self._acks: dict[int, asyncio.Future] = {}
-        self._params: dict[str, asyncio.Future] = {}
-        self._heartbeat_task: asyncio.Task | None = None
+        self._acks: dict[int, asyncio.Future[CommandResult]] = {}
+        self._params: dict[str, asyncio.Future[float]] = {}
+        self._heartbeat_task: asyncio.Task[None] | None = None
         endpoint.add_handler(self._on_message)
 
     # --- receive ----------------------------------------------------------------------
@@ -133,17 +133,17 @@ class VehicleLink:
         if not self._from_autopilot(msg):
             return
         if kind == "COMMAND_ACK":
-            future = self._acks.get(int(msg.command))
-            if future is not None and not future.done():
+            ack = self._acks.get(int(msg.command))
+            if ack is not None and not ack.done():
                 result = _RESULTS.get(int(msg.result), CommandResult.FAILED)
                 if result is not CommandResult.IN_PROGRESS:
-                    future.set_result(result)
+                    ack.set_result(result)
             return
         if kind == "PARAM_VALUE":
             name = decode_param_id(msg.param_id)
-            future = self._params.get(name)
-            if future is not None and not future.done():
-                future.set_result(self._param_value(msg))
+            answer = self._params.get(name)
+            if answer is not None and not answer.done():
+                answer.set_result(self._param_value(msg))
             return
         if kind == "STATUSTEXT":
             text = StatusText(int(msg.severity), str(msg.text).rstrip("\x00"), now)
@@ -207,7 +207,7 @@ class VehicleLink:
         attempts = self.command_retries if retries is None else retries
         values = [float(p) for p in params] + [0.0] * (7 - len(params))
         for confirmation in range(attempts):
-            future: asyncio.Future = loop.create_future()
+            future: asyncio.Future[CommandResult] = loop.create_future()
             self._acks[command] = future
             self.send(
                 mav.MAVLink_command_long_message(
@@ -251,7 +251,7 @@ class VehicleLink:
         """Send ``request`` until the PARAM_VALUE for ``name`` answers it (None: no answer)."""
         loop = asyncio.get_running_loop()
         for _ in range(self.command_retries if retries is None else retries):
-            future: asyncio.Future = loop.create_future()
+            future: asyncio.Future[float] = loop.create_future()
             self._params[name] = future
             self.send(request)
             try:

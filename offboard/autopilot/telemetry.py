@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -111,7 +112,7 @@ class TelemetryDecoder:
     def _reject(self, what: str) -> None:
         self.rejected[what] = self.rejected.get(what, 0) + 1
 
-    def _vehicle_time(self, msg) -> float:
+    def _vehicle_time(self, msg: Any) -> float:
         t = getattr(msg, "time_boot_ms", None)
         if t is None:
             return self.latest_vehicle_time_s
@@ -120,7 +121,7 @@ class TelemetryDecoder:
             self.latest_vehicle_time_s = t_s
         return t_s
 
-    def handle(self, msg, received_s: float) -> str | None:
+    def handle(self, msg: Any, received_s: float) -> str | None:
         """Decode one message; returns which part was updated ('position', 'attitude',
         'tank', 'heartbeat') or None."""
         kind = msg.get_type()
@@ -145,7 +146,7 @@ class TelemetryDecoder:
             self._vehicle_time(msg)
         return None
 
-    def _local_position(self, msg, received_s: float) -> str | None:
+    def _local_position(self, msg: Any, received_s: float) -> str | None:
         ned = np.array([msg.x, msg.y, msg.z], dtype=float)
         vel_ned = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
         if not (np.all(np.isfinite(ned)) and np.all(np.isfinite(vel_ned))):
@@ -163,7 +164,7 @@ class TelemetryDecoder:
         self._stamp(self.position, t_s, received_s)
         return "position"
 
-    def _attitude_quaternion(self, msg, received_s: float) -> str | None:
+    def _attitude_quaternion(self, msg: Any, received_s: float) -> str | None:
         q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
         rates = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
         norm = float(np.linalg.norm(q))
@@ -176,7 +177,7 @@ class TelemetryDecoder:
         self._stamp(self.attitude, self._vehicle_time(msg), received_s)
         return "attitude"
 
-    def _attitude_euler(self, msg, received_s: float) -> str | None:
+    def _attitude_euler(self, msg: Any, received_s: float) -> str | None:
         values = np.array(
             [msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
         )
@@ -192,7 +193,7 @@ class TelemetryDecoder:
         self._stamp(self.attitude, t_s, received_s)
         return "attitude"
 
-    def _fuel_status(self, msg, received_s: float) -> str | None:
+    def _fuel_status(self, msg: Any, received_s: float) -> str | None:
         if int(msg.id) != self.fuel_status_id:
             return None
         remaining = float(msg.remaining_fuel)
@@ -207,7 +208,7 @@ class TelemetryDecoder:
         self.tank = TankReading(self.latest_vehicle_time_s, received_s, volume_l, "fuel_status")
         return "tank"
 
-    def _battery_status(self, msg, received_s: float) -> str | None:
+    def _battery_status(self, msg: Any, received_s: float) -> str | None:
         if int(msg.id) != self.battery_id:
             return None
         consumed_ml = float(msg.current_consumed)
@@ -218,7 +219,7 @@ class TelemetryDecoder:
         self.tank = TankReading(self.latest_vehicle_time_s, received_s, volume_l, "battery")
         return "tank"
 
-    def _heartbeat(self, msg, received_s: float) -> str | None:
+    def _heartbeat(self, msg: Any, received_s: float) -> str | None:
         if int(msg.autopilot) == MAV_AUTOPILOT_INVALID:
             return None  # a GCS or another companion, not the vehicle
         self.heartbeat = HeartbeatInfo(

@@ -29,7 +29,7 @@ MAV_FUEL_TYPE_LIQUID = 1  # ml, ml/s
 MAV_FUEL_TYPE_GAS = 2  # kPa, kPa/s
 
 
-class MAVLink_fuel_status_message(mavlink_dialect.MAVLink_message):
+class MAVLink_fuel_status_message(mavlink_dialect.MAVLink_message):  # type: ignore[misc]
     """Fuel (here: spray liquid) status of one tank; NaN marks an unmeasured float.
 
     Same shape as a mavgen-generated class so pymavlink's decoder can use it.
@@ -119,7 +119,8 @@ class MAVLink_fuel_status_message(mavlink_dialect.MAVLink_message):
             self.id,
             self.percent_remaining,
         )
-        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+        frame: bytes = self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
+        return frame
 
 
 def _fuel_status_encode(self: Any, *args: Any, **kwargs: Any) -> MAVLink_fuel_status_message:
@@ -162,3 +163,14 @@ def new_mavlink(source_system: int = 255, source_component: int = 190) -> Any:
     mav = mavlink_dialect.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
     mav.robust_parsing = True
     return mav
+
+
+__all__ = [
+    "MAVLINK_MSG_ID_FUEL_STATUS",
+    "MAV_FUEL_TYPE_GAS",
+    "MAV_FUEL_TYPE_LIQUID",
+    "MAV_FUEL_TYPE_UNKNOWN",
+    "MAVLink_fuel_status_message",
+    "mavlink_dialect",
+    "new_mavlink",
+]

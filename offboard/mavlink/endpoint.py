@@ -142,7 +142,7 @@ _CLOSED = _Closed()
 class _Subscription:
     __slots__ = ("names", "queue")
 
-    def __init__(self, names: frozenset[str] | None, queue: asyncio.Queue) -> None:
+    def __init__(self, names: frozenset[str] | None, queue: asyncio.Queue[Any]) -> None:
         self.names = names
         self.queue = queue
 
@@ -212,7 +212,7 @@ class MavlinkEndpoint:
         self._transport: Any = None
         self._server: asyncio.base_events.Server | None = None
         self._serial: Any = None
-        self._reconnect_task: asyncio.Task | None = None
+        self._reconnect_task: asyncio.Task[None] | None = None
         self._closed = False
         self._local_address: tuple[str, int] | None = None
         self._owns_tlog = False  # a tlog opened from a path is closed with the endpoint
@@ -229,7 +229,7 @@ class MavlinkEndpoint:
         source_system: int = 255,
         source_component: int = 190,
         signing: SigningConfig | None = None,
-        tlog: TlogWriter | str | os.PathLike | None = None,
+        tlog: TlogWriter | str | os.PathLike[str] | None = None,
         queue_size: int = 256,
         connect_timeout_s: float = 5.0,
     ) -> MavlinkEndpoint:
@@ -241,22 +241,21 @@ class MavlinkEndpoint:
         """
         spec = url if isinstance(url, ConnectionSpec) else parse_connection_url(url)
         owns_tlog = isinstance(tlog, str | os.PathLike)
-        if owns_tlog:
-            tlog = TlogWriter(tlog)
+        writer = TlogWriter(os.fspath(tlog)) if isinstance(tlog, str | os.PathLike) else tlog
         endpoint = cls(
             spec,
             source_system=source_system,
             source_component=source_component,
             signing=signing,
-            tlog=tlog,
+            tlog=writer,
             queue_size=queue_size,
         )
         endpoint._owns_tlog = owns_tlog
         try:
             await endpoint._start(connect_timeout_s)
         except BaseException:
-            if owns_tlog:
-                tlog.close()
+            if owns_tlog and writer is not None:
+                writer.close()
             raise
         return endpoint
 
@@ -488,18 +487,18 @@ class MavlinkEndpoint:
     def remove_handler(self, handler: MessageHandler) -> None:
         self._handlers = [(n, h) for n, h in self._handlers if h is not handler]
 
-    def subscribe(self, *type_names: str, maxsize: int | None = None) -> asyncio.Queue:
+    def subscribe(self, *type_names: str, maxsize: int | None = None) -> asyncio.Queue[Any]:
         """A queue receiving messages of ``type_names`` (all when none given).
 
         When full, the oldest message is dropped (counted in ``stats.dropped``):
         a slow consumer sees fresh data rather than stalling the link.
         """
-        queue: asyncio.Queue = asyncio.Queue(maxsize or self.queue_size)
+        queue: asyncio.Queue[Any] = asyncio.Queue(maxsize or self.queue_size)
         names = frozenset(type_names) if type_names else None
         self._subscriptions.append(_Subscription(names, queue))
         return queue
 
-    def unsubscribe(self, queue: asyncio.Queue) -> None:
+    def unsubscribe(self, queue: asyncio.Queue[Any]) -> None:
         self._subscriptions = [s for s in self._subscriptions if s.queue is not queue]
 
     async def messages(self, *type_names: str) -> AsyncIterator[Any]:
@@ -524,7 +523,7 @@ class MavlinkEndpoint:
 
         Raises ``TimeoutError`` after ``timeout_s``.
         """
-        future: asyncio.Future = asyncio.get_running_loop().create_future()
+        future: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
 
         def handler(message: Any) -> None:
             if not future.done() and (condition is None or condition(message)):
@@ -583,7 +582,7 @@ class MavlinkEndpoint:
 
     def _pack(self, message: Any) -> bytes:
         mav = self.mav
-        frame = message.pack(mav)
+        frame: bytes = message.pack(mav)
         mav.seq = (mav.seq + 1) % 256
         self.stats.sent += 1
         if self.tlog is not None:
@@ -635,7 +634,7 @@ class MavlinkEndpoint:
         await self.close()
 
 
-def _put_dropping_oldest(queue: asyncio.Queue, item: Any, stats: EndpointStats | None) -> None:
+def _put_dropping_oldest(queue: asyncio.Queue[Any], item: Any, stats: EndpointStats | None) -> None:
     try:
         queue.put_nowait(item)
     except asyncio.QueueFull:

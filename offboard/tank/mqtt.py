@@ -7,6 +7,7 @@ import logging
 import os
 import time
 from collections.abc import Callable
+from typing import Any
 from urllib.parse import urlparse
 
 import aiomqtt
@@ -70,7 +71,7 @@ class MqttTankSource:
                 await asyncio.sleep(backoff_s)
                 backoff_s = min(backoff_s * 2, 5.0)
 
-    def _handle(self, payload) -> None:
+    def _handle(self, payload: Any) -> None:
         try:
             reading = parse_tank_payload(payload, self.cfg.volume_key, self.cfg.time_key)
         except PayloadError as exc:

@@ -1,4 +1,5 @@
-"""The fixed-rate scheduler on a simulated clock: deadlines never drift."""
+"""Loop timing: the fixed-rate scheduler on a simulated clock (deadlines never drift) and
+the loop statistics."""
 
 from __future__ import annotations
 
@@ -57,3 +58,13 @@ async def test_a_long_stall_skips_periods_instead_of_bursting(fake_sleep):
     # then back on the original grid t0 + k T: no burst of catch-up ticks
     grid = t0 + 0.01 * np.arange(6, 11)
     np.testing.assert_allclose(following, grid, atol=0.0004)
+
+
+def test_loop_stats_percentiles_and_overruns():
+    stats = LoopStats(0.01)
+    for i in range(100):
+        stats.record(0.010 if i != 50 else 0.030, 0.002, 0.0001)
+    s = stats.summary()
+    assert s["period_ms_p50"] == pytest.approx(10.0)
+    assert s["overruns"] == 1
+    assert s["period_ms_max"] == pytest.approx(30.0)

@@ -1,0 +1,137 @@
+"""The control step and the final setpoint guard."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard.app.step import (
+    ControlFault,
+    ControlStep,
+    StepLimits,
+    check_setpoint,
+    slew_limit,
+)
+from offboard.estimation import (
+    GRAVITY_MPS2,
+    HoverThrustConfig,
+    HoverThrustEstimator,
+    TankEstimatorConfig,
+    TankMassEstimator,
+)
+from offboard.frames import (
+    euler_from_quat,
+    quat_enu_flu_to_ned_frd,
+    quat_from_euler,
+    quat_to_rotation_matrix,
+)
+from offboard.missions import HoverReference
+
+
+class HoverPd:
+    """A plain PD force law standing in for the controller library."""
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, dt_s, xi, xi_ref, accel_ref, mass_kg, mass_rate_kgps, inertia_diag_kgm2=None):
+        e = xi_ref - xi
+        acc = 2.0 * e[0::2] + 3.0 * e[1::2] + accel_ref + np.array([0, 0, GRAVITY_MPS2])
+        return mass_kg * acc
+
+
+class Broken(HoverPd):
+    def update(self, *args, **kwargs):
+        return np.array([np.nan, 0.0, 300.0])
+
+
+def make_step(controller=None, k_n=900.0, max_tilt_deg=30.0):
+    return ControlStep(
+        controller or HoverPd(),
+        HoverThrustEstimator(HoverThrustConfig(max_thrust_n=k_n)),
+        StepLimits(math.radians(max_tilt_deg), 0.05, 0.9, math.radians(200.0)),
+    )
+
+
+def state_at(position, velocity=(0, 0, 0), yaw=0.0):
+    from offboard.autopilot.telemetry import VehicleState
+
+    return VehicleState(
+        0.0,
+        0.0,
+        np.array(position, float),
+        np.array(velocity, float),
+        quat_from_euler(0, 0, yaw),
+        np.zeros(3),
+        0.0,
+    )
+
+
+def mass_of(total_kg):
+    est = TankMassEstimator(TankEstimatorConfig(capacity_l=16, dry_mass_kg=total_kg - 16.0))
+    return est.estimate
+
+
+def test_hover_equilibrium_gives_weight_over_thrust_scale_and_level_attitude():
+    step = make_step()
+    ref = HoverReference(position_enu_m=np.array([0.0, 0.0, 3.0]), yaw_rad=0.7).sample(0)
+    command = step.compute(0.01, state_at([0, 0, 3.0]), ref, mass_of(34.0))
+    assert command.thrust_norm == pytest.approx(34.0 * GRAVITY_MPS2 / 900.0)
+    roll, pitch, yaw = euler_from_quat(command.q_body_to_enu)
+    assert (roll, pitch) == pytest.approx((0.0, 0.0), abs=1e-12)
+    assert yaw == pytest.approx(0.7)
+
+
+def test_position_error_tilts_towards_the_reference():
+    step = make_step()
+    ref = HoverReference(position_enu_m=np.array([1.0, 0.0, 3.0])).sample(0)
+    command = step.compute(0.01, state_at([0, 0, 3.0]), ref, mass_of(34.0))
+    body_z = quat_to_rotation_matrix(command.q_body_to_enu)[:, 2]
+    assert body_z[0] > 0.05  # thrust tilts east, where the reference is
+    assert euler_from_quat(command.q_body_to_enu)[1] > 0  # positive pitch = nose down
+
+
+def test_tilt_and_thrust_limits_hold_for_huge_errors():
+    step = make_step(max_tilt_deg=20.0)
+    ref = HoverReference(position_enu_m=np.array([500.0, -300.0, 100.0])).sample(0)
+    for _ in range(50):
+        command = step.compute(0.01, state_at([0, 0, 3.0]), ref, mass_of(34.0))
+    tilt = math.acos(quat_to_rotation_matrix(command.q_body_to_enu)[2, 2])
+    assert tilt <= math.radians(20.0) + 1e-9
+    assert command.thrust_norm <= 0.9
+    q_ned = quat_enu_flu_to_ned_frd(command.q_body_to_enu)
+    assert check_setpoint(q_ned, command.thrust_norm, math.radians(20.0), 0.9) is None
+
+
+def test_attitude_slew_is_limited_per_tick():
+    q0 = quat_from_euler(0, 0, 0)
+    q1 = quat_from_euler(0, math.radians(30), 0)
+    q, limited = slew_limit(q0, q1, math.radians(2.0))
+    assert limited
+    assert euler_from_quat(q)[1] == pytest.approx(math.radians(2.0))
+    q, limited = slew_limit(q0, q1, math.radians(40.0))
+    assert not limited
+
+
+def test_non_finite_control_is_a_control_fault():
+    step = make_step(Broken())
+    ref = HoverReference().sample(0)
+    with pytest.raises(ControlFault):
+        step.compute(0.01, state_at([0, 0, 2.0]), ref, mass_of(34.0))
+
+
+@pytest.mark.parametrize(
+    ("q", "thrust", "why"),
+    [
+        ([math.nan, 0, 0, 0], 0.5, "non-finite"),
+        ([0.9, 0, 0, 0], 0.5, "unit"),
+        ([1, 0, 0, 0], math.nan, "non-finite thrust"),
+        ([1, 0, 0, 0], 0.95, "outside"),
+        (list(quat_from_euler(math.radians(40), 0, 0)), 0.5, "tilt"),
+    ],
+)
+def test_final_guard_names_what_is_wrong(q, thrust, why):
+    problem = check_setpoint(np.array(q, float), thrust, math.radians(30.0), 0.9)
+    assert problem is not None and why in problem
