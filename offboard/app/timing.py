@@ -71,6 +71,7 @@ class WallTicker:
         self.clock = clock
         self._deadline: float | None = None
         self._last_tick: float | None = None
+        self._period: float | None = None
 
     async def next(self) -> float:
         now = self.clock()
@@ -95,7 +96,7 @@ class WallTicker:
 
     @property
     def last_period_s(self) -> float | None:
-        return getattr(self, "_period", None)
+        return self._period
 
 
 class VehicleTicker:
