@@ -77,10 +77,17 @@ class PrepareReport:
 class AutopilotDriver:
     name = "generic"
     autopilot_id = -1
+    # answers to engage() that may turn into an acceptance if asked again: the stack
+    # is not ready yet (or, booting, did not answer at all)
+    transient_engage_refusals = frozenset(
+        {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT}
+    )
 
     def __init__(self, link: VehicleLink, telemetry_rate_hz: float) -> None:
         self.link = link
         self.telemetry_rate_hz = telemetry_rate_hz
+        # True: the autopilot's own position controller flies our position targets
+        self.position_targets = False
 
     async def request_streams(self, tank_source: str) -> None:
         rate = self.telemetry_rate_hz
@@ -206,6 +213,10 @@ class Px4Driver(AutopilotDriver):
 class ArduPilotDriver(AutopilotDriver):
     name = "ardupilot"
     autopilot_id = MAV_AUTOPILOT_ARDUPILOTMEGA
+    # ArduCopter answers FAILED to a mode it cannot enter yet (not ready, EKF settling)
+    transient_engage_refusals = frozenset(
+        {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT, CommandResult.FAILED}
+    )
 
     def __init__(
         self, link: VehicleLink, telemetry_rate_hz: float, guid_options_policy: str
@@ -213,9 +224,9 @@ class ArduPilotDriver(AutopilotDriver):
         super().__init__(link, telemetry_rate_hz)
         self.guid_options_policy = guid_options_policy
         self.spray_params: dict[str, float] | None = None
-        # position targets (the autopilot's own controller flies) need GUIDED, which
-        # needs a position estimate; attitude + thrust needs none: GUIDED_NOGPS
-        self.position_targets = False
+
+    # position targets (the autopilot's own controller flies) need GUIDED, which
+    # needs a position estimate; attitude + thrust needs none: GUIDED_NOGPS
 
     @property
     def guided_mode(self) -> int:
