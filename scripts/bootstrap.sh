@@ -44,3 +44,11 @@ if ! command -v mosquitto >/dev/null 2>&1 && [ ! -x /usr/sbin/mosquitto ]; then
         echo "bootstrap: mosquitto is not installed and cannot be installed here (need root + apt)" >&2
     fi
 fi
+
+# The plant and the control laws are JIT-compiled: fill numba's cache now (seconds
+# on a fresh clone, well under one when warm) so that no flight starts by compiling.
+# (SPRAYER_SKIP_KERNEL_CACHE=1 skips it, to see what a cold cache does to a flight.)
+if [ -z "${SPRAYER_SKIP_KERNEL_CACHE:-}" ]; then
+    "$venv/bin/python" -m vehicle_mock.plant.kernels >&2
+    "$venv/bin/python" -m offboard.control.kernels >&2
+fi

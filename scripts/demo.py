@@ -37,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--real-time", action="store_true", help="no lockstep; wall clock")
     parser.add_argument("--record-dir", type=Path, default=Path("records"))
     parser.add_argument("--quiet", action="store_true", help="no live status line")
+    parser.add_argument(
+        "--profile", type=Path, default=None, help="default configs/sim-<autopilot>"
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="vehicle-mock-") as state_dir:
         mock_command = [
@@ -59,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
             "--connect",
             f"udp:127.0.0.1:{GCS_PORT}",
             "--profile",
-            str(REPO / "configs" / f"sim-{args.autopilot}"),
+            str(args.profile or REPO / "configs" / f"sim-{args.autopilot}"),
             "--clock",
             "wall" if args.real_time else "vehicle",
             "--record-dir",
