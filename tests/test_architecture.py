@@ -16,6 +16,8 @@ PACKAGES = ("offboard", "vehicle_mock")
 STUDY = "vehicle_mock/study"
 IO_MODULES = {"asyncio", "socket", "serial", "aiomqtt", "paho", "pymavlink", "mavsdk", "subprocess"}
 PURE_CORES = ("offboard/control", "offboard/estimation", "offboard/missions", "vehicle_mock/plant")
+# the flight's decisions and its control tick, kept apart from the asyncio glue around them
+PURE_APP_MODULES = ("offboard/app/supervisor.py", "offboard/app/step.py", "offboard/app/plan.py")
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -73,6 +75,14 @@ def test_mock_never_imports_the_study(path):
 def test_pure_cores_do_no_io(path):
     for name in imported_modules(path):
         assert name.split(".")[0] not in IO_MODULES, f"{path.relative_to(ROOT)} imports {name}"
+
+
+@pytest.mark.parametrize("relative", PURE_APP_MODULES)
+def test_flight_decisions_and_the_control_tick_do_no_io(relative):
+    path = ROOT / relative
+    for name in imported_modules(path):
+        top = name.split(".")[0]
+        assert top not in IO_MODULES | {"time"}, f"{relative} imports {name}"
 
 
 def module_name(path: Path) -> str:
