@@ -280,6 +280,9 @@ class Flight:
         if self.session is None:
             return
         decoder = self.session.decoder
+        if part == "link_event":
+            self._event(self._flight_time_s, "link", str(msg))
+            return
         if part == "position" and self._vehicle_ticker is not None:
             self._vehicle_ticker.notify()
         elif part == "tank" and decoder.tank is not None:
@@ -411,6 +414,8 @@ class Flight:
                 dt = min(max(dt, 0.2 * self.period_s), 5.0 * self.period_s)
                 last_now = now
             self._flight_time_s = supervisor.flight_time_s(now)
+            # once armed the vehicle's address is fixed: a "new" one is an impostor
+            link.peer_change_allowed = not supervisor.armed_once
             hb = link.heartbeat
             if vehicle_clock and hb is not None:
                 heartbeat_age_s = decoder.latest_vehicle_time_s - hb.vehicle_time_s
@@ -748,7 +753,14 @@ class Flight:
         }
         recorder.summary["thrust_scale_n"] = self.step.thrust_model.thrust_scale_n
         if self.session is not None:
-            recorder.summary["link"] = self.session.endpoint.stats.as_dict()
+            link = self.session.link
+            recorder.summary["link"] = {
+                **self.session.endpoint.stats.as_dict(),
+                "foreign_frames": link.foreign_frames,
+                "other_system_frames": link.other_system_frames,
+                "peer_changes": link.peer_changes,
+                "peer_changes_refused": link.peer_changes_refused,
+            }
         folder = recorder.write(png=self.profile.record.png and not self.options.dry_run)
         result.summary = recorder.summary
         return folder

@@ -5,6 +5,13 @@ HEARTBEAT (``MAV_TYPE_ONBOARD_CONTROLLER``) at 1 Hz, telemetry decoded into a
 :class:`~offboard.autopilot.telemetry.TelemetryDecoder` as it arrives (a
 synchronous handler, no queue in between), commands with COMMAND_ACK and
 retries, and parameter read / write.
+
+The link belongs to the vehicle: the first autopilot heartbeat pins its
+address on the endpoint, so setpoints and commands go only there and frames
+from any other address are counted and ignored. The autopilot's heartbeat from
+a *new* address moves the link only when :attr:`VehicleLink.peer_change_allowed`
+(the flight clears it once armed) and the old address has gone silent for
+``peer_change_silence_s``; otherwise it is refused and reported once per address.
 """
 
 from __future__ import annotations
@@ -85,6 +92,7 @@ class VehicleLink:
         command_timeout_s: float = 1.0,
         command_retries: int = 3,
         clock: Callable[[], float] = time.monotonic,
+        peer_change_silence_s: float = 3.0,
     ) -> None:
         self.endpoint = endpoint
         self.decoder = decoder
@@ -99,7 +107,18 @@ class VehicleLink:
         self._acks: dict[int, asyncio.Future[CommandResult]] = {}
         self._params: dict[str, asyncio.Future[float]] = {}
         self._heartbeat_task: asyncio.Task[None] | None = None
+        # who the vehicle is on the wire, and what else was heard
+        self.peer_change_allowed = True
+        self.peer_change_silence_s = peer_change_silence_s
+        self.foreign_frames = 0  # valid frames from another address
+        self.other_system_frames = 0  # from the vehicle's address, but not the autopilot
+        self.peer_changes = 0
+        self.peer_changes_refused = 0
+        self._refused_peers: set[Any] = set()
         endpoint.add_handler(self._on_message)
+        add_foreign = getattr(endpoint, "add_foreign_handler", None)
+        if add_foreign is not None:
+            add_foreign(self._on_foreign)
 
     # --- receive ----------------------------------------------------------------------
 
@@ -126,11 +145,15 @@ class VehicleLink:
                     self.target_system = msg.get_srcSystem()
                     self.target_component = msg.get_srcComponent()
                 if msg.get_srcComponent() == self.target_component:
+                    self._pin(msg)
                     self.decoder.handle(msg, now)
                     self.autopilot_heartbeat.set()
                     self._notify("heartbeat", msg)
+                    return
+            self.other_system_frames += 1
             return
         if not self._from_autopilot(msg):
+            self.other_system_frames += 1
             return
         if kind == "COMMAND_ACK":
             ack = self._acks.get(int(msg.command))
@@ -154,6 +177,48 @@ class VehicleLink:
         part = self.decoder.handle(msg, now)
         if part is not None:
             self._notify(part, msg)
+
+    def _pin(self, msg: Any) -> None:
+        address = getattr(msg, "_peer", None)
+        pinned = getattr(self.endpoint, "pinned_peer", None)
+        if address is None or pinned is not None or not hasattr(self.endpoint, "pin_peer"):
+            return
+        if self.endpoint.pin_peer(address):
+            text = f"vehicle identified: system {self.target_system} at {address}"
+            self._notify("link_event", text)
+
+    def _is_autopilot_heartbeat(self, msg: Any) -> bool:
+        return (
+            msg.get_type() == "HEARTBEAT"
+            and int(msg.autopilot) in (MAV_AUTOPILOT_PX4, MAV_AUTOPILOT_ARDUPILOTMEGA)
+            and msg.get_srcSystem() == self.target_system
+            and msg.get_srcComponent() == self.target_component
+        )
+
+    def _on_foreign(self, msg: Any) -> None:
+        """A valid frame from an address other than the vehicle's: counted, never used."""
+        self.foreign_frames += 1
+        if not self._is_autopilot_heartbeat(msg):
+            return
+        address = getattr(msg, "_peer", None)
+        old = self.endpoint.pinned_peer
+        silent_s = self.endpoint.peer_silence_s(old)
+        if self.peer_change_allowed and silent_s >= self.peer_change_silence_s:
+            if self.endpoint.pin_peer(address):
+                self.peer_changes += 1
+                self._refused_peers.discard(address)
+                self._notify("link_event", f"vehicle moved from {old} to {address}")
+                self._on_message(msg)
+            return
+        self.peer_changes_refused += 1
+        if address not in self._refused_peers:
+            self._refused_peers.add(address)
+            why = "in the air"
+            if self.peer_change_allowed:
+                why = f"{old} heard {silent_s:.1f} s ago"
+            text = f"refused autopilot heartbeat from {address} ({why})"
+            logger.warning("link: %s", text)
+            self._notify("link_event", text)
 
     def _notify(self, part: str, msg: Any) -> None:
         for listener in self._listeners:

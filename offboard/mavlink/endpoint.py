@@ -13,14 +13,26 @@ unknown message ids, exceptions inside pymavlink — is counted in
 
 Send semantics follow pymavlink: ``udpout``/``tcpout``/serial send to the one
 remote; a listening ``udpin``/``tcpin`` endpoint replies to the last peer that
-sent a valid message (``send``) or to every peer heard (``send_all``).
+sent a valid message (``send``) or to every peer heard (``send_all``) -- until a
+peer is *pinned* (:meth:`MavlinkEndpoint.pin_peer`, the vehicle once it is
+identified). From then on ``send`` goes only to the pinned peer, and valid
+frames from any other address are counted (``stats.foreign``) and handed only
+to the foreign-frame handlers, never to the telemetry handlers or queues.
+
+Signing: every peer's parser shares one signing state, so replay protection
+holds per link and key (a frame replayed from a new source port meets the same
+stream timestamps), and a stream's timestamp only moves once the signature
+checked out (a forged frame cannot push it into the future).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
+import hmac
 import logging
+import math
 import os
 import time
 from collections.abc import AsyncIterator, Callable
@@ -35,6 +47,8 @@ logger = logging.getLogger(__name__)
 
 # MAVLink signing timestamps count 10 us ticks since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH_UNIX_S = 1420070400
+# MAVLink 2 signing spec: a new stream is accepted up to one minute behind our clock
+_NEW_STREAM_WINDOW_TICKS = 60 * 100_000
 MAX_PEERS = 32
 # a listening endpoint forgets a peer that has been silent this long (send_all)
 PEER_TIMEOUT_S = 10.0
@@ -68,7 +82,14 @@ class SigningConfig:
         if not 0 <= self.link_id <= 255:
             raise ValueError(f"signing link_id must be 0..255, got {self.link_id}")
 
-    def apply(self, mav: Any, outgoing: bool) -> None:
+    def apply(self, mav: Any, outgoing: bool, shared: Any = None) -> None:
+        """Configure ``mav``'s signing; ``shared``: an existing signing state to use."""
+        if shared is not None:
+            mav.signing = shared
+            mav.check_signature = lambda buf, sys_id, comp_id: _check_signature(
+                mav, buf, sys_id, comp_id
+            )
+            return
         signing = mav.signing
         signing.secret_key = self.secret_key
         signing.link_id = self.link_id
@@ -102,6 +123,8 @@ class EndpointStats:
     send_failures: int = 0  # no peer to send to, or the transport refused
     transport_errors: int = 0  # e.g. ICMP port unreachable on UDP
     handler_errors: int = 0
+    foreign: int = 0  # valid frames from an address other than the pinned peer
+    sequence_lost: int = 0  # frames missing from the pinned peer's sequence numbers
     by_type: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -123,13 +146,15 @@ class EndpointStats:
 
 
 class _Peer:
-    __slots__ = ("key", "last_heard_s", "parser", "write")
+    __slots__ = ("key", "last_heard_s", "last_seq", "parser", "write")
 
     def __init__(self, key: Any, parser: Any, write: Callable[[bytes], None]) -> None:
         self.key = key
         self.parser = parser
         self.write = write
         self.last_heard_s = 0.0
+        # (system, component) -> last sequence number: the loss estimate of the link
+        self.last_seq: dict[tuple[int, int], int] = {}
 
 
 class _Closed:
@@ -206,6 +231,9 @@ class MavlinkEndpoint:
             signing.apply(self.mav, outgoing=True)
         self._peers: dict[Any, _Peer] = {}
         self._last_peer: _Peer | None = None
+        self._pinned: _Peer | None = None
+        self._foreign_handlers: list[MessageHandler] = []
+        self._rx_signing: Any = None  # one signing state for every peer's parser
         self._fixed_peer: _Peer | None = None  # udpout / tcpout / serial remote
         self._handlers: list[tuple[frozenset[str] | None, MessageHandler]] = []
         self._subscriptions: list[_Subscription] = []
@@ -326,7 +354,10 @@ class MavlinkEndpoint:
     def _new_parser(self) -> Any:
         parser = new_mavlink()
         if self.signing is not None:
-            self.signing.apply(parser, outgoing=False)
+            if self._rx_signing is None:
+                self.signing.apply(parser, outgoing=False)
+                self._rx_signing = parser.signing
+            self.signing.apply(parser, outgoing=False, shared=self._rx_signing)
         return parser
 
     def _udp_writer(self, addr: Any) -> Callable[[bytes], None]:
@@ -342,11 +373,8 @@ class MavlinkEndpoint:
         addr = addr[:2]
         peer = self._peers.get(addr)
         if peer is None:
-            if self._fixed_peer is not None and self.spec.kind == "udpout":
-                # pymavlink udpout accepts replies from anyone; they all talk to the target
-                peer = self._fixed_peer
-            else:
-                peer = self._admit_udp_peer(addr)
+            # every address its own parser (and, once a peer is pinned, a foreigner)
+            peer = self._admit_udp_peer(addr)
         self.stats.bytes_received += len(data)
         self.stats.datagrams += 1
         got_valid = self._feed(peer, data)
@@ -362,9 +390,11 @@ class MavlinkEndpoint:
     def _admit_udp_peer(self, addr: Any) -> _Peer:
         if len(self._peers) >= MAX_PEERS:
             # forget the peer silent the longest (a flood of new source ports cannot
-            # grow memory without bound)
-            oldest = min(self._peers.values(), key=lambda p: p.last_heard_s)
-            self._remove_peer(oldest)
+            # grow memory without bound); never the pinned or the fixed one
+            keep = (self._pinned, self._fixed_peer)
+            candidates = [p for p in self._peers.values() if p not in keep]
+            if candidates:
+                self._remove_peer(min(candidates, key=lambda p: p.last_heard_s))
         peer = _Peer(addr, self._new_parser(), self._udp_writer(addr))
         self._peers[addr] = peer
         return peer
@@ -387,6 +417,8 @@ class MavlinkEndpoint:
         self._stream_transports = {t for t in self._stream_transports if not t.is_closing()}
         if self._last_peer is peer:
             self._last_peer = None
+        if self._pinned is peer:
+            self._pinned = None  # a stream connection that closed: identify it again
         if self._fixed_peer is peer and self.spec.kind == "tcpout":
             self._fixed_peer = None
             if not self._closed:
@@ -435,8 +467,34 @@ class MavlinkEndpoint:
             got_valid = True
             peer.last_heard_s = time.monotonic()
             message._peer = peer.key
+            if self._pinned is not None and peer is not self._pinned:
+                self._dispatch_foreign(message)
+                continue
+            self._count_sequence(peer, message)
             self._dispatch(message)
         return got_valid
+
+    def _count_sequence(self, peer: _Peer, message: Any) -> None:
+        if self._pinned is None:
+            return
+        source = (message.get_srcSystem(), message.get_srcComponent())
+        seq = int(message.get_seq())
+        last = peer.last_seq.get(source)
+        peer.last_seq[source] = seq
+        if last is not None:
+            gap = (seq - last - 1) % 256
+            # a large "gap" is a reordered or duplicated frame, not 200 lost ones
+            if gap < 128:
+                self.stats.sequence_lost += gap
+
+    def _dispatch_foreign(self, message: Any) -> None:
+        self.stats.foreign += 1
+        for handler in tuple(self._foreign_handlers):
+            try:
+                handler(message)
+            except Exception:
+                self.stats.handler_errors += 1
+                logger.exception("MAVLink foreign-frame handler failed")
 
     def _dispatch(self, message: Any) -> None:
         stats = self.stats
@@ -474,6 +532,38 @@ class MavlinkEndpoint:
     @property
     def has_peer(self) -> bool:
         return self._fixed_peer is not None or self._last_peer is not None
+
+    @property
+    def pinned_peer(self) -> Any:
+        """The address the link belongs to (None: not identified yet)."""
+        return None if self._pinned is None else self._pinned.key
+
+    def pin_peer(self, key: Any) -> bool:
+        """From now on ``send`` goes to ``key`` only; frames from elsewhere are foreign.
+
+        The link's user calls this once it has identified the vehicle (its
+        heartbeat came from ``key``); calling it again moves the link to a new
+        address (the user's policy decides when that is allowed).
+        """
+        peer = self._peers.get(key)
+        if peer is None:
+            return False
+        if peer is not self._pinned:
+            peer.last_seq.clear()
+        self._pinned = peer
+        return True
+
+    def peer_silence_s(self, key: Any) -> float:
+        """Seconds since a valid frame came from ``key`` (inf: never, or forgotten)."""
+        peer = self._peers.get(key)
+        if peer is None or peer.last_heard_s == 0.0:
+            return math.inf
+        return time.monotonic() - peer.last_heard_s
+
+    def add_foreign_handler(self, handler: MessageHandler) -> MessageHandler:
+        """``handler(msg)`` for each valid frame from an address other than the pinned peer."""
+        self._foreign_handlers.append(handler)
+        return handler
 
     @property
     def closed(self) -> bool:
@@ -544,7 +634,7 @@ class MavlinkEndpoint:
         """
         target = self._peers.get(peer) if peer is not None else None
         if target is None:
-            target = self._fixed_peer or self._last_peer
+            target = self._default_target()
         if target is None or self._closed:
             self.stats.send_failures += 1
             return False
@@ -565,6 +655,8 @@ class MavlinkEndpoint:
             for p in self._peers.values()
             if stream or p is self._fixed_peer or now - p.last_heard_s < PEER_TIMEOUT_S
         ]
+        if self._pinned is not None:
+            targets = [p for p in targets if p is self._pinned or p is self._fixed_peer]
         if not targets:
             self.stats.send_failures += 1
             return 0
@@ -574,11 +666,18 @@ class MavlinkEndpoint:
     def send_bytes(self, data: bytes, peer: Any = None) -> bool:
         """Send raw bytes (tests: malformed frames; forwarding)."""
         target = self._peers.get(peer) if peer is not None else None
-        target = target or self._fixed_peer or self._last_peer
+        target = target or self._default_target()
         if target is None or self._closed:
             self.stats.send_failures += 1
             return False
         return self._write(target, data)
+
+    def _default_target(self) -> _Peer | None:
+        if self._fixed_peer is not None:
+            return self._fixed_peer
+        if self._pinned is not None:
+            return self._pinned  # never the last sender once the vehicle is known
+        return self._last_peer
 
     def _pack(self, message: Any) -> bytes:
         mav = self.mav
@@ -644,6 +743,29 @@ def _put_dropping_oldest(queue: asyncio.Queue[Any], item: Any, stats: EndpointSt
             stats.dropped += 1
         with contextlib.suppress(asyncio.QueueFull):
             queue.put_nowait(item)
+
+
+def _check_signature(parser: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """pymavlink's check, with the stream timestamp moved only by a valid signature."""
+    signing = parser.signing
+    if signing.secret_key is None or len(msgbuf) < 13:
+        return False
+    link_id = msgbuf[-13]
+    tlow, thigh = parser.mav_sign_unpacker.unpack(bytes(msgbuf[-12:-6]))
+    timestamp = tlow + (thigh << 32)
+    stream_key = (link_id, src_system, src_component)
+    last = signing.stream_timestamps.get(stream_key)
+    if last is not None:
+        if timestamp <= last:
+            return False  # a replay, or an old frame
+    elif timestamp + _NEW_STREAM_WINDOW_TICKS < signing.timestamp:
+        return False  # a new stream more than a minute behind our clock
+    digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+    if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+        return False
+    signing.stream_timestamps[stream_key] = timestamp
+    signing.timestamp = max(signing.timestamp, timestamp)
+    return True
 
 
 def _reset_parser(parser: Any) -> None:
