@@ -22,7 +22,7 @@ import logging
 import math
 import signal
 import time
-from collections.abc import Coroutine
+from collections.abc import Awaitable, Callable, Coroutine
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +42,7 @@ from offboard.app.supervisor import Decision, Do, EngageStatus, FlightSupervisor
 from offboard.app.timing import LoopStats, VehicleTicker, WallTicker
 from offboard.autopilot import (
     AutopilotDriver,
+    CommandResult,
     PreflightRefused,
     TelemetryDecoder,
     VehicleLink,
@@ -59,6 +60,43 @@ from offboard.profile import Profile
 logger = logging.getLogger(__name__)
 
 EMPTY_TANK_L = 0.05
+# the commands that end a flight (hand-back, pump off) are asked again until the
+# autopilot acknowledges them or is seen obeying, for this long (a flood may eat ACKs)
+CRITICAL_COMMAND_PATIENCE_S = 10.0
+# the modes each hand-back action may end in, as the drivers name them
+HAND_BACK_MODE_NAMES = {
+    "hold": frozenset({"AUTO.LOITER", "LOITER", "ALT_HOLD"}),
+    "land": frozenset({"AUTO.LAND", "LAND"}),
+    "return": frozenset({"AUTO.RTL", "RTL"}),
+}
+
+
+async def until_confirmed(
+    attempt: Callable[[], Awaitable[CommandResult]],
+    observed: Callable[[], bool],
+    patience_s: float = CRITICAL_COMMAND_PATIENCE_S,
+    clock: Callable[[], float] = time.monotonic,
+) -> tuple[CommandResult, int]:
+    """Run ``attempt`` until it is acknowledged or ``observed()`` holds, within ``patience_s``.
+
+    Returns the last result (ACCEPTED when the vehicle was seen obeying without an
+    ACK) and how many attempts it took.
+    """
+    started = clock()
+    attempts = 0
+    result = CommandResult.TIMEOUT
+    while True:
+        if observed():
+            return CommandResult.ACCEPTED, attempts
+        attempts += 1
+        result = await attempt()
+        if result.ok or observed():
+            return (result if result.ok else CommandResult.ACCEPTED), attempts
+        if result in (CommandResult.DENIED, CommandResult.UNSUPPORTED):
+            return result, attempts  # asking again will not change the answer
+        if clock() - started >= patience_s:
+            return result, attempts
+        await asyncio.sleep(0.05)  # a refusal that comes back at once must not spin
 
 
 @dataclass
@@ -358,10 +396,11 @@ class Flight:
         t = self._flight_time_s
         self.recorder.event(t, "failsafe", reason)
         logger.warning("handing back (%s): %s", action, reason)
+        pump_off = asyncio.ensure_future(self._pump(False))  # always, whatever we believe
         if action is not None:
-            result = await driver.hand_back(action)
+            result = await self._persistent_hand_back(driver, action)
             self.recorder.event(t, "hand_back", f"{action}: {result.value}")
-        await self._pump(False)
+        await pump_off
         if outcome is Outcome.HANDED_BACK and not self.supervisor.armed_once:
             outcome = Outcome.ABORTED  # nothing was armed: nothing to hand back
         return FlightResult(outcome, reason, None)
@@ -680,7 +719,7 @@ class Flight:
                 self._watchdog_reason = f"setpoint watchdog: no setpoint for {silence * 1e3:.0f} ms"
                 self._streaming = False
                 action = self.profile.failsafe.on_control_fault
-                result = await driver.hand_back(action)
+                result = await self._persistent_hand_back(driver, action)
                 self._event(self._flight_time_s, "hand_back", f"{action}: {result.value}")
                 return
 
@@ -723,13 +762,32 @@ class Flight:
             link.send(msg)
             self._last_setpoint_s = time.monotonic()
 
+    async def _persistent_hand_back(self, driver: AutopilotDriver, action: str) -> CommandResult:
+        names = HAND_BACK_MODE_NAMES[action]
+        result, attempts = await until_confirmed(
+            lambda: driver.hand_back(action), lambda: driver.mode_name() in names
+        )
+        if attempts > 1:
+            self._event(self._flight_time_s, "hand_back_retry", f"{action}: {attempts} attempts")
+        return result
+
     async def _pump(self, on: bool) -> None:
-        if self.driver is None:
+        driver = self.driver
+        if driver is None:
             return
         fraction = self.profile.tank.pump_flow_lpm / self.profile.tank.pump_max_flow_lpm
-        result = await self.driver.pump(on, fraction)
+        if on:
+            result = await driver.pump(True, fraction)
+        else:
+            # no pump state on the wire to watch: ask until the autopilot acknowledges
+            result, attempts = await until_confirmed(
+                lambda: driver.pump(False, fraction), lambda: False
+            )
+            if attempts > 1:
+                self._event(self._flight_time_s, "pump_retry", f"off: {attempts} attempts")
         if not result.ok:
             logger.warning("pump %s: %s", "on" if on else "off", result.value)
+            self._event(self._flight_time_s, "pump", f"{'on' if on else 'off'}: {result.value}")
 
     def _write_record(self, result: FlightResult) -> Path | None:
         recorder = self.recorder
