@@ -35,7 +35,13 @@ from offboard.app.controllers import make_controller
 from offboard.app.mission_factory import build_mission
 from offboard.app.plan import FlightPlan
 from offboard.app.preflight import check_vehicle, connect_driver, refuse_if_moving
-from offboard.app.record import FlightRecorder, tick_row
+from offboard.app.record import (
+    FileOpener,
+    FlightRecorder,
+    RecordUnavailable,
+    open_file,
+    tick_row,
+)
 from offboard.app.session import EndpointOpener, Session, load_signing, open_session
 from offboard.app.step import Command, ControlFault, ControlStep, StepLimits, check_setpoint
 from offboard.app.supervisor import Decision, Do, EngageStatus, FlightSupervisor, Outcome, Snapshot
@@ -60,6 +66,13 @@ from offboard.profile import Profile
 logger = logging.getLogger(__name__)
 
 EMPTY_TANK_L = 0.05
+RECORD_INCOMPLETE_EXIT_CODE = 6
+# every way an operator's session ends: each one hands the vehicle back and closes the record
+STOP_SIGNALS = tuple(
+    getattr(signal, name)
+    for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
+    if hasattr(signal, name)
+)
 # the commands that end a flight (hand-back, pump off) are asked again until the
 # autopilot acknowledges them or is seen obeying, for this long (a flood may eat ACKs)
 CRITICAL_COMMAND_PATIENCE_S = 10.0
@@ -120,10 +133,15 @@ class FlightResult:
     reason: str
     record_dir: Path | None
     summary: dict[str, Any] = field(default_factory=dict)
+    record_problems: list[str] = field(default_factory=list)  # what of the record is missing
 
     @property
     def exit_code(self) -> int:
-        return self.outcome.exit_code
+        """The outcome's code; a flight that went well but lost part of its record: 6."""
+        code = self.outcome.exit_code
+        if code == 0 and self.record_problems:
+            return RECORD_INCOMPLETE_EXIT_CODE
+        return code
 
 
 class HandBack(Exception):
@@ -153,6 +171,7 @@ class Flight:
         options: FlightOptions | None = None,
         *,
         open_endpoint: EndpointOpener = MavlinkEndpoint.open,
+        open_record_file: FileOpener = open_file,
     ) -> None:
         self.profile = profile
         self.options = options or FlightOptions()
@@ -164,6 +183,8 @@ class Flight:
         self.period_s = 1.0 / profile.control.rate_hz
         self.stats = LoopStats(self.period_s)
         self._open_endpoint = open_endpoint
+        self._open_record_file = open_record_file
+        self.signals_received: list[str] = []
         self._stop_reason: str | None = None
         self._watchdog_reason: str | None = None
         self._side_tasks: set[asyncio.Task[Any]] = set()
@@ -235,6 +256,14 @@ class Flight:
             self._stop_reason = reason
             logger.warning("stop requested: %s", reason)
 
+    def _on_signal(self, sig: signal.Signals) -> None:
+        self.signals_received.append(sig.name)
+        if self._stop_reason is None:
+            self.request_stop(f"signal {sig.name}")
+        else:
+            # a second Ctrl-C must not cut the hand-back or the record short
+            logger.warning("%s: already stopping; finishing the hand-back and the record", sig.name)
+
     def _spawn(self, coro: Coroutine[Any, Any, Any]) -> asyncio.Task[Any]:
         task = asyncio.create_task(coro)
         self._side_tasks.add(task)
@@ -246,14 +275,29 @@ class Flight:
     async def run(self) -> FlightResult:
         profile = self.profile
         record_root = self.options.record_dir or profile.record.dir
-        recorder = self.recorder = FlightRecorder(record_root, profile.name)
+        try:
+            recorder = self.recorder = FlightRecorder(
+                record_root, profile.name, opener=self._open_record_file
+            )
+        except RecordUnavailable as exc:
+            logger.error("%s", exc)
+            return FlightResult(Outcome.REFUSED, f"record: {exc}", None, record_problems=[str(exc)])
         loop = asyncio.get_running_loop()
         installed: list[signal.Signals] = []
         if self.options.install_signal_handlers:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.add_signal_handler(sig, self.request_stop, f"signal {sig.name}")
+            for sig in STOP_SIGNALS:
+                with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                    loop.add_signal_handler(sig, self._on_signal, sig)
                     installed.append(sig)
+        try:
+            return await self._run(recorder)
+        finally:
+            # the handlers stay until the record is written: a late Ctrl-C cannot cut it
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+
+    async def _run(self, recorder: FlightRecorder) -> FlightResult:
+        profile = self.profile
         mqtt_task = None
         result: FlightResult
         try:
@@ -285,8 +329,6 @@ class Flight:
                 Outcome.ABORTED, f"internal error: {type(exc).__name__}: {exc}", None
             )
         finally:
-            for sig in installed:
-                loop.remove_signal_handler(sig)
             for task in list(self._side_tasks):
                 if not task.done():
                     with contextlib.suppress(
@@ -357,6 +399,9 @@ class Flight:
             )
         if report.refused:
             raise PreflightRefused("; ".join(f"{c.name}: {c.detail}" for c in report.refused))
+        record_problem = recorder.check_writable()
+        if record_problem is not None:
+            raise PreflightRefused(f"record: {record_problem}")
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)
@@ -819,8 +864,16 @@ class Flight:
                 "peer_changes": link.peer_changes,
                 "peer_changes_refused": link.peer_changes_refused,
             }
+        if self.signals_received:
+            recorder.summary["signals"] = list(self.signals_received)
+        tlog = None if self.session is None else getattr(self.session.endpoint, "tlog", None)
+        if tlog is not None and getattr(tlog, "stopped_reason", None):
+            recorder.problems.append(f"tlog stopped: {tlog.stopped_reason}")
         folder = recorder.write(png=self.profile.record.png and not self.options.dry_run)
         result.summary = recorder.summary
+        result.record_problems = list(recorder.problems)
+        for problem in recorder.problems:
+            logger.error("flight record incomplete: %s", problem)
         return folder
 
 

@@ -5,16 +5,28 @@ written by the MAVLink endpoint itself (every frame both ways); this module
 writes one CSV row per control tick (state, reference, estimates, command,
 timing), the JSON summary (profile, autopilot, events, tracking errors, loop
 timing, estimator faults) and a PNG report.
+
+The disk never sits between the controller and the wire: rows go into a
+bounded queue that a writer thread streams to ``flight.csv`` during the flight.
+A full queue drops rows (counted); a failing disk (full, read-only, gone)
+stops the recording -- the flight goes on, the summary says "recording
+stopped" and why. :meth:`FlightRecorder.check_writable` is the pre-arm check.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import datetime as dt
+import io
 import json
+import logging
 import math
+import queue
+import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -23,6 +35,115 @@ from offboard.autopilot import VehicleState
 from offboard.estimation import MassEstimate
 from offboard.frames import euler_from_quat
 from offboard.missions import ReferenceSample
+
+logger = logging.getLogger(__name__)
+
+# rows waiting for the writer thread (100 Hz: ~40 s of a stalled disk)
+ROW_QUEUE_SIZE = 4096
+FileOpener = Callable[[Path, str], IO[Any]]
+
+
+def open_file(path: Path, mode: str) -> IO[Any]:
+    return path.open(mode, newline="") if "b" not in mode else path.open(mode)
+
+
+class RecordWriter:
+    """Streams CSV rows to one file from a thread; degrades to "stopped" on any OSError."""
+
+    def __init__(
+        self,
+        path: Path,
+        header: tuple[str, ...],
+        opener: FileOpener = open_file,
+        queue_size: int = ROW_QUEUE_SIZE,
+    ) -> None:
+        self.path = path
+        self.rows_written = 0
+        self.rows_dropped = 0
+        self.stopped_reason: str | None = None
+        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(queue_size)
+        self._handle: IO[Any] | None = None
+        try:
+            self._handle = opener(path, "w")
+            csv.writer(self._handle).writerow(header)
+            self._handle.flush()
+        except OSError as exc:
+            self._stop(f"cannot write {path.name}: {exc}")
+        self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
+        self._thread.start()
+
+    @property
+    def healthy(self) -> bool:
+        return self.stopped_reason is None
+
+    def put(self, row: tuple[Any, ...]) -> None:
+        """Never blocks: a row the writer cannot take is dropped and counted."""
+        if self.stopped_reason is not None:
+            self.rows_dropped += 1
+            return
+        try:
+            self._queue.put_nowait(row)
+        except queue.Full:
+            self.rows_dropped += 1
+
+    def _stop(self, reason: str) -> None:
+        if self.stopped_reason is None:
+            self.stopped_reason = reason
+            logger.error("recording stopped: %s", reason)
+        if self._handle is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self._handle.close()
+            self._handle = None
+
+    def _run(self) -> None:
+        while True:
+            row = self._queue.get()
+            if row is None:
+                break
+            batch = [row]
+            while len(batch) < 256:
+                try:
+                    more = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                if more is None:
+                    self._write(batch)
+                    return
+                batch.append(more)
+            self._write(batch)
+
+    def _write(self, batch: list[tuple[Any, ...]]) -> None:
+        if self._handle is None:
+            self.rows_dropped += len(batch)
+            return
+        try:
+            buffer = io.StringIO()
+            writer = csv.writer(buffer)
+            for r in batch:
+                writer.writerow(_fmt(v) for v in r)
+            self._handle.write(buffer.getvalue())
+            self._handle.flush()
+            self.rows_written += len(batch)
+        except (OSError, ValueError) as exc:
+            self.rows_dropped += len(batch)
+            self._stop(f"writing {self.path.name}: {exc}")
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Finish what is queued (within ``timeout_s``) and close the file."""
+        while True:
+            try:
+                self._queue.put(None, timeout=timeout_s)
+                break
+            except queue.Full:
+                with contextlib.suppress(queue.Empty):
+                    self._queue.get_nowait()
+                    self.rows_dropped += 1
+        self._thread.join(timeout_s)
+        if self._handle is not None:
+            with contextlib.suppress(OSError, ValueError):
+                self._handle.close()
+            self._handle = None
+
 
 COLUMNS = (
     "t_s",  # flight time (since arming), vehicle clock in lockstep, else wall
@@ -40,26 +161,55 @@ COLUMNS = (
 )  # fmt: skip
 
 
+class RecordUnavailable(OSError):
+    """The record folder cannot be created or written: refuse before anything moves."""
+
+
 class FlightRecorder:
-    def __init__(self, root: str | Path, profile_name: str, stamp: str | None = None) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        profile_name: str,
+        stamp: str | None = None,
+        *,
+        opener: FileOpener = open_file,
+    ) -> None:
         stamp = stamp or dt.datetime.now(dt.UTC).strftime("%Y%m%d-%H%M%S")
+        if not _safe_component(profile_name):
+            raise RecordUnavailable(f"profile name {profile_name!r} is not a safe folder name")
         base = Path(root) / f"{stamp}-{profile_name}"
         folder, n = base, 1
         while folder.exists():
             n += 1
             folder = base.with_name(f"{base.name}-{n}")
-        folder.mkdir(parents=True)
+        try:
+            folder.mkdir(parents=True)
+        except OSError as exc:
+            raise RecordUnavailable(f"record folder {folder}: {exc.strerror or exc}") from None
         self.folder = folder
+        self.opener = opener
         self.rows: list[tuple[Any, ...]] = []
         self.events: list[dict[str, Any]] = []
         self.summary: dict[str, Any] = {}
+        self.writer = RecordWriter(folder / "flight.csv", COLUMNS, opener)
+        self.problems: list[str] = []  # what of the record could not be written
+
+    def check_writable(self) -> str | None:
+        """Before arming: None if the record is being written, else why not."""
+        return self.writer.stopped_reason
+
+    @property
+    def recording_stopped(self) -> str | None:
+        return self.writer.stopped_reason
 
     @property
     def tlog_path(self) -> Path:
         return self.folder / "flight.tlog"
 
     def row(self, **values: Any) -> None:
-        self.rows.append(tuple(values.get(name, math.nan) for name in COLUMNS))
+        row = tuple(values.get(name, math.nan) for name in COLUMNS)
+        self.rows.append(row)
+        self.writer.put(row)
 
     def event(self, t_s: float, kind: str, text: str) -> None:
         self.events.append({"t_s": round(float(t_s), 3), "kind": kind, "text": text})
@@ -69,20 +219,39 @@ class FlightRecorder:
         return np.array([r[index] for r in self.rows], dtype=object if name == "phase" else float)
 
     def write(self, png: bool = True) -> Path:
-        with (self.folder / "flight.csv").open("w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(COLUMNS)
-            for r in self.rows:
-                writer.writerow(_fmt(v) for v in r)
+        """Close the CSV stream, then write the report and the summary; never raises OSError.
+
+        What could not be written is in :attr:`problems` (and in the summary, if that
+        itself could be written).
+        """
+        self.writer.close()
+        if self.writer.stopped_reason is not None:
+            self.problems.append(f"recording stopped: {self.writer.stopped_reason}")
+        if self.writer.rows_dropped:
+            self.problems.append(f"{self.writer.rows_dropped} CSV rows dropped")
+        report = None
+        if png and self.rows:
+            try:
+                self._plot(self.folder / "report.png")
+                report = "report.png"
+            except Exception as exc:  # a full disk, a plotting failure: the rest still goes
+                self.problems.append(f"report.png: {exc}")
         self.summary["events"] = self.events
         self.summary["files"] = {
             "tlog": "flight.tlog",
-            "csv": "flight.csv",
-            "report": "report.png" if png and self.rows else None,
+            "csv": "flight.csv" if self.writer.rows_written or self.writer.healthy else None,
+            "report": report,
         }
-        (self.folder / "summary.json").write_text(json.dumps(_jsonable(self.summary), indent=2))
-        if png and self.rows:
-            self._plot(self.folder / "report.png")
+        self.summary["record"] = {
+            "rows_written": self.writer.rows_written,
+            "rows_dropped": self.writer.rows_dropped,
+            "problems": list(self.problems),
+        }
+        try:
+            with self.opener(self.folder / "summary.json", "w") as handle:
+                handle.write(json.dumps(_jsonable(self.summary), indent=2))
+        except (OSError, ValueError) as exc:
+            self.problems.append(f"summary.json: {exc}")
         return self.folder
 
     def tracking_errors(self, phases: tuple[str, ...] = ("mission",)) -> dict[str, float]:
@@ -169,6 +338,16 @@ class FlightRecorder:
         fig.tight_layout()
         fig.savefig(path, dpi=90)
         plt.close(fig)
+
+
+def _safe_component(name: str) -> bool:
+    """A name usable as one path component on any file system we record to."""
+    return (
+        0 < len(name) <= 64
+        and name not in (".", "..")
+        and all(c.isalnum() or c in "-_." for c in name)
+        and name.isascii()
+    )
 
 
 def _fmt(value: Any) -> Any:

@@ -123,6 +123,7 @@ class EndpointStats:
     send_failures: int = 0  # no peer to send to, or the transport refused
     transport_errors: int = 0  # e.g. ICMP port unreachable on UDP
     handler_errors: int = 0
+    tlog_errors: int = 0  # frames the tlog writer refused (the frame still went out)
     foreign: int = 0  # valid frames from an address other than the pinned peer
     sequence_lost: int = 0  # frames missing from the pinned peer's sequence numbers
     by_type: dict[str, int] = field(default_factory=dict)
@@ -502,7 +503,7 @@ class MavlinkEndpoint:
         name = message.get_type()
         stats.by_type[name] = stats.by_type.get(name, 0) + 1
         if self.tlog is not None:
-            self.tlog.write(message.get_msgbuf())
+            self._log_frame(message.get_msgbuf())
         for names, handler in tuple(self._handlers):
             if names is None or name in names:
                 try:
@@ -685,8 +686,15 @@ class MavlinkEndpoint:
         mav.seq = (mav.seq + 1) % 256
         self.stats.sent += 1
         if self.tlog is not None:
-            self.tlog.write(frame)
+            self._log_frame(frame)
         return frame
+
+    def _log_frame(self, frame: bytes | bytearray) -> None:
+        # the log never stands between a frame and the wire
+        try:
+            self.tlog.write(frame)  # type: ignore[union-attr]
+        except Exception:
+            self.stats.tlog_errors += 1
 
     def _write(self, peer: _Peer, frame: bytes) -> bool:
         try:
