@@ -251,6 +251,12 @@ class FailsafeConfig(StrictModel):
     telemetry_timeout_s: float = Field(0.3, gt=0.0, le=2.0)
     # the setpoint stream never pauses longer than this (autopilots give up after ~1 s)
     setpoint_watchdog_s: float = Field(0.25, gt=0.0, le=0.8)
+    # link quality: frames missing from the vehicle's sequence over 2 s, and the TIMESYNC
+    # round trip; beyond either limit for link_degraded_s in the air -> on_link_degraded
+    max_link_loss: float = Field(0.2, gt=0.0, le=0.9)
+    max_round_trip_s: float = Field(0.25, gt=0.0, le=5.0)
+    link_degraded_s: float = Field(1.0, gt=0.0, le=10.0)
+    on_link_degraded: HandBackAction = "land"
 
 
 class FlightConfig(StrictModel):

@@ -54,6 +54,7 @@ from offboard.autopilot import (
     VehicleLink,
     VehicleState,
 )
+from offboard.autopilot.link import LinkMonitor
 from offboard.autopilot.setpoints import attitude_target, position_target_message
 from offboard.configuration import ConfigError
 from offboard.control import Controller
@@ -185,6 +186,13 @@ class Flight:
         self._open_endpoint = open_endpoint
         self._open_record_file = open_record_file
         self.signals_received: list[str] = []
+        failsafe = profile.failsafe
+        self._link_monitor = LinkMonitor(
+            failsafe.max_link_loss, failsafe.max_round_trip_s, failsafe.link_degraded_s
+        )
+        self._link_loss = math.nan
+        self._link_round_trip_s = math.nan
+        self._link_warned: str | None = None
         self._stop_reason: str | None = None
         self._watchdog_reason: str | None = None
         self._side_tasks: set[asyncio.Task[Any]] = set()
@@ -500,6 +508,9 @@ class Flight:
             self._flight_time_s = supervisor.flight_time_s(now)
             # once armed the vehicle's address is fixed: a "new" one is an impostor
             link.peer_change_allowed = not supervisor.armed_once
+            link_problem = self._link_quality(link, wall)
+            if link_problem is not None and supervisor.armed_once:
+                raise HandBack(profile.failsafe.on_link_degraded, link_problem)
             hb = link.heartbeat
             if vehicle_clock and hb is not None:
                 heartbeat_age_s = decoder.latest_vehicle_time_s - hb.vehicle_time_s
@@ -719,11 +730,27 @@ class Flight:
         if self.recorder is not None:
             self.recorder.event(t_s, kind, text)
 
+    def _link_quality(self, link: VehicleLink, wall: float) -> str | None:
+        """Sample the link's loss and round trip; the reason it is too poor, if it is."""
+        link.sample_quality()
+        self._link_loss = link.quality.loss_fraction
+        self._link_round_trip_s = link.quality.round_trip_s(link.clock())
+        problem = self._link_monitor.check(wall, self._link_loss, self._link_round_trip_s)
+        if problem is not None and self._link_warned is None:
+            self._link_warned = problem
+            logger.warning("%s", problem)
+            self._event(self._flight_time_s, "link_quality", problem)
+        elif problem is None:
+            self._link_warned = None
+        return problem
+
     def _record(
         self, values: dict[str, Any], period_s: float | None, age_s: float, t_compute: float
     ) -> None:
         compute_s = time.perf_counter() - t_compute
         values["compute_ms"] = compute_s * 1e3
+        values["link_loss"] = self._link_loss
+        values["round_trip_ms"] = self._link_round_trip_s * 1e3
         if self.recorder is not None:
             self.recorder.row(**values)
         self.stats.record(period_s, age_s, compute_s)
@@ -863,6 +890,8 @@ class Flight:
                 "other_system_frames": link.other_system_frames,
                 "peer_changes": link.peer_changes,
                 "peer_changes_refused": link.peer_changes_refused,
+                "timesync_replies": link.quality.replies,
+                "last_round_trip_ms": link.quality.last_round_trip_s * 1e3,
             }
         if self.signals_received:
             recorder.summary["signals"] = list(self.signals_received)

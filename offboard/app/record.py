@@ -158,6 +158,7 @@ COLUMNS = (
     "force_x_n", "force_y_n", "force_z_n", "thrust_n", "thrust_norm",
     "q_sp_w", "q_sp_x", "q_sp_y", "q_sp_z", "saturated",
     "thrust_scale_n", "period_ms", "state_age_ms", "compute_ms",
+    "link_loss", "round_trip_ms",
 )  # fmt: skip
 
 

@@ -17,9 +17,11 @@ a *new* address moves the link only when :attr:`VehicleLink.peer_change_allowed`
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import enum
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -73,6 +75,92 @@ _RESULTS = {
 }
 
 
+class LinkQuality:
+    """Loss and latency of the link, from counters and round trips (pure; times in seconds).
+
+    Loss: frames missing from the vehicle's sequence numbers over the last
+    ``window_s``. Latency: the TIMESYNC round trip; a request left unanswered
+    counts as a round trip at least as long as it has been waiting, so a link
+    that stops answering reads as ever slower rather than as "no news".
+    """
+
+    def __init__(self, window_s: float = 2.0, min_frames: int = 20) -> None:
+        self.window_s = window_s
+        self.min_frames = min_frames
+        self._samples: collections.deque[tuple[float, int, int]] = collections.deque()
+        self.last_round_trip_s = math.nan
+        self.replies = 0
+        self._pending: dict[int, float] = {}  # request stamp -> sent at
+
+    def count(self, now: float, received: int, lost: int) -> None:
+        """Cumulative frame counters of the vehicle's address at ``now``."""
+        self._samples.append((now, received, lost))
+        while len(self._samples) > 2 and now - self._samples[1][0] >= self.window_s:
+            self._samples.popleft()
+
+    @property
+    def loss_fraction(self) -> float:
+        """Lost / expected frames over the window (NaN: too few frames to say)."""
+        if len(self._samples) < 2:
+            return math.nan
+        _, received0, lost0 = self._samples[0]
+        _, received1, lost1 = self._samples[-1]
+        lost, got = lost1 - lost0, received1 - received0
+        if lost + got < self.min_frames:
+            return math.nan
+        return lost / (lost + got)
+
+    def request_sent(self, stamp: int, now: float) -> None:
+        self._pending[stamp] = now
+        if len(self._pending) > 16:  # the oldest unanswered ones stay the measure
+            self._pending.pop(next(iter(self._pending)))
+
+    def reply(self, stamp: int, now: float) -> bool:
+        sent = self._pending.pop(stamp, None)
+        if sent is None:
+            return False
+        for older in [k for k, t in self._pending.items() if t < sent]:
+            del self._pending[older]  # answered out of order: lost on the way
+        self.last_round_trip_s = now - sent
+        self.replies += 1
+        return True
+
+    def round_trip_s(self, now: float) -> float:
+        """The latest round trip, or how long the oldest request has waited if longer."""
+        if self.replies == 0:
+            return math.nan  # the autopilot may not speak TIMESYNC: no verdict
+        waiting = max((now - t for t in self._pending.values()), default=0.0)
+        return max(self.last_round_trip_s, waiting)
+
+
+class LinkMonitor:
+    """Decides when the link is too poor to fly on: beyond a limit for ``persist_s``."""
+
+    def __init__(self, max_loss: float, max_round_trip_s: float, persist_s: float) -> None:
+        self.max_loss = max_loss
+        self.max_round_trip_s = max_round_trip_s
+        self.persist_s = persist_s
+        self._bad_since: float | None = None
+
+    def check(self, now: float, loss: float, round_trip_s: float) -> str | None:
+        """The reason the link is degraded (sustained), else None."""
+        problems = []
+        if loss > self.max_loss:
+            problems.append(f"loss {loss * 100:.0f} % > {self.max_loss * 100:.0f} %")
+        if round_trip_s > self.max_round_trip_s:
+            problems.append(
+                f"round trip {round_trip_s * 1e3:.0f} ms > {self.max_round_trip_s * 1e3:.0f} ms"
+            )
+        if not problems:
+            self._bad_since = None
+            return None
+        if self._bad_since is None:
+            self._bad_since = now
+        if now - self._bad_since >= self.persist_s:
+            return "link degraded: " + ", ".join(problems)
+        return None
+
+
 @dataclass
 class StatusText:
     severity: int
@@ -115,6 +203,7 @@ class VehicleLink:
         self.peer_changes = 0
         self.peer_changes_refused = 0
         self._refused_peers: set[Any] = set()
+        self.quality = LinkQuality()
         endpoint.add_handler(self._on_message)
         add_foreign = getattr(endpoint, "add_foreign_handler", None)
         if add_foreign is not None:
@@ -154,6 +243,9 @@ class VehicleLink:
             return
         if not self._from_autopilot(msg):
             self.other_system_frames += 1
+            return
+        if kind == "TIMESYNC":
+            self.quality.reply(int(msg.ts1), self.clock())
             return
         if kind == "COMMAND_ACK":
             ack = self._acks.get(int(msg.command))
@@ -242,7 +334,18 @@ class VehicleLink:
         if self._heartbeat_task is None:
             self._heartbeat_task = asyncio.create_task(self._heartbeat_loop())
 
+    def sample_quality(self) -> None:
+        """Feed the endpoint's counters of the vehicle's address to :attr:`quality`."""
+        stats = self.endpoint.stats
+        self.quality.count(self.clock(), int(stats.received), int(stats.sequence_lost))
+
+    def _send_timesync(self) -> None:
+        stamp = time.monotonic_ns()
+        self.quality.request_sent(stamp, self.clock())
+        self.send(mav.MAVLink_timesync_message(0, stamp))
+
     async def _heartbeat_loop(self) -> None:
+        """Our heartbeat at 1 Hz; TIMESYNC at 2 Hz once the autopilot is known."""
         while True:
             self.send(
                 mav.MAVLink_heartbeat_message(
@@ -254,7 +357,10 @@ class VehicleLink:
                     3,
                 )
             )
-            await asyncio.sleep(1.0)
+            for _ in range(2):
+                if self.target_system is not None:
+                    self._send_timesync()
+                await asyncio.sleep(0.5)
 
     async def stop(self) -> None:
         if self._heartbeat_task is not None:

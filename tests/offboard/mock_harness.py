@@ -36,10 +36,12 @@ async def running_mock(
     liquid_l: float | None = None,
     params: dict[str, float] | None = None,
     mock_sections: dict[str, dict] | None = None,
+    port: int | None = None,
 ):
     """Yields ``(vehicle, runner, url_for_offboard)``; ``mock_sections`` replace fields
-    of the mock profile's sections (e.g. ``{"px4": {"offboard_stream_min_s": 3.0}}``)."""
-    port = free_udp_port()
+    of the mock profile's sections (e.g. ``{"px4": {"offboard_stream_min_s": 3.0}}``);
+    ``port``: where the mock sends (a relay in between), else a free port."""
+    port = port or free_udp_port()
     mock_profile, path = load_mock_profile(REPO / "configs" / "mock" / "fast-test")
     if mock_sections:
         mock_profile = mock_profile.model_copy(
