@@ -4,22 +4,30 @@ A profile is one TOML file (``configs/sim-px4.toml`` ...). Every section is a
 :class:`~offboard.configuration.StrictModel`, so an unknown key or a bad value
 is a :class:`~offboard.configuration.ConfigError` naming file and field, which
 the CLI prints on one line (exit code 2).
+
+Every number is finite and bounded (no ``inf`` can switch a failsafe off), and
+the profile name is safe as a folder name (it names the record folder).
 """
 
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 from typing import Any, Literal
+from urllib.parse import urlparse
 
-from pydantic import Field, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
 from offboard.configuration import ConfigError, StrictModel, load_config, resolve_config_path
 from offboard.estimation import HoverThrustConfig, TankEstimatorConfig
 from offboard.frames import GRAVITY_MPS2
+from offboard.mavlink.urls import parse_connection_url
 from offboard.missions import SprayPassConfig
 
 HandBackAction = Literal["hold", "land", "return"]
+# a profile name is the record folder's suffix: one plain path component
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 
 
 class SigningConfig(StrictModel):
@@ -44,11 +52,17 @@ class ConnectionConfig(StrictModel):
     source_system: int = Field(1, ge=1, le=255)
     source_component: int = Field(191, ge=1, le=255)
     target_system: int | None = Field(None, ge=1, le=255)  # None: the first autopilot heard
-    connect_timeout_s: float = Field(20.0, gt=0.0)
-    heartbeat_lost_s: float = Field(3.0, gt=0.0)
-    command_timeout_s: float = Field(1.0, gt=0.0)
+    connect_timeout_s: float = Field(20.0, gt=0.0, le=300.0)
+    heartbeat_lost_s: float = Field(3.0, gt=0.0, le=10.0)
+    command_timeout_s: float = Field(1.0, gt=0.0, le=10.0)
     command_retries: int = Field(3, ge=1, le=10)
     signing: SigningConfig = SigningConfig()
+
+    @field_validator("url")
+    @classmethod
+    def _url(cls, url: str) -> str:
+        parse_connection_url(url)  # ValueError names what is wrong
+        return url
 
 
 class AutopilotConfig(StrictModel):
@@ -60,7 +74,7 @@ class AutopilotConfig(StrictModel):
     telemetry_rate_hz: float = Field(100.0, gt=0.0, le=500.0)  # requested position/attitude rate
     # read the autopilot's own loss-of-offboard parameters and refuse if they are unsafe
     check_failsafe_params: bool = True
-    ready_timeout_s: float = Field(30.0, gt=0.0)  # waiting for telemetry / pre-arm
+    ready_timeout_s: float = Field(30.0, gt=0.0, le=600.0)  # waiting for telemetry / pre-arm
     # a mode change the autopilot rejects for the moment (firmware still booting, estimator
     # not settled) is asked again, with the stream running, for this long
     engage_patience_s: float = Field(10.0, gt=0.0, le=120.0)
@@ -91,8 +105,8 @@ class ControlConfig(StrictModel):
 class VehicleConfig(StrictModel):
     """Thrust model of the airframe; the tank section adds the liquid."""
 
-    dry_mass_kg: float = Field(gt=0.0)  # airframe, battery, empty tank
-    max_thrust_n: float = Field(gt=0.0)  # collective thrust at normalised thrust 1
+    dry_mass_kg: float = Field(gt=0.0, le=500.0)  # airframe, battery, empty tank
+    max_thrust_n: float = Field(gt=0.0, le=20_000.0)  # collective thrust at normalised thrust 1
     learn_thrust: bool = True  # HoverThrustEstimator on (PX4 does not learn in offboard)
     thrust_learning: HoverThrustConfig | None = None  # None: defaults around max_thrust_n
 
@@ -126,6 +140,21 @@ class MqttConfig(StrictModel):
     def _scheme(self) -> MqttConfig:
         if not self.broker_url.startswith(("mqtt://", "mqtts://")):
             raise ValueError("broker_url must start with mqtt:// or mqtts://")
+        parsed = urlparse(self.broker_url)
+        try:
+            port = parsed.port
+        except ValueError:
+            raise ValueError(f"broker_url: port is not a number in {self.broker_url!r}") from None
+        if not parsed.hostname:
+            raise ValueError(f"broker_url: no host in {self.broker_url!r}")
+        if port is not None and not 1 <= port <= 65535:
+            raise ValueError(f"broker_url: port {port} out of 1..65535")
+        for name in ("topic", "client_id", "volume_key", "time_key"):
+            value = getattr(self, name)
+            if not value or not value.isprintable() or len(value) > 128:
+                raise ValueError(f"{name} must be 1..128 printable characters")
+        if any(c in self.topic for c in "#+"):
+            raise ValueError("topic must be one topic, without wildcards")
         return self
 
 
@@ -142,13 +171,13 @@ class TankEstimatorTuning(StrictModel):
 
 class TankConfig(StrictModel):
     source: Literal["fuel_status", "battery", "mqtt", "none"] = "fuel_status"
-    capacity_l: float = Field(16.0, gt=0.0)
+    capacity_l: float = Field(16.0, gt=0.0, le=1000.0)
     density_kg_per_l: float = Field(1.0, gt=0.0, le=2.0)
     initial_volume_l: float | None = Field(None, ge=0.0)  # None: first reading (model: full)
     # commanded flow while spraying (PX4); ArduPilot's own SPRAY_* parameters set its
     # flow from ground speed, which the model follows when they can be read
     pump_flow_lpm: float = Field(4.0, ge=0.0, le=30.0)
-    pump_max_flow_lpm: float = Field(10.0, gt=0.0)
+    pump_max_flow_lpm: float = Field(10.0, gt=0.0, le=100.0)
     fuel_status_id: int = Field(0, ge=0, le=255)  # FUEL_STATUS.id of the spray tank
     battery_id: int = Field(1, ge=0, le=255)  # BATTERY_STATUS.id of ArduPilot's fuel monitor
     # the pump actuator: PX4 MAV_CMD_DO_SET_ACTUATOR index (1..6); ArduPilot uses DO_SPRAYER
@@ -216,7 +245,9 @@ class LimitsConfig(StrictModel):
     max_tilt_deg: float = Field(30.0, gt=0.0, le=60.0)
     min_thrust_norm: float = Field(0.05, ge=0.0, lt=1.0)  # in flight: keeps the motors spinning
     max_thrust_norm: float = Field(0.9, gt=0.0, le=1.0)
-    max_speed_mps: float = Field(10.0, gt=0.0)  # a faster state is implausible -> hand back
+    max_speed_mps: float = Field(
+        10.0, gt=0.0, le=50.0
+    )  # a faster state is implausible -> hand back
     # slew limit of the attitude setpoint between ticks: keeps steps out of the inner loop
     max_attitude_rate_dps: float = Field(200.0, gt=0.0, le=1000.0)
 
@@ -234,9 +265,9 @@ class LimitsConfig(StrictModel):
 class GeofenceConfig(StrictModel):
     enabled: bool = True
     # around the start point: horizontal radius and height band
-    max_radius_m: float = Field(100.0, gt=0.0)
-    max_altitude_m: float = Field(30.0, gt=0.0)
-    min_altitude_m: float = Field(-1.0, le=0.0)  # below the start height (sensor noise)
+    max_radius_m: float = Field(100.0, gt=0.0, le=5000.0)
+    max_altitude_m: float = Field(30.0, gt=0.0, le=500.0)
+    min_altitude_m: float = Field(-1.0, ge=-100.0, le=0.0)  # below the start (sensor noise)
 
 
 class FailsafeConfig(StrictModel):
@@ -266,9 +297,9 @@ class FlightConfig(StrictModel):
     takeoff: Literal["offboard", "airborne"] = "offboard"
     # offboard: descend with our controller and disarm on touchdown; land/hold/return: hand back
     landing: Literal["offboard", "land", "hold", "return"] = "offboard"
-    arm_timeout_s: float = Field(60.0, gt=0.0)
-    touchdown_speed_mps: float = Field(0.25, gt=0.0)
-    touchdown_hold_s: float = Field(1.0, gt=0.0)
+    arm_timeout_s: float = Field(60.0, gt=0.0, le=3600.0)
+    touchdown_speed_mps: float = Field(0.25, gt=0.0, le=3.0)
+    touchdown_hold_s: float = Field(1.0, gt=0.0, le=30.0)
 
 
 class RecordConfig(StrictModel):
@@ -292,6 +323,22 @@ class Profile(StrictModel):
     flight: FlightConfig = FlightConfig()
     record: RecordConfig = RecordConfig()
 
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, name: str) -> str:
+        if not SAFE_NAME.fullmatch(name):
+            raise ValueError(
+                "name must be 1..64 letters, digits, '.', '_' or '-' (it names the record folder)"
+            )
+        return name
+
+    @model_validator(mode="after")
+    def _finite(self) -> Profile:
+        where = _non_finite(self, "")
+        if where is not None:
+            raise ValueError(f"{where}: must be a finite number")
+        return self
+
     @model_validator(mode="after")
     def _consistent(self) -> Profile:
         if self.failsafe.setpoint_watchdog_s * self.control.rate_hz < 2.0:
@@ -299,8 +346,48 @@ class Profile(StrictModel):
         return self
 
 
+def _non_finite(value: Any, path: str) -> str | None:
+    """The dotted path of the first NaN / infinite number inside ``value``, if any."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, float):
+        return None if math.isfinite(value) else (path or "<value>")
+    if isinstance(value, BaseModel):
+        for name in type(value).model_fields:
+            found = _non_finite(getattr(value, name), f"{path}.{name}" if path else name)
+            if found is not None:
+                return found
+        return None
+    if isinstance(value, list | tuple):
+        for i, item in enumerate(value):
+            found = _non_finite(item, f"{path}[{i}]")
+            if found is not None:
+                return found
+        return None
+    if hasattr(value, "__dataclass_fields__"):
+        for name in value.__dataclass_fields__:
+            found = _non_finite(getattr(value, name), f"{path}.{name}")
+            if found is not None:
+                return found
+    return None
+
+
 def load_profile(path: str | Path) -> Profile:
-    """Load and validate a profile; relative paths inside it resolve against its folder."""
+    """Load and validate a profile; relative paths inside it resolve against its folder.
+
+    Every failure is a :class:`ConfigError` (one line naming the file and field).
+    """
+    try:
+        return _load_profile(path)
+    except ConfigError:
+        raise
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except (ValueError, TypeError, OSError, RecursionError) as exc:
+        raise ConfigError(f"{path}: {type(exc).__name__}: {exc}") from None
+
+
+def _load_profile(path: str | Path) -> Profile:
     resolved = resolve_config_path(path, search_dir="configs")
     profile = load_config(Profile, resolved)
     base = resolved.parent
