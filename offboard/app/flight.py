@@ -22,7 +22,7 @@ import logging
 import math
 import signal
 import time
-from collections.abc import Coroutine
+from collections.abc import Awaitable, Callable, Coroutine
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,18 +35,26 @@ from offboard.app.controllers import make_controller
 from offboard.app.mission_factory import build_mission
 from offboard.app.plan import FlightPlan
 from offboard.app.preflight import check_vehicle, connect_driver, refuse_if_moving
-from offboard.app.record import FlightRecorder, tick_row
+from offboard.app.record import (
+    FileOpener,
+    FlightRecorder,
+    RecordUnavailable,
+    open_file,
+    tick_row,
+)
 from offboard.app.session import EndpointOpener, Session, load_signing, open_session
 from offboard.app.step import Command, ControlFault, ControlStep, StepLimits, check_setpoint
 from offboard.app.supervisor import Decision, Do, EngageStatus, FlightSupervisor, Outcome, Snapshot
 from offboard.app.timing import LoopStats, VehicleTicker, WallTicker
 from offboard.autopilot import (
     AutopilotDriver,
+    CommandResult,
     PreflightRefused,
     TelemetryDecoder,
     VehicleLink,
     VehicleState,
 )
+from offboard.autopilot.link import LinkMonitor
 from offboard.autopilot.setpoints import attitude_target, position_target_message
 from offboard.configuration import ConfigError
 from offboard.control import Controller
@@ -59,6 +67,50 @@ from offboard.profile import Profile
 logger = logging.getLogger(__name__)
 
 EMPTY_TANK_L = 0.05
+RECORD_INCOMPLETE_EXIT_CODE = 6
+# every way an operator's session ends: each one hands the vehicle back and closes the record
+STOP_SIGNALS = tuple(
+    getattr(signal, name)
+    for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
+    if hasattr(signal, name)
+)
+# the commands that end a flight (hand-back, pump off) are asked again until the
+# autopilot acknowledges them or is seen obeying, for this long (a flood may eat ACKs)
+CRITICAL_COMMAND_PATIENCE_S = 10.0
+# the modes each hand-back action may end in, as the drivers name them
+HAND_BACK_MODE_NAMES = {
+    "hold": frozenset({"AUTO.LOITER", "LOITER", "ALT_HOLD"}),
+    "land": frozenset({"AUTO.LAND", "LAND"}),
+    "return": frozenset({"AUTO.RTL", "RTL"}),
+}
+
+
+async def until_confirmed(
+    attempt: Callable[[], Awaitable[CommandResult]],
+    observed: Callable[[], bool],
+    patience_s: float = CRITICAL_COMMAND_PATIENCE_S,
+    clock: Callable[[], float] = time.monotonic,
+) -> tuple[CommandResult, int]:
+    """Run ``attempt`` until it is acknowledged or ``observed()`` holds, within ``patience_s``.
+
+    Returns the last result (ACCEPTED when the vehicle was seen obeying without an
+    ACK) and how many attempts it took.
+    """
+    started = clock()
+    attempts = 0
+    result = CommandResult.TIMEOUT
+    while True:
+        if observed():
+            return CommandResult.ACCEPTED, attempts
+        attempts += 1
+        result = await attempt()
+        if result.ok or observed():
+            return (result if result.ok else CommandResult.ACCEPTED), attempts
+        if result in (CommandResult.DENIED, CommandResult.UNSUPPORTED):
+            return result, attempts  # asking again will not change the answer
+        if clock() - started >= patience_s:
+            return result, attempts
+        await asyncio.sleep(0.05)  # a refusal that comes back at once must not spin
 
 
 @dataclass
@@ -82,10 +134,15 @@ class FlightResult:
     reason: str
     record_dir: Path | None
     summary: dict[str, Any] = field(default_factory=dict)
+    record_problems: list[str] = field(default_factory=list)  # what of the record is missing
 
     @property
     def exit_code(self) -> int:
-        return self.outcome.exit_code
+        """The outcome's code; a flight that went well but lost part of its record: 6."""
+        code = self.outcome.exit_code
+        if code == 0 and self.record_problems:
+            return RECORD_INCOMPLETE_EXIT_CODE
+        return code
 
 
 class HandBack(Exception):
@@ -115,6 +172,7 @@ class Flight:
         options: FlightOptions | None = None,
         *,
         open_endpoint: EndpointOpener = MavlinkEndpoint.open,
+        open_record_file: FileOpener = open_file,
     ) -> None:
         self.profile = profile
         self.options = options or FlightOptions()
@@ -126,6 +184,15 @@ class Flight:
         self.period_s = 1.0 / profile.control.rate_hz
         self.stats = LoopStats(self.period_s)
         self._open_endpoint = open_endpoint
+        self._open_record_file = open_record_file
+        self.signals_received: list[str] = []
+        failsafe = profile.failsafe
+        self._link_monitor = LinkMonitor(
+            failsafe.max_link_loss, failsafe.max_round_trip_s, failsafe.link_degraded_s
+        )
+        self._link_loss = math.nan
+        self._link_round_trip_s = math.nan
+        self._link_warned: str | None = None
         self._stop_reason: str | None = None
         self._watchdog_reason: str | None = None
         self._side_tasks: set[asyncio.Task[Any]] = set()
@@ -197,6 +264,14 @@ class Flight:
             self._stop_reason = reason
             logger.warning("stop requested: %s", reason)
 
+    def _on_signal(self, sig: signal.Signals) -> None:
+        self.signals_received.append(sig.name)
+        if self._stop_reason is None:
+            self.request_stop(f"signal {sig.name}")
+        else:
+            # a second Ctrl-C must not cut the hand-back or the record short
+            logger.warning("%s: already stopping; finishing the hand-back and the record", sig.name)
+
     def _spawn(self, coro: Coroutine[Any, Any, Any]) -> asyncio.Task[Any]:
         task = asyncio.create_task(coro)
         self._side_tasks.add(task)
@@ -208,14 +283,29 @@ class Flight:
     async def run(self) -> FlightResult:
         profile = self.profile
         record_root = self.options.record_dir or profile.record.dir
-        recorder = self.recorder = FlightRecorder(record_root, profile.name)
+        try:
+            recorder = self.recorder = FlightRecorder(
+                record_root, profile.name, opener=self._open_record_file
+            )
+        except RecordUnavailable as exc:
+            logger.error("%s", exc)
+            return FlightResult(Outcome.REFUSED, f"record: {exc}", None, record_problems=[str(exc)])
         loop = asyncio.get_running_loop()
         installed: list[signal.Signals] = []
         if self.options.install_signal_handlers:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.add_signal_handler(sig, self.request_stop, f"signal {sig.name}")
+            for sig in STOP_SIGNALS:
+                with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                    loop.add_signal_handler(sig, self._on_signal, sig)
                     installed.append(sig)
+        try:
+            return await self._run(recorder)
+        finally:
+            # the handlers stay until the record is written: a late Ctrl-C cannot cut it
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+
+    async def _run(self, recorder: FlightRecorder) -> FlightResult:
+        profile = self.profile
         mqtt_task = None
         result: FlightResult
         try:
@@ -247,8 +337,6 @@ class Flight:
                 Outcome.ABORTED, f"internal error: {type(exc).__name__}: {exc}", None
             )
         finally:
-            for sig in installed:
-                loop.remove_signal_handler(sig)
             for task in list(self._side_tasks):
                 if not task.done():
                     with contextlib.suppress(
@@ -280,6 +368,9 @@ class Flight:
         if self.session is None:
             return
         decoder = self.session.decoder
+        if part == "link_event":
+            self._event(self._flight_time_s, "link", str(msg))
+            return
         if part == "position" and self._vehicle_ticker is not None:
             self._vehicle_ticker.notify()
         elif part == "tank" and decoder.tank is not None:
@@ -316,6 +407,9 @@ class Flight:
             )
         if report.refused:
             raise PreflightRefused("; ".join(f"{c.name}: {c.detail}" for c in report.refused))
+        record_problem = recorder.check_writable()
+        if record_problem is not None:
+            raise PreflightRefused(f"record: {record_problem}")
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)
@@ -355,10 +449,11 @@ class Flight:
         t = self._flight_time_s
         self.recorder.event(t, "failsafe", reason)
         logger.warning("handing back (%s): %s", action, reason)
+        pump_off = asyncio.ensure_future(self._pump(False))  # always, whatever we believe
         if action is not None:
-            result = await driver.hand_back(action)
+            result = await self._persistent_hand_back(driver, action)
             self.recorder.event(t, "hand_back", f"{action}: {result.value}")
-        await self._pump(False)
+        await pump_off
         if outcome is Outcome.HANDED_BACK and not self.supervisor.armed_once:
             outcome = Outcome.ABORTED  # nothing was armed: nothing to hand back
         return FlightResult(outcome, reason, None)
@@ -411,6 +506,11 @@ class Flight:
                 dt = min(max(dt, 0.2 * self.period_s), 5.0 * self.period_s)
                 last_now = now
             self._flight_time_s = supervisor.flight_time_s(now)
+            # once armed the vehicle's address is fixed: a "new" one is an impostor
+            link.peer_change_allowed = not supervisor.armed_once
+            link_problem = self._link_quality(link, wall)
+            if link_problem is not None and supervisor.armed_once:
+                raise HandBack(profile.failsafe.on_link_degraded, link_problem)
             hb = link.heartbeat
             if vehicle_clock and hb is not None:
                 heartbeat_age_s = decoder.latest_vehicle_time_s - hb.vehicle_time_s
@@ -630,11 +730,27 @@ class Flight:
         if self.recorder is not None:
             self.recorder.event(t_s, kind, text)
 
+    def _link_quality(self, link: VehicleLink, wall: float) -> str | None:
+        """Sample the link's loss and round trip; the reason it is too poor, if it is."""
+        link.sample_quality()
+        self._link_loss = link.quality.loss_fraction
+        self._link_round_trip_s = link.quality.round_trip_s(link.clock())
+        problem = self._link_monitor.check(wall, self._link_loss, self._link_round_trip_s)
+        if problem is not None and self._link_warned is None:
+            self._link_warned = problem
+            logger.warning("%s", problem)
+            self._event(self._flight_time_s, "link_quality", problem)
+        elif problem is None:
+            self._link_warned = None
+        return problem
+
     def _record(
         self, values: dict[str, Any], period_s: float | None, age_s: float, t_compute: float
     ) -> None:
         compute_s = time.perf_counter() - t_compute
         values["compute_ms"] = compute_s * 1e3
+        values["link_loss"] = self._link_loss
+        values["round_trip_ms"] = self._link_round_trip_s * 1e3
         if self.recorder is not None:
             self.recorder.row(**values)
         self.stats.record(period_s, age_s, compute_s)
@@ -675,7 +791,7 @@ class Flight:
                 self._watchdog_reason = f"setpoint watchdog: no setpoint for {silence * 1e3:.0f} ms"
                 self._streaming = False
                 action = self.profile.failsafe.on_control_fault
-                result = await driver.hand_back(action)
+                result = await self._persistent_hand_back(driver, action)
                 self._event(self._flight_time_s, "hand_back", f"{action}: {result.value}")
                 return
 
@@ -718,13 +834,32 @@ class Flight:
             link.send(msg)
             self._last_setpoint_s = time.monotonic()
 
+    async def _persistent_hand_back(self, driver: AutopilotDriver, action: str) -> CommandResult:
+        names = HAND_BACK_MODE_NAMES[action]
+        result, attempts = await until_confirmed(
+            lambda: driver.hand_back(action), lambda: driver.mode_name() in names
+        )
+        if attempts > 1:
+            self._event(self._flight_time_s, "hand_back_retry", f"{action}: {attempts} attempts")
+        return result
+
     async def _pump(self, on: bool) -> None:
-        if self.driver is None:
+        driver = self.driver
+        if driver is None:
             return
         fraction = self.profile.tank.pump_flow_lpm / self.profile.tank.pump_max_flow_lpm
-        result = await self.driver.pump(on, fraction)
+        if on:
+            result = await driver.pump(True, fraction)
+        else:
+            # no pump state on the wire to watch: ask until the autopilot acknowledges
+            result, attempts = await until_confirmed(
+                lambda: driver.pump(False, fraction), lambda: False
+            )
+            if attempts > 1:
+                self._event(self._flight_time_s, "pump_retry", f"off: {attempts} attempts")
         if not result.ok:
             logger.warning("pump %s: %s", "on" if on else "off", result.value)
+            self._event(self._flight_time_s, "pump", f"{'on' if on else 'off'}: {result.value}")
 
     def _write_record(self, result: FlightResult) -> Path | None:
         recorder = self.recorder
@@ -748,9 +883,26 @@ class Flight:
         }
         recorder.summary["thrust_scale_n"] = self.step.thrust_model.thrust_scale_n
         if self.session is not None:
-            recorder.summary["link"] = self.session.endpoint.stats.as_dict()
+            link = self.session.link
+            recorder.summary["link"] = {
+                **self.session.endpoint.stats.as_dict(),
+                "foreign_frames": link.foreign_frames,
+                "other_system_frames": link.other_system_frames,
+                "peer_changes": link.peer_changes,
+                "peer_changes_refused": link.peer_changes_refused,
+                "timesync_replies": link.quality.replies,
+                "last_round_trip_ms": link.quality.last_round_trip_s * 1e3,
+            }
+        if self.signals_received:
+            recorder.summary["signals"] = list(self.signals_received)
+        tlog = None if self.session is None else getattr(self.session.endpoint, "tlog", None)
+        if tlog is not None and getattr(tlog, "stopped_reason", None):
+            recorder.problems.append(f"tlog stopped: {tlog.stopped_reason}")
         folder = recorder.write(png=self.profile.record.png and not self.options.dry_run)
         result.summary = recorder.summary
+        result.record_problems = list(recorder.problems)
+        for problem in recorder.problems:
+            logger.error("flight record incomplete: %s", problem)
         return folder
 
 
