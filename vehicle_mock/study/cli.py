@@ -33,7 +33,40 @@ class ControllerName(StrEnum):
     pid = "pid"
     px4_cascade = "px4_cascade"
     reference = "reference"
+    autopilot_cascade = "autopilot_cascade"
     all = "all"
+
+
+class LoopPath(StrEnum):
+    torque = "torque"  # the paper's experiment: 6-channel controllers output body torques
+    setpoint = "setpoint"  # the field's ControlStep through the mock's attitude/rate loops
+
+
+def spray_table(table: dict) -> Table:
+    """Tracking and spray quality per controller on the setpoint path."""
+    out = Table(title=f"setpoint path, scenario {table['scenario']}")
+    columns = ("IAE x", "IAE y", "IAE z", "RMS [m]", "XTE RMS [m]", "XTE p95 [m]",
+               "|XTE|>0.25 m", "height p95 [m]", "speed p95", "tilt rate RMS", "thrust std [N]",
+               "saturated [s]")  # fmt: skip
+    out.add_column("controller")
+    for name in columns:
+        out.add_column(name, justify="right")
+
+    def shown(value, fmt: str = ".3f") -> str:
+        return "-" if value is None else format(value, fmt)
+
+    for controller, run in table["runs"].items():
+        iae, spray = run.get("iae_position", {}), run.get("spray_quality", {})
+        label = controller + (" (diverged)" if run.get("diverged") else "")
+        out.add_row(
+            label, *(shown(iae.get(a)) for a in "xyz"), shown(run.get("rms_position_error_m")),
+            shown(spray.get("xte_rms_m")), shown(spray.get("xte_p95_m")),
+            shown(spray.get("xte_fraction_over_limit"), ".1%"),
+            shown(spray.get("height_error_p95_m")), shown(spray.get("speed_error_p95_rel"), ".1%"),
+            shown(spray.get("tilt_rate_rms_radps")), shown(spray.get("thrust_std"), ".1f"),
+            shown(spray.get("saturated_time_s"), ".2f"),
+        )  # fmt: skip
+    return out
 
 
 def _table(comparison: dict) -> Table:
@@ -70,16 +103,41 @@ def run(
     duration: Annotated[float | None, typer.Option(min=0.1, help="override duration [s]")] = None,
     plots: Annotated[bool, typer.Option(help="write PNG figures")] = True,
     seed: Annotated[int | None, typer.Option(help="override the disturbance seed")] = None,
+    path: Annotated[
+        LoopPath,
+        typer.Option(
+            help="torque: the paper's 6-channel experiment; setpoint: the field's ControlStep "
+            "flown through the autopilot's attitude/rate loops (aipi_smc, pid, autopilot_cascade)"
+        ),
+    ] = LoopPath.torque,
 ) -> None:
     """Run the study and write per-run reports, plots and a comparison."""
     from vehicle_mock.study.scenario_catalogue import SCENARIOS
-    from vehicle_mock.study.study_api import compare
+    from vehicle_mock.study.study_api import compare, compare_setpoint
 
     console = Console()
+    if path is LoopPath.setpoint:
+        from vehicle_mock.study.setpoint_loop import SETPOINT_CONTROLLERS
+
+        chosen = [c.value for c in controller or [ControllerName.all]]
+        picked = list(SETPOINT_CONTROLLERS) if "all" in chosen else chosen
+        unknown = [c for c in picked if c not in SETPOINT_CONTROLLERS]
+        if unknown:
+            console.print(f"[red]--path setpoint flies {SETPOINT_CONTROLLERS}, not {unknown}[/red]")
+            raise typer.Exit(2)
+        kwargs = {} if seed is None else {"seed": seed}
+        built = SCENARIOS[scenario.value](**kwargs)
+        table = compare_setpoint(built, picked, out_dir=out, duration_s=duration)
+        Console(width=max(console.width, 180)).print(spray_table(table))
+        console.print(f"comparison in {out / built.name / 'setpoint'}")
+        return
     names: list[str] = []
     for item in controller or [ControllerName.all]:
         chosen = list(CONTROLLERS) if item is ControllerName.all else [item.value]
         names += [n for n in chosen if n not in names]
+    if "autopilot_cascade" in names:
+        console.print("[red]autopilot_cascade flies only on --path setpoint[/red]")
+        raise typer.Exit(2)
     assert all(n in CONTROLLERS + EXTRA_CONTROLLERS for n in names)
     try:
         kwargs = {} if seed is None else {"seed": seed}

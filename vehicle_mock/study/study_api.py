@@ -76,3 +76,28 @@ def compare(
                 {n: r.trace for n, r in results.items()}, scenario.name, base / "tracking_all.png"
             )
     return ScenarioComparison(scenario, results, table)
+
+
+def compare_setpoint(
+    scenario: Scenario,
+    controllers: list[str],
+    *,
+    out_dir: Path | None = None,
+    duration_s: float | None = None,
+) -> dict:
+    """Fly ``controllers`` on the setpoint path (:mod:`.setpoint_loop`); with ``out_dir``
+    write ``<out>/<scenario>/setpoint/comparison.json``. Returns, per controller, its
+    metrics (position IAE, RMS, spray quality), wall and simulated time."""
+    from vehicle_mock.study.setpoint_loop import simulate_setpoint
+
+    table: dict = {"schema": "sprayer-study-setpoint/1", "scenario": scenario.name, "runs": {}}
+    for name in controllers:
+        result = simulate_setpoint(scenario, name, duration_s=duration_s)
+        table["runs"][name] = {
+            **result.metrics,
+            "wall_time_s": result.wall_time_s,
+            "sim_time_s": result.sim_time_s,
+        }
+    if out_dir is not None:
+        write_json(table, Path(out_dir) / scenario.name / "setpoint" / "comparison.json")
+    return table

@@ -1,0 +1,289 @@
+"""The field's tick in the study: one explicit simulate loop, in lockstep simulated time.
+
+    plant (vehicle_mock.plant)
+      -> state -> the field's ControlStep (offboard.app.step, unchanged): attitude +
+         normalised thrust, as the offboard process sends in SET_ATTITUDE_TARGET
+      -> the mock's autopilot personality takes that setpoint as it takes the
+         message (its thrust semantics), and its PX4-style attitude P and rate PID
+         (vehicle_mock.autopilot.cascade) turn it into body torques
+      -> mixer -> rotor speeds -> plant
+
+``autopilot_cascade`` is the baseline a user has without the offboard controller:
+the reference goes to the same autopilot as a position setpoint
+(SET_POSITION_TARGET_LOCAL_NED) and its position cascade forms the attitude and
+thrust. ControlStep builds the state vector (``offboard.control.state_vector``);
+this loop never does.
+
+Timing: the autopilot's loops at ``rate_loop_hz`` (the mock's 500 Hz), the plant
+integrated between them at the scenario's ``physics_hz``, ControlStep at the
+profile's ``control.rate_hz`` (100 Hz) with the setpoint held in between. The field
+reads the state from telemetry; here ControlStep reads the plant's state at its
+tick, without the link's delay or the mock's estimator noise, and the tank mass
+from the study's level-sensor model and offboard's TankMassEstimator.
+
+This is the path the field flies. The torque-level loop (:mod:`.runner`), where a
+6-channel controller stands in for the autopilot's attitude loop, is the paper's
+experiment (its Fig. 2) and stays for it.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from offboard.app.controllers import make_controller
+from offboard.app.step import Command, ControlStep, StepLimits
+from offboard.autopilot.telemetry import VehicleState
+from offboard.estimation import HoverThrustEstimator, MassEstimate
+from offboard.missions import ReferenceSample
+from offboard.missions.spray_quality import spray_quality, tilt_from_quaternions
+from offboard.profile import Profile, load_profile
+from vehicle_mock.autopilot.types import Estimate
+from vehicle_mock.study.runner import make_plant
+from vehicle_mock.study.scenario import Scenario
+from vehicle_mock.study.sensing import MassSensing
+from vehicle_mock.study.vehicle import tank_estimator_config
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_PROFILE = REPO / "configs" / "sim-px4.toml"
+SETPOINT_CONTROLLERS = ("aipi_smc", "pid", "autopilot_cascade")
+
+
+@dataclass(frozen=True)
+class SetpointTick:
+    """What ControlStep was handed at one tick and what it answered (None for the
+    autopilot's own cascade)."""
+
+    t_s: float
+    dt_s: float
+    state: VehicleState
+    reference: ReferenceSample
+    mass: MassEstimate
+    command: Command | None
+
+
+@dataclass
+class SetpointTrace:
+    """One row per ControlStep tick (world ENU, body FLU)."""
+
+    t_s: np.ndarray
+    position_enu_m: np.ndarray
+    velocity_enu_mps: np.ndarray
+    q_body_to_enu: np.ndarray
+    position_ref_enu_m: np.ndarray
+    velocity_ref_enu_mps: np.ndarray
+    q_sp_body_to_enu: np.ndarray  # the attitude setpoint the autopilot flew
+    thrust_sp_n: np.ndarray  # the collective thrust the autopilot allocated
+    saturated: np.ndarray
+    pump_on: np.ndarray
+    total_mass_true_kg: np.ndarray
+    total_mass_est_kg: np.ndarray
+
+
+@dataclass
+class SetpointResult:
+    scenario: str
+    controller: str
+    trace: SetpointTrace
+    control_step: ControlStep
+    autopilot: Any
+    metrics: dict[str, Any] = field(default_factory=dict)
+    diverged: str | None = None
+    wall_time_s: float = 0.0
+
+    @property
+    def sim_time_s(self) -> float:
+        return float(self.trace.t_s[-1]) if self.trace.t_s.size else 0.0
+
+
+def build_control_step(profile: Profile, controller: str) -> ControlStep:
+    """ControlStep exactly as ``offboard.app.flight.Flight`` builds it from a profile."""
+    law = None
+    if controller != "autopilot_cascade":
+        law = make_controller(controller, getattr(profile.control.gains, controller))
+    limits = profile.limits
+    return ControlStep(
+        law,
+        HoverThrustEstimator(profile.vehicle.thrust_config()),
+        StepLimits(
+            max_tilt_rad=limits.max_tilt_rad,
+            min_thrust_norm=limits.min_thrust_norm,
+            max_thrust_norm=limits.max_thrust_norm,
+            max_attitude_rate_radps=math.radians(limits.max_attitude_rate_dps),
+        ),
+        learn_thrust=profile.vehicle.learn_thrust,
+    )
+
+
+def build_autopilot(plant: Any, personality: str, seed: int) -> Any:
+    """The mock's personality on this plant (parameters at their defaults)."""
+    from vehicle_mock.autopilot import build_autopilot as build
+    from vehicle_mock.profile import MockProfile
+
+    return build(personality, plant, MockProfile(), rng=np.random.default_rng(seed))
+
+
+def _vehicle_state(plant_state: Any, t_s: float) -> VehicleState:
+    return VehicleState(
+        t_s, t_s, plant_state.position_enu_m.copy(), plant_state.velocity_enu_mps.copy(),
+        plant_state.q_body_to_enu.copy(), plant_state.omega_body_flu_radps.copy(), t_s,
+    )  # fmt: skip
+
+
+def _tilt(q_body_to_enu: np.ndarray) -> float:
+    _w, x, y, _z = q_body_to_enu
+    return math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x * x + y * y))))
+
+
+def _estimate(plant_state: Any, t_s: float) -> Estimate:
+    from offboard.frames import euler_from_quat
+
+    roll, pitch, yaw = euler_from_quat(plant_state.q_body_to_enu)
+    return Estimate(
+        t_s, plant_state.position_enu_m, plant_state.velocity_enu_mps, np.zeros(3),
+        plant_state.q_body_to_enu, plant_state.omega_body_flu_radps, roll, pitch, yaw,
+    )  # fmt: skip
+
+
+def simulate_setpoint(
+    scenario: Scenario,
+    controller: str = "aipi_smc",
+    *,
+    profile: Profile | Path | None = None,
+    duration_s: float | None = None,
+    personality: str = "px4",
+    rate_loop_hz: int = 500,
+    on_tick: Callable[[SetpointTick], None] | None = None,
+) -> SetpointResult:
+    """Fly ``scenario`` through ControlStep and the mock's inner loops.
+
+    ``profile`` (default ``configs/sim-px4.toml``) gives the controller's gains, the
+    limits, the thrust model and the control rate, as in the field. ``on_tick`` sees
+    every ControlStep call. A ControlStep fault or a non-finite state ends the run
+    early; ``diverged`` says why.
+    """
+    if controller not in SETPOINT_CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; choose from {SETPOINT_CONTROLLERS}")
+    if not isinstance(profile, Profile):
+        profile = load_profile(profile or DEFAULT_PROFILE)
+    duration = scenario.duration_s if duration_s is None else float(duration_s)
+    control_hz = profile.control.rate_hz
+    per_control = round(rate_loop_hz / control_hz)
+    if per_control < 1 or abs(per_control * control_hz - rate_loop_hz) > 1e-9:
+        raise ValueError(f"rate_loop_hz {rate_loop_hz} is no multiple of {control_hz} Hz")
+    if scenario.physics_hz % rate_loop_hz:
+        raise ValueError(f"physics_hz {scenario.physics_hz} is no multiple of {rate_loop_hz}")
+    dt_rate = 1.0 / rate_loop_hz
+    dt_control = per_control * dt_rate
+
+    plant = make_plant(scenario)
+    autopilot = build_autopilot(plant, personality, scenario.seed)
+    step = build_control_step(profile, controller)
+    step.reset(plant.state.q_body_to_enu)
+    initial = plant.state
+    estimator_cfg = scenario.tank_estimator or tank_estimator_config(
+        scenario.vehicle, scenario.level_sensor, initial_liquid_kg=float(initial.liquid_mass_kg)
+    )
+    sensing = MassSensing.build(scenario.level_sensor, estimator_cfg, seed=scenario.seed + 7)
+
+    n_ticks = round(duration / dt_control)
+    rows: dict[str, list[Any]] = {name: [] for name in SetpointTrace.__dataclass_fields__}
+    diverged = None
+    saturated = False
+    wall_start = time.perf_counter()
+    for k in range(n_ticks * per_control):
+        t = k * dt_rate
+        state = plant.state
+        if k % per_control == 0:  # the offboard tick
+            position = state.position_enu_m
+            if not (np.all(np.isfinite(position)) and np.max(np.abs(position)) < 1e5):
+                diverged = f"non-finite state at t = {t:.3f} s"
+                break
+            ref = scenario.reference.sample(t)
+            pump_cmd = scenario.pump_flow_lpm if ref.pump_on else 0.0
+            plant.set_pump_flow_cmd_lpm(pump_cmd)
+            mass = sensing.step(t, dt_control, pump_cmd, float(state.liquid_volume_l))
+            observed = _vehicle_state(state, t)
+            command = None
+            step.learn(dt_control, observed, mass, airborne=True)
+            if step.controller is None:
+                autopilot.set_position_target(
+                    ref.position_enu_m, ref.velocity_enu_mps, ref.acceleration_enu_mps2,
+                    ref.yaw_rad, ref.yaw_rate_radps,
+                )  # fmt: skip
+            else:
+                try:
+                    command = step.compute(dt_control, observed, ref, mass)
+                except Exception as exc:  # ControlFault: the field hands back here
+                    diverged = f"{type(exc).__name__} at t = {t:.3f} s: {exc}"
+                    break
+                autopilot.set_attitude_target(command.q_body_to_enu, None, command.thrust_norm)
+                saturated = command.saturated
+            if on_tick is not None:
+                on_tick(SetpointTick(t, dt_control, observed, ref, mass, command))
+        # the autopilot's rate-loop tick, as the mock's personality flies its setpoint
+        estimate = _estimate(state, t)
+        q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.navigator.external(dt_rate, estimate)
+        if rate_sp is None:
+            rate_sp = autopilot.attitude_ctrl.update(state.q_body_to_enu, q_sp, yaw_rate_ff)
+        torque = autopilot.rate_ctrl.update(dt_rate, state.omega_body_flu_radps, rate_sp)
+        thrust_n = float(np.clip(thrust_n, 0.0, autopilot.thrust_max_n))
+        if k % per_control == 0:
+            if step.controller is None:  # at the autopilot's tilt or thrust limit
+                limits = autopilot.limits
+                saturated = bool(
+                    _tilt(q_sp) >= limits.tilt_max_rad - 1e-3
+                    or thrust_n >= limits.thrust_max_n * (1 - 1e-6)
+                    or thrust_n <= limits.thrust_min_n * (1 + 1e-6)
+                )
+            rows["t_s"].append(t)
+            rows["position_enu_m"].append(state.position_enu_m.copy())
+            rows["velocity_enu_mps"].append(state.velocity_enu_mps.copy())
+            rows["q_body_to_enu"].append(state.q_body_to_enu.copy())
+            rows["position_ref_enu_m"].append(ref.position_enu_m)
+            rows["velocity_ref_enu_mps"].append(ref.velocity_enu_mps)
+            rows["q_sp_body_to_enu"].append(np.asarray(q_sp, dtype=float).copy())
+            rows["thrust_sp_n"].append(thrust_n)
+            rows["saturated"].append(saturated)
+            rows["pump_on"].append(ref.pump_on)
+            rows["total_mass_true_kg"].append(float(state.total_mass_kg))
+            rows["total_mass_est_kg"].append(mass.total_mass_kg)
+        rotor_cmd = plant.allocate(thrust_n, torque)
+        loads = scenario.loads(t, state) if scenario.loads is not None else None
+        plant.step(dt_rate, rotor_cmd, loads)
+    wall = time.perf_counter() - wall_start
+    trace = SetpointTrace(**{name: np.asarray(values) for name, values in rows.items()})
+    result = SetpointResult(
+        scenario.name, controller, trace, step, autopilot, diverged=diverged, wall_time_s=wall
+    )
+    result.metrics = setpoint_metrics(trace, scenario)
+    result.metrics["diverged"] = diverged
+    return result
+
+
+def setpoint_metrics(trace: SetpointTrace, scenario: Scenario) -> dict[str, Any]:
+    """Position tracking (IAE per axis, RMS, max) and the spray quality of a run."""
+    if trace.t_s.size < 2:
+        return {}
+    error = trace.position_enu_m - trace.position_ref_enu_m
+    dt = np.diff(trace.t_s)
+    iae = np.sum(0.5 * (np.abs(error[1:]) + np.abs(error[:-1])) * dt[:, None], axis=0)
+    norm = np.linalg.norm(error, axis=1)
+    quality = spray_quality(
+        trace.t_s, trace.position_enu_m, trace.position_ref_enu_m, trace.velocity_enu_mps,
+        trace.velocity_ref_enu_mps, trace.pump_on, events_s=scenario.mass_event_times_s,
+        tilt_rad=tilt_from_quaternions(trace.q_sp_body_to_enu), thrust=trace.thrust_sp_n,
+        saturated=trace.saturated, event_window_s=scenario.event_window_s,
+    )  # fmt: skip
+    return {
+        "iae_position": {"x": float(iae[0]), "y": float(iae[1]), "z": float(iae[2])},
+        "rms_position_error_m": float(np.sqrt(np.mean(norm**2))),
+        "max_position_error_m": float(np.max(norm)),
+        "spray_quality": quality.as_dict(),
+    }
