@@ -11,9 +11,18 @@ sim-px4 spray pass against it with the wall-clock scheduler at 100 Hz:
   flies it (what a user gets without us).
 
 Tracking errors are taken over the mission phase (the spray pass itself, after
-the climb and before the landing): IAE per axis (m s), RMS and max 3-D error.
+the climb and before the landing): IAE per axis (m s), RMS and max 3-D error, and
+the spray quality (``offboard.missions.spray_quality``: cross-track error from the
+spray line while the pump is on, height and speed error, recovery after the pump
+switches, effort) from the flight record.
+
+``--in-process`` flies the same pass on the study's setpoint path instead
+(``vehicle_mock.study.setpoint_loop``: the same ControlStep and the mock's attitude /
+rate loops on the plant, in lockstep simulated time, no MAVLink; deterministic, and
+no loop-period figures).
 
     python benchmarks/closed_loop.py [--json OUT.json] [--quick] [--personality px4]
+        [--in-process]
 """
 
 from __future__ import annotations
@@ -32,8 +41,11 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+import numpy as np  # noqa: E402
+
 from offboard.app.flight import Flight, FlightOptions, Outcome  # noqa: E402
 from offboard.missions import SprayPassConfig  # noqa: E402
+from offboard.missions.spray_quality import spray_quality, tilt_from_euler  # noqa: E402
 from offboard.profile import load_profile  # noqa: E402
 
 CONTROLLERS = ("aipi_smc", "pid", "autopilot_cascade")
@@ -126,7 +138,9 @@ async def fly_one(
         raise RuntimeError(f"{controller}: flight {result.outcome.value}: {result.reason}")
     tracking = result.summary["tracking"]
     timing = result.summary["timing"]
+    spray = spray_quality_from_record(Path(result.record_dir) / "flight.csv")
     return {
+        "spray_quality": spray,
         "iae_x": tracking["iae_x"],
         "iae_y": tracking["iae_y"],
         "iae_z": tracking["iae_z"],
@@ -142,11 +156,96 @@ async def fly_one(
     }
 
 
+def _pump_switch_times(t_s: np.ndarray, pump_on: np.ndarray) -> list[float]:
+    return [float(t_s[i]) for i in np.flatnonzero(np.diff(pump_on.astype(int)) != 0) + 1]
+
+
+def spray_quality_from_record(csv_path: Path) -> dict:
+    """The spray quality of a flight record (flight.csv), over the mission phase."""
+    import csv
+
+    with csv_path.open() as handle:
+        rows = [row for row in csv.DictReader(handle) if row.get("phase") == "mission"]
+    if len(rows) < 2:
+        raise RuntimeError(f"{csv_path}: no mission phase recorded")
+
+    def column(name: str) -> np.ndarray:
+        return np.array([float(row.get(name) or "nan") for row in rows])
+
+    def columns(*names: str) -> np.ndarray:
+        return np.column_stack([column(n) for n in names])
+
+    t = column("t_s")
+    pump = column("pump_cmd") > 0.5
+    thrust = column("thrust_n")
+    saturated = column("saturated")
+    quality = spray_quality(
+        t, columns("x_m", "y_m", "z_m"), columns("x_ref_m", "y_ref_m", "z_ref_m"),
+        columns("vx_mps", "vy_mps", "vz_mps"), columns("vx_ref_mps", "vy_ref_mps", "vz_ref_mps"),
+        pump, events_s=_pump_switch_times(t, pump),
+        tilt_rad=tilt_from_euler(column("roll_rad"), column("pitch_rad")),
+        thrust=None if np.all(np.isnan(thrust)) else thrust,
+        saturated=None if np.all(np.isnan(saturated)) else saturated > 0.5,
+    )  # fmt: skip
+    return quality.as_dict()
+
+
+def fly_in_process(controller: str, quick: bool) -> dict:
+    """The pass on the study's setpoint path (lockstep, in-process)."""
+    from vehicle_mock.study.scenario_catalogue import spray_pass_scenario
+    from vehicle_mock.study.setpoint_loop import simulate_setpoint
+
+    spray_pass = QUICK_PASS if quick else BENCH_PASS
+    scenario = spray_pass_scenario(spray_pass.model_copy(update={"start_enu_m": (0, 0, 1)}))
+    result = simulate_setpoint(scenario, controller, profile=REPO / "configs" / "sim-px4.toml")
+    if result.diverged:
+        raise RuntimeError(f"{controller}: {result.diverged}")
+    metrics = result.metrics
+    iae = metrics["iae_position"]
+    return {
+        "iae_x": iae["x"], "iae_y": iae["y"], "iae_z": iae["z"],
+        "rms_pos_m": metrics["rms_position_error_m"], "max_pos_m": metrics["max_position_error_m"],
+        "mission_s": result.sim_time_s, "wall_s": result.wall_time_s,
+        "spray_quality": metrics["spray_quality"],
+    }  # fmt: skip
+
+
+def print_spray(controller: str, spray: dict) -> None:
+    def shown(key: str, fmt: str = ".3f") -> str:
+        value = spray.get(key)
+        return "-" if value is None else format(value, fmt)
+
+    recoveries = spray.get("recovery", [])
+    peak = max((r["peak_error_m"] for r in recoveries), default=None)
+    settle = [r["time_to_within_tolerance_s"] for r in recoveries]
+    slowest = "never" if None in settle else (f"{max(settle):.2f} s" if settle else "-")
+    print(
+        f"  {controller:<18} XTE rms {shown('xte_rms_m')} p95 {shown('xte_p95_m')} m, "
+        f">0.25 m {shown('xte_fraction_over_limit', '.1%')}; height p95 "
+        f"{shown('height_error_p95_m')} m; speed p95 {shown('speed_error_p95_rel', '.1%')}; "
+        f"recovery peak {'-' if peak is None else f'{peak:.3f}'} m, within 5 cm {slowest}; "
+        f"tilt rate rms {shown('tilt_rate_rms_radps')} rad/s, thrust std "
+        f"{shown('thrust_std', '.1f')} N, saturated {shown('saturated_time_s', '.2f')} s",
+        flush=True,
+    )
+
+
 async def main_async(args) -> dict:
     record_dir = Path(args.record_dir)
     results: dict = {}
     for controller in args.controllers:
         print(f"flying {controller} ...", flush=True)
+        if args.in_process:
+            results[controller] = fly_in_process(controller, args.quick)
+            r = results[controller]
+            print(
+                f"  {controller:<18} iae_x {r['iae_x']:7.3f}  iae_y {r['iae_y']:7.3f} m s  "
+                f"rms {r['rms_pos_m']:.3f} m  max {r['max_pos_m']:.3f} m  "
+                f"({r['mission_s']:.0f} s simulated in {r['wall_s']:.0f} s)",
+                flush=True,
+            )
+            print_spray(controller, r["spray_quality"])
+            continue
         gains = {"aipi_smc": args.aipi_gains, "pid": args.pid_gains}
         results[controller] = await fly_one(
             args.personality, controller, args.quick, record_dir, args.realtime, gains
@@ -159,11 +258,15 @@ async def main_async(args) -> dict:
             f"period p50 {r['loop_period_ms_p50']:.2f} p99 {r['loop_period_ms_p99']:.2f} ms",
             flush=True,
         )
+        print_spray(controller, r["spray_quality"])
+    results["path"] = "in-process setpoint loop" if args.in_process else "mavlink"
+    results["personality"] = args.personality
+    results["quick"] = args.quick
+    if args.in_process:
+        return results
     periods = [r["loop_period_ms_p99"] for r in results.values()]
     results["loop_period_ms_p99"] = max(periods)
     results["nominal_period_ms"] = 10.0
-    results["personality"] = args.personality
-    results["quick"] = args.quick
     results["realtime_priority"] = args.realtime
     return results
 
@@ -177,7 +280,11 @@ def report_targets(results: dict) -> dict:
                 for axis in ("iae_x", "iae_y"):
                     reduction = 1.0 - ours[axis] / results[other][axis]
                     verdict[f"{axis}_reduction_vs_{other}"] = reduction
-    p99 = results["loop_period_ms_p99"]
+    p99 = results.get("loop_period_ms_p99")
+    if p99 is None:  # in-process: no loop period
+        reductions = [v for k, v in verdict.items() if k.startswith("iae_")]
+        verdict["iae_target_met"] = bool(reductions) and min(reductions) >= TARGET_IAE_REDUCTION
+        return verdict
     verdict["loop_p99_within_1ms"] = abs(p99 - results["nominal_period_ms"]) <= TARGET_P99_SLACK_MS
     reductions = [v for k, v in verdict.items() if k.startswith("iae_")]
     verdict["iae_target_met"] = bool(reductions) and min(reductions) >= TARGET_IAE_REDUCTION
@@ -201,13 +308,19 @@ def main() -> None:
     parser.add_argument("--aipi-gains", type=Path, help="AIPI-SMC gain file (default: profile)")
     parser.add_argument("--pid-gains", type=Path, help="PID gain file (default: profile)")
     parser.add_argument("--record-dir", default=str(REPO / "records" / "benchmark"))
+    parser.add_argument(
+        "--in-process",
+        action="store_true",
+        help="fly the pass on the study's setpoint path (lockstep, no MAVLink)",
+    )
     args = parser.parse_args()
     results = asyncio.run(main_async(args))
     results["targets"] = report_targets(results)
     for key, value in results["targets"].items():
         shown = f"{value:+.1%}" if isinstance(value, float) else str(value)
         print(f"  {key:<36} {shown}")
-    print(f"  loop period p99 (worst run)          {results['loop_period_ms_p99']:.2f} ms")
+    if "loop_period_ms_p99" in results:
+        print(f"  loop period p99 (worst run)          {results['loop_period_ms_p99']:.2f} ms")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2))

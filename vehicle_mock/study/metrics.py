@@ -143,4 +143,23 @@ def summarise(trace: Trace, mass_event_times_s: list[float], event_window_s: flo
         ),
         "control_effort": control_effort(trace),
         "estimation": estimation_errors(trace),
+        "spray_quality": spray_quality_of(trace, mass_event_times_s, event_window_s),
     }
+
+
+def spray_quality_of(
+    trace: Trace, event_times_s: list[float], event_window_s: float
+) -> dict | None:
+    """offboard.missions.spray_quality over the run (None if the pump never ran);
+    effort from the attitude command each controller's inner loop tracked."""
+    from offboard.missions.spray_quality import spray_quality, tilt_from_euler
+
+    if not np.any(trace.pump_on):
+        return None
+    quality = spray_quality(
+        trace.t_s, trace.position_enu_m, trace.position_ref_enu_m, trace.xi[:, 1:6:2],
+        trace.xi_ref[:, 1:6:2], trace.pump_on, events_s=event_times_s,
+        tilt_rad=tilt_from_euler(trace.xi_ref[:, 6], trace.xi_ref[:, 8]),
+        thrust=trace.thrust_cmd_n, saturated=trace.saturated, event_window_s=event_window_s,
+    )  # fmt: skip
+    return quality.as_dict()

@@ -181,6 +181,22 @@ def spray_scenario(
     )  # fmt: skip
 
 
+def spray_pass_scenario(
+    config, name: str = "spray_pass", seed: int = 2, windy: bool = True
+) -> Scenario:
+    """Any ``SprayPassConfig`` on the sprayer, as ``spray`` flies its field (same
+    sensor, pump sizing, events; wind 2.2 m/s + gusts unless ``windy`` is off)."""
+    params = _load_vehicle("sprayer-30kg")
+    if windy:
+        params = _with_wind(params, (2.0, -1.0, 0.0), (1.2, 1.2, 0.4), 2.0)
+    reference = SprayPass(config)
+    return _spray_like(
+        name, f"Spray pass {config.width_m:g} m x {config.length_m:g} m at "
+        f"{config.speed_mps:g} m/s on sprayer-30kg", reference, params, seed, 200.0, None,
+        tuple(config.start_enu_m), config.initial_yaw_rad,
+    )  # fmt: skip
+
+
 _NOMINAL_WAYPOINTS = """x,y,z,speed,yaw,pump
 0,0,2,1,0,0
 0,0,4,1,0,0

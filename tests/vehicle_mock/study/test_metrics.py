@@ -143,3 +143,27 @@ def test_toml_writer_round_trips_a_gain_model():
     text = tomlio.dumps({"gains": gains.model_dump(mode="json", exclude_none=True)}, "header")
     loaded = validate_config(AipiSmcGains, tomllib.loads(text)["gains"], "test")
     assert loaded == gains
+
+
+def test_the_run_report_carries_the_spray_quality():
+    """A run along x at 2 m/s, 0.1 m to the left of its line, pump on: XTE 0.1 m."""
+    n = 1001
+    recorder = TraceRecorder(n)
+    for t in np.linspace(0.0, 5.0, n):
+        xi_ref = np.zeros(12)
+        xi_ref[0], xi_ref[1], xi_ref[4] = 2.0 * t, 2.0, 3.0
+        xi = xi_ref.copy()
+        xi[2] = 0.1
+        recorder.record(
+            t_s=t, xi=xi, xi_ref=xi_ref, accel_ref_enu_mps2=np.zeros(3),
+            force_cmd_world_n=np.zeros(3), thrust_cmd_n=300.0, torque_cmd_body_nm=np.zeros(3),
+            rotor_speed_cmd_radps=np.full(4, 400.0), saturated=0.0, total_mass_true_kg=30.0,
+            total_mass_est_kg=30.0, liquid_mass_true_kg=10.0, liquid_mass_est_kg=10.0,
+            mass_rate_true_kgps=0.0, mass_rate_est_kgps=0.0, pump_on=1.0, pump_flow_lpm=8.0,
+        )  # fmt: skip
+        recorder.next_row()
+    quality = summarise(recorder.finish(), [], 2.0)["spray_quality"]
+    assert quality["lines"] == 1
+    assert quality["xte_rms_m"] == pytest.approx(0.1)
+    assert quality["speed_error_p95_rel"] == pytest.approx(0.0, abs=1e-12)
+    assert quality["thrust_std"] == pytest.approx(0.0)
