@@ -264,7 +264,7 @@ async def main_async(args) -> dict:
     results["quick"] = args.quick
     if args.in_process:
         return results
-    periods = [r["loop_period_ms_p99"] for r in results.values()]
+    periods = [results[c]["loop_period_ms_p99"] for c in args.controllers]
     results["loop_period_ms_p99"] = max(periods)
     results["nominal_period_ms"] = 10.0
     results["realtime_priority"] = args.realtime
