@@ -112,6 +112,7 @@ class MockVehicle:
             "FILE_TRANSFER_PROTOCOL": self.microservices.on_file_transfer_protocol,
             "TIMESYNC": self.microservices.on_timesync,
             "PING": self.microservices.on_ping,
+            "HEARTBEAT": self.microservices.on_heartbeat,
         }
 
     def warm_up(self) -> None:

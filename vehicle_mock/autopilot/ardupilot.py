@@ -1,5 +1,6 @@
 """ArduCopter personality (4.x-like): mode numbers, thrust = climb rate unless
-GUID_OPTIONS bit 3, GUID_TIMEOUT, ANGLE_MAX, the sprayer, streams on request."""
+GUID_OPTIONS bit 3, GUID_TIMEOUT, ANGLE_MAX, the sprayer, streams on request, and
+the GCS failsafe keyed to the HEARTBEAT of system MAV_GCS_SYSID."""
 
 from __future__ import annotations
 
@@ -38,6 +39,15 @@ STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE, GUIDED_NOG
     int(Mode.GUIDED_NOGPS),
 )
 GUID_OPTION_THRUST = 8  # GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust
+# the GCS failsafe (ArduCopter's failsafe_gcs_check, in its 3.3 Hz loop): no HEARTBEAT
+# from system MAV_GCS_SYSID for FS_GCS_TIMEOUT -> FS_GCS_ENABLE's action, unless
+# FS_OPTIONS says to go on (bit 1 in Auto, bit 3 while landing, bit 4 in a mode the
+# pilot flies). Measured on 4.7-dev SITL: Brake 0.74 s after the last HEARTBEAT with
+# a 0.5 s timeout, 1.0-1.1 s with 1 s.
+GCS_FAILSAFE_CHECK_PERIOD_S = 0.3
+FS_OPTION_GCS_CONTINUE_IF_AUTO = 2
+FS_OPTION_CONTINUE_IF_LANDING = 8
+FS_OPTION_GCS_CONTINUE_IF_PILOT_CONTROL = 16
 FORCE_MAGIC = 21196
 
 _STAB = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
@@ -111,7 +121,10 @@ def ardupilot_param_specs(
         ParamSpec("PILOT_SPEED_UP", INT16, 250, 50, 500, "cm/s"),
         ParamSpec("DISARM_DELAY", INT8, 10, 0, 127, "s"),
         ParamSpec("ARMING_CHECK", INT32, 1, 0, 2**20),
-        ParamSpec("FS_GCS_ENABLE", INT8, 0, 0, 7, "not simulated"),
+        ParamSpec("FS_GCS_ENABLE", INT8, 0, 0, 7, "0 off, 1/2/3/6 RTL, 4/5 Land, 7 Brake"),
+        ParamSpec("FS_GCS_TIMEOUT", REAL32, 5.0, 0.1, 120.0, "s"),
+        ParamSpec("FS_OPTIONS", INT32, FS_OPTION_GCS_CONTINUE_IF_PILOT_CONTROL, 0, 2**16),
+        ParamSpec("MAV_GCS_SYSID", INT16, 255, 1, 255, "whose HEARTBEAT keys the failsafe"),
         ParamSpec("ATC_ANG_RLL_P", REAL32, 4.5, 0.0, 12.0),
         ParamSpec("ATC_ANG_PIT_P", REAL32, 4.5, 0.0, 12.0),
         ParamSpec("ATC_ANG_YAW_P", REAL32, 4.5, 0.0, 12.0),
@@ -172,6 +185,10 @@ class ArduPilotAutopilot(Autopilot):
     def __init__(self, *args, **kwargs) -> None:
         self.guided_takeoff = False
         self.sprayer_running = False
+        self.guided_timeout_z_m: float | None = None  # the altitude held after GUID_TIMEOUT
+        self.gcs_last_seen_t_s: float | None = None  # never heard: no GCS failsafe
+        self.failsafe_gcs = False
+        self._next_gcs_check_t_s = 0.0
         super().__init__(*args, **kwargs)
 
     # --- hooks ------------------------------------------------------------------------
@@ -250,7 +267,65 @@ class ArduPilotAutopilot(Autopilot):
 
     def set_mode(self, custom_mode: int) -> bool:
         self.guided_takeoff = False
-        return super().set_mode(custom_mode)
+        changed = super().set_mode(custom_mode)
+        if changed and custom_mode == BRAKE:
+            # Brake holds ArduCopter's stopping point, v / PSC_POSXY_P ahead (the position
+            # controller's linear region), not the point where it was switched on
+            ahead = self.estimate.velocity_enu_mps[:2] / self.params["PSC_POSXY_P"]
+            self.hold_position_enu_m[:2] = self.estimate.position_enu_m[:2] + ahead
+        return changed
+
+    # --- the GCS failsafe -----------------------------------------------------------------
+
+    def on_peer_heartbeat(self, system_id: int, component_id: int) -> None:
+        if system_id == self.params.int("MAV_GCS_SYSID"):
+            self.gcs_last_seen_t_s = self.t_s
+
+    def check_failsafes(self) -> None:
+        if self.t_s < self._next_gcs_check_t_s:
+            return
+        self._next_gcs_check_t_s = self.t_s + GCS_FAILSAFE_CHECK_PERIOD_S
+        enable = self.params.int("FS_GCS_ENABLE")
+        if enable == 0 or self.gcs_last_seen_t_s is None:
+            return
+        if self.t_s - self.gcs_last_seen_t_s < self.params["FS_GCS_TIMEOUT"]:
+            if self.failsafe_gcs:
+                self.failsafe_gcs = False
+                self.say(mavlink.MAV_SEVERITY_WARNING, "GCS Failsafe Cleared")
+            return
+        if self.failsafe_gcs:
+            return
+        self.failsafe_gcs = True
+        if self.armed:
+            self._gcs_failsafe_event(enable)
+
+    def _gcs_failsafe_event(self, enable: int) -> None:
+        options = self.params.int("FS_OPTIONS")
+        kind = self.mode.kind
+        warn = mavlink.MAV_SEVERITY_WARNING
+        if self.landed:
+            self.say(warn, "GCS Failsafe - Disarming")
+            self.disarm(force=True)
+        elif kind is ModeKind.LAND and options & FS_OPTION_CONTINUE_IF_LANDING:
+            self.say(warn, "GCS Failsafe - Continuing Landing")
+        elif self.custom_mode == AUTO and options & FS_OPTION_GCS_CONTINUE_IF_AUTO:
+            self.say(warn, "GCS Failsafe - Continuing Auto Mode")
+        elif (
+            kind in (ModeKind.MANUAL, ModeKind.ALT_HOLD, ModeKind.POSITION)
+            and options & FS_OPTION_GCS_CONTINUE_IF_PILOT_CONTROL
+        ):
+            self.say(warn, "GCS Failsafe - Continuing Pilot Control")
+        else:
+            # GUIDED and GUIDED_NOGPS are autopilot modes: the action applies
+            self.say(warn, "GCS Failsafe")
+            positioned = self.ekf_uses_gps()
+            if enable == 7 and positioned:
+                self.set_mode(BRAKE)
+            elif enable in (1, 2, 3, 6) and positioned:
+                self.set_mode(RTL)  # SmartRTL and DO_LAND_START are not simulated: RTL
+            else:
+                self.set_mode(LAND)  # 4, 5, and any action without a position estimate
+        self.heartbeat_due = True
 
     def override_behaviour(self, behaviour: Behaviour) -> Behaviour:
         if behaviour is Behaviour.EXTERNAL:
@@ -379,9 +454,16 @@ class ArduPilotAutopilot(Autopilot):
         self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint
     ) -> OuterLoopOutput:
         if self.setpoint_age_s() > self.params["GUID_TIMEOUT"]:
-            # GUID_TIMEOUT: level, no yaw rate, hold altitude (climb-rate meaning)
+            # GUID_TIMEOUT: level, no yaw rate, climb rate 0 - ArduCopter's position
+            # controller holds the altitude where it timed out; nothing holds the position
+            if self.guided_timeout_z_m is None:
+                self.guided_timeout_z_m = float(estimate.position_enu_m[2])
             q_sp = quat_from_euler(0.0, 0.0, estimate.yaw_rad)
-            return q_sp, self.climb_rate_thrust_n(dt_s, estimate, 0.0, q_sp), None, 0.0
+            position_sp = estimate.position_enu_m.copy()
+            position_sp[2] = self.guided_timeout_z_m
+            force = self.navigator.position_force(dt_s, estimate, position_sp, np.zeros(3))
+            return q_sp, float(force[2]), None, 0.0
+        self.guided_timeout_z_m = None
         q_sp = sp.q_body_to_enu
         if sp.climb_rate_mps is not None:
             thrust = self.climb_rate_thrust_n(dt_s, estimate, sp.climb_rate_mps, q_sp)
@@ -411,6 +493,9 @@ class ArduPilotAutopilot(Autopilot):
             if p[0] > 0.5:
                 if self.mode.kind in (ModeKind.LAND, ModeKind.RTL) and not force:
                     self.say(R.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({self.mode.name})")
+                    return R.MAV_RESULT_FAILED
+                if self.failsafe_gcs and not force:
+                    self.say(R.MAV_SEVERITY_CRITICAL, "PreArm: GCS failsafe on")
                     return R.MAV_RESULT_FAILED
                 ok, why = self.arm(force)
                 if not ok:

@@ -131,6 +131,9 @@ class Autopilot:
     def check_failsafes(self) -> None:
         """Called every rate-loop tick."""
 
+    def on_peer_heartbeat(self, system_id: int, component_id: int) -> None:
+        """A HEARTBEAT from a ground station or a companion (not another autopilot)."""
+
     def land_speed_mps(self) -> float:
         return 0.7
 

@@ -1,5 +1,6 @@
 """The small protocols a ground station probes: mission (empty, no storage), MAVFTP
-(no file system), TIMESYNC and PING."""
+(no file system), TIMESYNC and PING; and the HEARTBEATs of ground stations and
+companions, which an autopilot's GCS failsafe listens to."""
 
 from __future__ import annotations
 
@@ -93,6 +94,10 @@ class MicroServices:
             reply.target_system = msg.get_srcSystem()
             reply.target_component = msg.get_srcComponent()
         link.send(reply, peer=getattr(msg, "_peer", None))
+
+    def on_heartbeat(self, link: Link, msg: Any) -> None:
+        if int(msg.autopilot) == MSG.MAV_AUTOPILOT_INVALID:  # not another autopilot
+            self.vehicle.ap.on_peer_heartbeat(msg.get_srcSystem(), msg.get_srcComponent())
 
     def on_ping(self, link: Link, msg: Any) -> None:
         if msg.target_system != 0:
