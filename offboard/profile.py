@@ -61,6 +61,12 @@ class AutopilotConfig(StrictModel):
     # read the autopilot's own loss-of-offboard parameters and refuse if they are unsafe
     check_failsafe_params: bool = True
     ready_timeout_s: float = Field(30.0, gt=0.0)  # waiting for telemetry / pre-arm
+    # ArduPilot: what the autopilot does by itself when this process dies - its GCS
+    # failsafe keyed to our HEARTBEAT (offboard/autopilot/companion_failsafe.py). Checked
+    # before flight: refused unless configured, or set where this allows it (simulators)
+    set_companion_failsafe: bool = False
+    companion_loss_action: HandBackAction = "hold"  # FS_GCS_ENABLE 7 Brake / 5 Land / 1 RTL
+    companion_loss_timeout_s: float = Field(1.0, ge=0.5, le=5.0)  # FS_GCS_TIMEOUT at most
     # a mode change the autopilot rejects for the moment (firmware still booting, estimator
     # not settled) is asked again, with the stream running, for this long
     engage_patience_s: float = Field(10.0, gt=0.0, le=120.0)

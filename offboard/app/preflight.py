@@ -19,6 +19,7 @@ from offboard.autopilot import (
     VehicleLink,
     driver_for,
 )
+from offboard.autopilot.companion_failsafe import CompanionLossPolicy
 from offboard.autopilot.telemetry import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from offboard.profile import Profile
 
@@ -49,6 +50,12 @@ async def connect_driver(
         profile.autopilot.guid_options_policy,
         profile.tank.px4_actuator_index,
         profile.tank.px4_actuator_range,
+        CompanionLossPolicy(
+            system_id=profile.connection.source_system,
+            action=profile.autopilot.companion_loss_action,
+            timeout_s=profile.autopilot.companion_loss_timeout_s,
+            may_set=profile.autopilot.set_companion_failsafe,
+        ),
     )
     if position_targets:
         driver.position_targets = True

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
+from offboard.autopilot.companion_failsafe import CompanionLossPolicy, check_companion_failsafe
 from offboard.autopilot.link import CommandResult, VehicleLink
 from offboard.autopilot.telemetry import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS, mavlink_dialect
@@ -219,10 +220,16 @@ class ArduPilotDriver(AutopilotDriver):
     )
 
     def __init__(
-        self, link: VehicleLink, telemetry_rate_hz: float, guid_options_policy: str
+        self,
+        link: VehicleLink,
+        telemetry_rate_hz: float,
+        guid_options_policy: str,
+        companion_loss: CompanionLossPolicy | None = None,
     ) -> None:
         super().__init__(link, telemetry_rate_hz)
         self.guid_options_policy = guid_options_policy
+        # None: the companion-loss failsafe is not checked (tests of other parts)
+        self.companion_loss = companion_loss
         self.spray_params: dict[str, float] | None = None
 
     # position targets (the autopilot's own controller flies) need GUIDED, which
@@ -288,6 +295,8 @@ class ArduPilotDriver(AutopilotDriver):
                 report.add("GUID_TIMEOUT", False, "not readable", fatal=False)
             else:
                 report.add("GUID_TIMEOUT", 0.0 < timeout <= 5.0, f"{timeout:.2f} s (want 0..5 s)")
+            if self.companion_loss is not None:
+                await check_companion_failsafe(self.link, self.companion_loss, report)
 
     def is_engaged(self) -> bool:
         hb = self.link.heartbeat
@@ -332,10 +341,11 @@ def driver_for(
     guid_options_policy: str,
     px4_actuator_index: int = 1,
     px4_actuator_range: str = "minus_one_to_one",
+    companion_loss: CompanionLossPolicy | None = None,
 ) -> AutopilotDriver:
     autopilot = link.autopilot
     if autopilot == MAV_AUTOPILOT_PX4:
         return Px4Driver(link, telemetry_rate_hz, px4_actuator_index, px4_actuator_range)
     if autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return ArduPilotDriver(link, telemetry_rate_hz, guid_options_policy)
+        return ArduPilotDriver(link, telemetry_rate_hz, guid_options_policy, companion_loss)
     raise PreflightRefused(f"unsupported autopilot type {autopilot} (want 12 PX4 or 3 ArduPilot)")

@@ -99,6 +99,9 @@ class VehicleLink:
         self._acks: dict[int, asyncio.Future[CommandResult]] = {}
         self._params: dict[str, asyncio.Future[float]] = {}
         self._heartbeat_task: asyncio.Task[None] | None = None
+        # our HEARTBEAT period, on the wall clock and on the vehicle's, whichever runs
+        # faster (a simulator at --speedup); the ArduPilot companion failsafe shortens it
+        self.heartbeat_period_s = 1.0
         endpoint.add_handler(self._on_message)
 
     # --- receive ----------------------------------------------------------------------
@@ -179,6 +182,8 @@ class VehicleLink:
 
     async def _heartbeat_loop(self) -> None:
         while True:
+            sent_wall_s = time.monotonic()
+            sent_vehicle_s = self.decoder.latest_vehicle_time_s
             self.send(
                 mav.MAVLink_heartbeat_message(
                     mav.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -189,7 +194,12 @@ class VehicleLink:
                     3,
                 )
             )
-            await asyncio.sleep(1.0)
+            while True:
+                period_s = self.heartbeat_period_s
+                await asyncio.sleep(min(period_s / 4.0, 0.05))
+                vehicle_s = self.decoder.latest_vehicle_time_s - sent_vehicle_s
+                if time.monotonic() - sent_wall_s >= period_s or vehicle_s >= period_s:
+                    break
 
     async def stop(self) -> None:
         if self._heartbeat_task is not None:
