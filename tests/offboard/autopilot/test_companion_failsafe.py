@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from offboard.autopilot import PrepareReport
 from offboard.autopilot.companion_failsafe import (
     CompanionLossPolicy,
+    check_companion_failsafe,
     companion_failsafe_verdicts,
 )
 
@@ -87,3 +89,54 @@ def test_an_unreadable_parameter_is_a_failure_not_a_pass():
     found = verdicts({**CONFIGURED, "FS_GCS_ENABLE": None})
     assert not found["FS_GCS_ENABLE"].ok
     assert found["FS_GCS_ENABLE"].describe().startswith("not readable")
+
+
+class FakeLink:
+    """Parameters in a dict; records the writes and the HEARTBEAT period at each."""
+
+    def __init__(self, params: dict[str, float]) -> None:
+        self.params = dict(params)
+        self.writes: list[tuple[str, float, float]] = []
+        self.heartbeat_period_s = 1.0
+
+    async def read_param(self, name, retries=None):
+        return self.params.get(name)
+
+    async def set_param(self, name, value, integer=True):
+        self.writes.append((name, value, self.heartbeat_period_s))
+        self.params[name] = float(int(value)) if integer else float(value)
+        return self.params[name]
+
+
+async def test_a_profile_that_may_not_set_refuses_and_writes_nothing():
+    link = FakeLink(FIRMWARE_DEFAULTS)
+    report = PrepareReport()
+    await check_companion_failsafe(link, CompanionLossPolicy(system_id=1), report)
+    assert not link.writes
+    refused = {c.name: c.detail for c in report.refused}
+    assert set(refused) == {"MAV_GCS_SYSID", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FS_OPTIONS"}
+    assert all(d.endswith("(or allow autopilot.set_companion_failsafe)") for d in refused.values())
+
+
+async def test_a_sim_profile_sets_the_failsafe_with_fast_heartbeats_and_the_switch_last():
+    link = FakeLink(FIRMWARE_DEFAULTS)
+    report = PrepareReport()
+    await check_companion_failsafe(link, CompanionLossPolicy(system_id=1, may_set=True), report)
+    assert not report.refused
+    assert [name for name, _, _ in link.writes] == [
+        "FS_GCS_TIMEOUT",
+        "FS_OPTIONS",
+        "MAV_GCS_SYSID",
+        "FS_GCS_ENABLE",
+    ]
+    assert all(period == pytest.approx(0.2) for _, _, period in link.writes)
+    assert {k: link.params[k] for k in CONFIGURED} == CONFIGURED
+
+
+async def test_firmware_before_4_7_is_read_through_sysid_mygcs():
+    old = {**CONFIGURED, "SYSID_MYGCS": 1.0}
+    del old["MAV_GCS_SYSID"]
+    report = PrepareReport()
+    await check_companion_failsafe(FakeLink(old), CompanionLossPolicy(system_id=1), report)
+    assert not report.refused
+    assert "SYSID_MYGCS" in {c.name for c in report.checks}
