@@ -204,6 +204,9 @@ class VehicleLink:
         self.peer_changes_refused = 0
         self._refused_peers: set[Any] = set()
         self.quality = LinkQuality()
+        # our HEARTBEAT period, on the wall clock and on the vehicle's, whichever runs
+        # faster (a simulator at --speedup); the ArduPilot companion failsafe shortens it
+        self.heartbeat_period_s = 1.0
         endpoint.add_handler(self._on_message)
         add_foreign = getattr(endpoint, "add_foreign_handler", None)
         if add_foreign is not None:
@@ -345,8 +348,11 @@ class VehicleLink:
         self.send(mav.MAVLink_timesync_message(0, stamp))
 
     async def _heartbeat_loop(self) -> None:
-        """Our heartbeat at 1 Hz; TIMESYNC at 2 Hz once the autopilot is known."""
+        """Our heartbeat every :attr:`heartbeat_period_s`; TIMESYNC at 2 Hz once the autopilot is known."""
+        next_timesync_wall_s = 0.0
         while True:
+            sent_wall_s = time.monotonic()
+            sent_vehicle_s = self.decoder.latest_vehicle_time_s
             self.send(
                 mav.MAVLink_heartbeat_message(
                     mav.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -357,10 +363,16 @@ class VehicleLink:
                     3,
                 )
             )
-            for _ in range(2):
-                if self.target_system is not None:
+            while True:
+                now_wall_s = time.monotonic()
+                if self.target_system is not None and now_wall_s >= next_timesync_wall_s:
                     self._send_timesync()
-                await asyncio.sleep(0.5)
+                    next_timesync_wall_s = now_wall_s + 0.5
+                period_s = self.heartbeat_period_s
+                await asyncio.sleep(min(period_s / 4.0, 0.05))
+                vehicle_s = self.decoder.latest_vehicle_time_s - sent_vehicle_s
+                if time.monotonic() - sent_wall_s >= period_s or vehicle_s >= period_s:
+                    break
 
     async def stop(self) -> None:
         if self._heartbeat_task is not None:
