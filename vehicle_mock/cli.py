@@ -83,8 +83,20 @@ def run(
         bool, typer.Option("--accept-unsigned", help="with --signing-key, still accept unsigned")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet")] = False,
+    firmware: Annotated[
+        str | None,
+        typer.Option("--firmware", help="real SITL build DIR (or 'auto') flies the plant"),
+    ] = None,
 ) -> None:
     """Run the vehicle until interrupted."""
+    if firmware is not None:  # docs/firmware.md
+        from vehicle_mock.firmware.cli import run_firmware
+
+        found = None if firmware == "auto" else firmware
+        code = run_firmware(
+            autopilot.value, found, profile, instance, speedup, duration, stats_json, quiet=quiet
+        )
+        raise typer.Exit(code)
     try:
         loaded, profile_path = load_profile(profile)
         system_id = sysid if sysid is not None else 1 + instance

@@ -1,0 +1,192 @@
+"""Fly ``offboard`` against a real-firmware vehicle, both as subprocesses, as a user would.
+
+``fly_once`` starts ``vehicle-mock --firmware``, waits for its "firmware ready"
+line (home set, pre-arm passed, local position settled), runs ``offboard
+--connect <the firmware's port> --profile ...``, stops the vehicle and
+returns what both reported. Used by the firmware test tier and the
+firmware_loop benchmark; must itself run inside a private network namespace.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+_READY = re.compile(r"firmware ready .*offboard --connect (\S+)")
+
+
+@dataclass
+class FlightRun:
+    autopilot: str
+    controller: str
+    offboard_exit: int | None
+    offboard_output: str
+    summary: dict
+    vehicle_stats: dict
+    vehicle_log: str
+    record_dir: Path | None
+    wall_s: float
+    truth_csv: Path | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def outcome(self) -> str | None:
+        return self.summary.get("outcome")
+
+    def describe(self) -> str:
+        """Everything a failing assertion should show."""
+        events = [
+            f"{e['t_s']:.1f} {e['kind']}: {e['text']}" for e in self.summary.get("events", [])
+        ]
+        return (
+            f"{self.autopilot}/{self.controller}: offboard exit {self.offboard_exit}, "
+            f"outcome {self.outcome}\n--- offboard\n{self.offboard_output[-3000:]}\n"
+            f"--- events\n" + "\n".join(events[-40:]) + f"\n--- vehicle-mock\n"
+            f"{self.vehicle_log[-3000:]}\n--- stats {json.dumps(self.vehicle_stats)}\n"
+            + "\n".join(self.notes)
+        )
+
+
+def _python() -> str:
+    return sys.executable
+
+
+def fly_once(
+    autopilot: str,
+    offboard_profile: str | Path,
+    work_dir: Path,
+    controller: str = "aipi_smc",
+    instance: int = 11,
+    speedup: float = 3.0,
+    firmware: str | None = None,
+    ready_timeout_s: float = 240.0,
+    flight_timeout_s: float = 300.0,
+    vehicle_args: list[str] | None = None,
+    offboard_args: list[str] | None = None,
+    truth: bool = False,
+) -> FlightRun:
+    work_dir.mkdir(parents=True, exist_ok=True)
+    stats_path = work_dir / f"{autopilot}-{controller}-vehicle.json"
+    truth_path = work_dir / f"{autopilot}-{controller}-truth.csv" if truth else None
+    argv = [
+        _python(),
+        "-m",
+        "vehicle_mock.firmware.cli",
+        "--autopilot",
+        autopilot,
+        "--instance",
+        str(instance),
+        "--speedup",
+        f"{speedup:g}",
+        "--stats-json",
+        str(stats_path),
+        *(["--firmware", firmware] if firmware else []),
+        *(["--truth-csv", str(truth_path)] if truth_path else []),
+        *(vehicle_args or []),
+    ]
+    env = dict(os.environ)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    started = time.monotonic()
+    vehicle = subprocess.Popen(
+        argv,
+        cwd=REPO_ROOT,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lines: list[str] = []
+    url: list[str] = []
+    ready = threading.Event()
+
+    def read_stderr() -> None:
+        assert vehicle.stderr is not None
+        for line in vehicle.stderr:
+            lines.append(line)
+            match = _READY.search(line)
+            if match and not url:
+                url.append(match.group(1))
+                ready.set()
+        ready.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
+    offboard_exit: int | None = None
+    output = ""
+    record_dir: Path | None = None
+    notes: list[str] = []
+    try:
+        ready.wait(ready_timeout_s)
+        if not url:
+            notes.append(f"no 'firmware ready' within {ready_timeout_s:.0f} s")
+        else:
+            records = work_dir / f"records-{autopilot}-{controller}"
+            cmd = [
+                _python(),
+                "-m",
+                "offboard.cli",
+                "--connect",
+                url[0],
+                "--profile",
+                str(offboard_profile),
+                "--controller",
+                controller,
+                "--record-dir",
+                str(records),
+                "--quiet",
+                *(offboard_args or []),
+            ]
+            try:
+                done = subprocess.run(
+                    cmd,
+                    cwd=REPO_ROOT,
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    capture_output=True,
+                    text=True,
+                    timeout=flight_timeout_s,
+                )
+                offboard_exit, output = done.returncode, done.stdout + done.stderr
+            except subprocess.TimeoutExpired as exc:
+                output = f"offboard timed out after {flight_timeout_s:.0f} s\n{exc.stdout or ''}"
+            match = re.search(r"flight record in (\S+)", output)
+            if match:
+                record_dir = Path(match.group(1))
+                if not record_dir.is_absolute():
+                    record_dir = REPO_ROOT / record_dir
+    finally:
+        if vehicle.poll() is None:
+            vehicle.send_signal(signal.SIGTERM)
+        try:
+            vehicle.wait(30)
+        except subprocess.TimeoutExpired:
+            vehicle.kill()
+            vehicle.wait(10)
+        reader.join(5)
+    summary: dict = {}
+    if record_dir is not None and (record_dir / "summary.json").exists():
+        summary = json.loads((record_dir / "summary.json").read_text())
+    stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}
+    return FlightRun(
+        autopilot,
+        controller,
+        offboard_exit,
+        output,
+        summary,
+        stats,
+        "".join(lines),
+        record_dir,
+        time.monotonic() - started,
+        truth_path,
+        notes,
+    )

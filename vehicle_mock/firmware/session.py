@@ -1,0 +1,259 @@
+"""One real-firmware vehicle: the firmware process, its bridge to the plant, a monitor.
+
+``FirmwareVehicle.run()`` blocks (the bridge is the lockstep loop, on the
+calling thread) until ``stop()``, the duration, or the firmware exits.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from offboard.configuration import ConfigError
+from vehicle_mock.plant import load_vehicle
+
+from .airframe import FirmwareAirframe
+from .companion import CompanionGate, MavlinkRelay
+from .launch import REPO_ROOT, FirmwareProcess, start_arducopter, start_px4
+from .locate import Firmware
+from .monitor import ReadinessMonitor
+from .sensors import Home
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class VehicleSettings:
+    """What the firmware flies: the vehicle file, home, seed, wind override."""
+
+    vehicle_path: Path
+    home: Home
+    seed: int = 0
+    wind_enu_mps: tuple[float, float, float] | None = None
+    gust_std_mps: float | None = None
+
+
+def settings_from_mock_profile(profile: str | Path, seed: int | None = None) -> VehicleSettings:
+    """Read the vehicle file, home and seed of a ``configs/mock/<vehicle>`` profile."""
+    path = Path(profile)
+    if not path.suffix:
+        path = path.with_suffix(".toml")
+    if not path.is_absolute() and not path.exists():
+        path = REPO_ROOT / path
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"--profile: cannot read {path}: {exc}") from None
+    vehicle = data.get("vehicle")
+    if not isinstance(vehicle, str):
+        raise ConfigError(f"{path}: vehicle: expected a path to configs/vehicles/<name>.toml")
+    vehicle_path = Path(vehicle)
+    if not vehicle_path.is_absolute():
+        vehicle_path = REPO_ROOT / vehicle_path
+    home_table = data.get("home", {})
+    home = Home(
+        lat_deg=float(home_table.get("latitude_deg", Home.lat_deg)),
+        lon_deg=float(home_table.get("longitude_deg", Home.lon_deg)),
+        alt_amsl_m=float(home_table.get("altitude_amsl_m", Home.alt_amsl_m)),
+    )
+    profile_seed = int(data.get("sim", {}).get("seed", 0))
+    return VehicleSettings(vehicle_path, home, profile_seed if seed is None else seed)
+
+
+def make_airframe(settings: VehicleSettings) -> FirmwareAirframe:
+    params = load_vehicle(settings.vehicle_path)
+    if settings.wind_enu_mps is not None or settings.gust_std_mps is not None:
+        wind = params.wind.model_copy(
+            update={
+                k: v
+                for k, v in (
+                    ("steady_enu_mps", settings.wind_enu_mps),
+                    (
+                        "gust_std_enu_mps",
+                        None
+                        if settings.gust_std_mps is None
+                        else (settings.gust_std_mps, settings.gust_std_mps, 0.0),
+                    ),
+                )
+                if v is not None
+            }
+        )
+        params = params.model_copy(update={"wind": wind})
+    return FirmwareAirframe(params, seed=settings.seed, home=settings.home)
+
+
+def px4_offboard_port(instance: int) -> int:
+    """Where PX4's onboard (API) link sends: 14540 + I, all at 14549 from instance 10 up."""
+    return 14549 if instance > 9 else 14540 + instance
+
+
+def companion_port(autopilot: str, instance: int) -> int:
+    """Where the companion listens (the relay's far side): PX4 14640 + I, ArduPilot 14550."""
+    return 14640 + instance if autopilot == "px4" else 14550
+
+
+class FirmwareVehicle:
+    """Firmware + bridge + readiness monitor for one autopilot."""
+
+    def __init__(
+        self,
+        autopilot: str,
+        firmware: Firmware,
+        settings: VehicleSettings,
+        instance: int,
+        speedup: float | None = None,
+        extra_params: dict[str, str] | None = None,
+        workdir: Path | None = None,
+        on_ready: Callable[[str], None] | None = None,
+    ) -> None:
+        self.autopilot = autopilot
+        self.firmware = firmware
+        self.instance = instance
+        self.speedup = speedup
+        self.extra_params = extra_params or {}
+        self.workdir = workdir
+        self.on_ready = on_ready
+        self.airframe = make_airframe(settings)
+        self.process: FirmwareProcess | None = None
+        self.monitor: ReadinessMonitor | None = None
+        self.bridge = None
+        self.gate = CompanionGate()
+        self.relay: MavlinkRelay | None = None
+        self._ready_thread: threading.Thread | None = None
+
+    @property
+    def offboard_url(self) -> str:
+        """The ``offboard --connect`` URL of this vehicle."""
+        return f"udp:127.0.0.1:{companion_port(self.autopilot, self.instance)}"
+
+    @property
+    def _ardupilot_relay_port(self) -> int:
+        return 14740 + self.instance
+
+    @property
+    def _monitor_port(self) -> int:
+        return 14550 if self.autopilot == "px4" else 14560 + self.instance
+
+    def start(self) -> None:
+        sim_time = lambda: self.airframe.plant.t_s  # noqa: E731 - the monitor's clock
+        self.monitor = ReadinessMonitor(
+            f"udpin:127.0.0.1:{self._monitor_port}", self.autopilot, sim_time=sim_time
+        )
+        if self.autopilot == "px4":
+            from .px4_bridge import Px4BridgeSettings, Px4HilBridge
+
+            bridge = Px4HilBridge(
+                self.airframe, Px4BridgeSettings(instance=self.instance, speedup=self.speedup)
+            )
+            bridge.listen()
+            self.bridge = bridge
+            self.relay = MavlinkRelay(
+                px4_offboard_port(self.instance),
+                companion_port("px4", self.instance),
+                self.gate,
+                firmware_port=14580 + self.instance,
+            )
+            self.process = start_px4(
+                self.firmware, self.instance, extra_params=self.extra_params, workdir=self.workdir
+            )
+        else:
+            from .ardupilot_bridge import ArduPilotBridgeSettings, ArduPilotJsonBridge
+
+            bridge = ArduPilotJsonBridge(
+                self.airframe,
+                ArduPilotBridgeSettings(instance=self.instance, speedup=self.speedup),
+            )
+            bridge.listen()
+            self.bridge = bridge
+            self.relay = MavlinkRelay(
+                self._ardupilot_relay_port, companion_port("ardupilot", self.instance), self.gate
+            )
+            self.process = start_arducopter(
+                self.firmware,
+                self.instance,
+                [
+                    f"udpclient:127.0.0.1:{self._ardupilot_relay_port}",
+                    f"udpclient:127.0.0.1:{self._monitor_port}",
+                ],
+                # the bridge paces the run; ArduPilot itself must never wait on the wall clock
+                speedup=100.0,
+                workdir=self.workdir,
+            )
+        bridge.gate = self.gate
+        self.relay.start()
+        self.monitor.start()
+        self._ready_thread = threading.Thread(target=self._announce, daemon=True)
+        self._ready_thread.start()
+
+    def _announce(self) -> None:
+        assert self.monitor is not None
+        while self.process is not None and self.process.running():
+            if self.monitor.wait_ready(0.5):
+                if self.bridge is not None:
+                    self.bridge.mark_ready()
+                message = (
+                    f"firmware ready at sim {self.airframe.plant.t_s:.1f} s: "
+                    f"{self.monitor.report.summary()}; offboard --connect {self.offboard_url}"
+                )
+                if self.on_ready is not None:
+                    self.on_ready(message)
+                return
+
+    def run(self, duration_s: float | None = None, trace: bool = False) -> None:
+        assert self.bridge is not None
+        if trace:
+            self.bridge.trace = []
+        self.bridge.run(duration_s=duration_s)
+
+    def write_trace(self, path: Path) -> None:
+        """Ground truth of the run as CSV (FirmwareAirframe.TRUTH_COLUMNS)."""
+        rows = [] if self.bridge is None or self.bridge.trace is None else self.bridge.trace
+        lines = [",".join(FirmwareAirframe.TRUTH_COLUMNS)]
+        lines += [",".join(f"{v:.5g}" for v in row) for row in rows]
+        path.write_text("\n".join(lines) + "\n")
+
+    def stop(self) -> None:
+        if self.bridge is not None:
+            self.bridge.stop()
+
+    def close(self) -> None:
+        if self.relay is not None:
+            self.relay.stop()
+        if self.monitor is not None:
+            self.monitor.stop()
+        if self.process is not None:
+            self.process.stop()
+        if self.bridge is not None:
+            self.bridge.close()
+
+    def stats(self) -> dict:
+        bridge = self.bridge
+        state = self.airframe.plant.state
+        return {
+            "autopilot": self.autopilot,
+            "sim_time_s": float(state.t_s),
+            "real_time_factor": None if bridge is None else bridge.real_time_factor(),
+            "real_time_factor_flight": None if bridge is None else bridge.real_time_factor("armed"),
+            "boot_real_time_factor": None if bridge is None else _boot_rtf(bridge),
+            "steps": None if bridge is None else bridge.steps,
+            "actuator_timeouts": None if bridge is None else bridge.actuator_timeouts,
+            "position_enu_m": np.round(state.position_enu_m, 3).tolist(),
+            "liquid_volume_l": float(state.liquid_volume_l),
+            "boot": None if self.monitor is None else self.monitor.report.summary(),
+            "companion_setpoints": self.gate.setpoints,
+            "companion_waits": self.gate.waits,
+        }
+
+
+def _boot_rtf(bridge) -> float | None:
+    mark = bridge.marks.get("ready")
+    if mark is None or bridge.wall_started is None:
+        return None
+    wall = mark[1] - bridge.wall_started
+    return mark[0] / wall if wall > 0 else None
