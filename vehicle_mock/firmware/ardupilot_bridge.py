@@ -14,7 +14,6 @@ models fed from this state (SIM_* parameters set their noise).
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import socket
@@ -113,6 +112,7 @@ class ArduPilotJsonBridge:
         self._last_count: int | None = None
         self._last_reply: bytes | None = None
         self._frame_time_s = 0.0
+        self._last_pwm: tuple[int, ...] | None = None
 
     @property
     def sim_time_s(self) -> float:
@@ -193,18 +193,20 @@ class ArduPilotJsonBridge:
         elif last is not None and frame.frame_count > last + 1:
             self.lost_frames += frame.frame_count - last - 1
         self._last_count = frame.frame_count
-        pwm = np.asarray(frame.pwm_us, dtype=float)
-        outputs = motor_output_from_pwm(pwm[:4])
-        self.armed = bool(np.any(pwm[:4] > 1000.0))
-        if self.armed and not self.armed_once:
-            self.armed_once = True
-            self.marks["armed"] = (self.sim_time_s, time.monotonic())
-        self.airframe.armed = self.armed
-        self.airframe.set_motor_outputs(outputs)
-        channel = self.settings.pump_channel
-        self.airframe.set_pump_fraction(
-            pump_fraction_from_pwm(int(pwm[channel])) if channel < len(pwm) else 0.0
-        )
+        if frame.pwm_us != self._last_pwm:  # outputs change far less often than frames
+            self._last_pwm = frame.pwm_us
+            pwm = np.asarray(frame.pwm_us, dtype=float)
+            outputs = motor_output_from_pwm(pwm[:4])
+            self.armed = bool(np.any(pwm[:4] > 1000.0))
+            if self.armed and not self.armed_once:
+                self.armed_once = True
+                self.marks["armed"] = (self.sim_time_s, time.monotonic())
+            self.airframe.armed = self.armed
+            self.airframe.set_motor_outputs(outputs)
+            channel = self.settings.pump_channel
+            self.airframe.set_pump_fraction(
+                pump_fraction_from_pwm(int(pwm[channel])) if channel < len(pwm) else 0.0
+            )
         if last is not None:  # the first frame answers the initial state at t = 0
             if self.gate is not None:
                 self.gate.wait(self.sim_time_s)
@@ -223,14 +225,17 @@ class ArduPilotJsonBridge:
         state = self.airframe.plant.state
         imu = self.airframe.sensors.imu(state)
         q_ned_frd = quat_enu_flu_to_ned_frd(state.q_body_to_enu)
-        body = {
-            "timestamp": round(float(state.t_s), 6),
-            "imu": {
-                "gyro": [round(float(v), 6) for v in imu.gyro_frd_radps],
-                "accel_body": [round(float(v), 5) for v in imu.accel_frd_mps2],
-            },
-            "position": [round(float(v), 4) for v in ned_from_enu(state.position_enu_m)],
-            "velocity": [round(float(v), 4) for v in ned_from_enu(state.velocity_enu_mps)],
-            "quaternion": [round(float(v), 7) for v in q_ned_frd],
-        }
-        return ("\n" + json.dumps(body, separators=(",", ":")) + "\n").encode()
+        g, a = imu.gyro_frd_radps, imu.accel_frd_mps2
+        p = ned_from_enu(state.position_enu_m)
+        v = ned_from_enu(state.velocity_enu_mps)
+        q = q_ned_frd
+        # formatted by hand: json.dumps with rounding costs more than the physics step
+        line = (
+            f'{{"timestamp":{state.t_s:.6f},'
+            f'"imu":{{"gyro":[{g[0]:.6f},{g[1]:.6f},{g[2]:.6f}],'
+            f'"accel_body":[{a[0]:.5f},{a[1]:.5f},{a[2]:.5f}]}},'
+            f'"position":[{p[0]:.4f},{p[1]:.4f},{p[2]:.4f}],'
+            f'"velocity":[{v[0]:.4f},{v[1]:.4f},{v[2]:.4f}],'
+            f'"quaternion":[{q[0]:.7f},{q[1]:.7f},{q[2]:.7f},{q[3]:.7f}]}}'
+        )
+        return ("\n" + line + "\n").encode()

@@ -76,7 +76,7 @@ def run_firmware(
         if not quiet:
 
             def fmt(value) -> str:
-                return "-" if value is None or value != value else f"{value:.2f}"
+                return "-" if value is None else f"{value:.2f}"
 
             _say(
                 f"stopped at sim {stats['sim_time_s']:.1f} s; real-time factor "

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -193,7 +194,18 @@ class FirmwareVehicle:
 
     def _announce(self) -> None:
         assert self.monitor is not None
+        started = time.monotonic()
+        next_note = started + 30.0
         while self.process is not None and self.process.running():
+            if time.monotonic() > next_note and self.on_ready is not None:
+                next_note += 30.0
+                texts = list(dict.fromkeys(reversed(self.monitor.report.texts)))[:4]
+                self.on_ready(
+                    f"firmware not ready at sim {self.airframe.plant.t_s:.1f} s "
+                    f"({self.monitor.report.summary()}, pre-arm "
+                    f"{'ok' if self.monitor.report.prearm_ok else 'failing'}); "
+                    f"latest messages: {' | '.join(texts) or 'none'}"
+                )
             if self.monitor.wait_ready(0.5):
                 if self.bridge is not None:
                     self.bridge.mark_ready()
@@ -233,6 +245,10 @@ class FirmwareVehicle:
             self.bridge.close()
 
     def stats(self) -> dict:
+        """Run statistics, JSON-clean (None where a figure does not exist)."""
+        return {k: _finite_or_none(v) for k, v in self._stats().items()}
+
+    def _stats(self) -> dict:
         bridge = self.bridge
         state = self.airframe.plant.state
         return {
@@ -257,3 +273,9 @@ def _boot_rtf(bridge) -> float | None:
         return None
     wall = mark[1] - bridge.wall_started
     return mark[0] / wall if wall > 0 else None
+
+
+def _finite_or_none(value):
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
