@@ -76,3 +76,11 @@ def test_isolation_requires_loopback_alone(monkeypatch):
 def test_interfaces_are_read_from_this_namespace():
     names = locate.network_interfaces()
     assert "lo" in names
+
+
+def test_vehicle_mock_with_missing_firmware_exits_2_naming_it(tmp_path, capsys):
+    from vehicle_mock.firmware.cli import run_firmware
+
+    code = run_firmware("px4", tmp_path / "no-build", "configs/mock/sprayer-30kg", 19, None)
+    assert code == 2
+    assert str(tmp_path / "no-build") in capsys.readouterr().err

@@ -1,0 +1,200 @@
+"""Closed loop through real firmware: PX4 v1.16 and ArduCopter 4.7 SITL fly the plant.
+
+For each firmware and each controller a fresh ``vehicle-mock --firmware``
+(the firmware, its lockstep bridge to the slosh plant, the companion relay)
+is started and ``offboard`` flies the spray pass of
+``configs/firmware/<autopilot>-offboard.toml`` against it, with a steady
+crosswind and gusts on the plant:
+
+* ``aipi_smc``: AIPI-SMC -> SET_ATTITUDE_TARGET;
+* ``pid``: the tuned PID through the same path;
+* ``autopilot_cascade``: position + velocity + acceleration targets, which the
+  firmware's own position controller closes.
+
+Figures, from the flight record (the firmware's estimate, what the operator sees):
+``xte_p95_m`` the 95th percentile of the cross-track error from the current
+spray line while the pump is on, ``height_err_p95_m`` the same for height,
+``rms_pos_m`` offboard's 3-D tracking RMS, ``completed`` whether the flight
+ended landed and disarmed; per firmware the real-time factor achieved in
+flight (lockstep; target >= 3x).
+
+Both firmwares bind 0.0.0.0: as root outside a network namespace the script
+re-runs itself inside ``unshare -n`` with loopback up.
+
+    python benchmarks/firmware_loop.py [--json OUT.json] [--quick] [--autopilot px4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from vehicle_mock.firmware.harness import fly_once  # noqa: E402
+from vehicle_mock.firmware.locate import (  # noqa: E402
+    firmware_missing_reason,
+    isolated_network,
+)
+
+CONTROLLERS = ("aipi_smc", "pid", "autopilot_cascade")
+PROFILES = {
+    "px4": REPO / "configs/firmware/px4-offboard.toml",
+    "ardupilot": REPO / "configs/firmware/ardupilot-offboard.toml",
+}
+QUICK_PROFILES = {
+    "px4": REPO / "configs/firmware/px4-offboard-short.toml",
+    "ardupilot": REPO / "configs/firmware/ardupilot-offboard-short.toml",
+}
+INSTANCES = {"px4": 13, "ardupilot": 14}
+WIND_ENU_MPS = (2.0, 1.0, 0.0)  # 2.2 m/s steady, across the lines
+GUST_STD_MPS = 0.5
+TARGET_RTF = 3.0
+
+
+def _reexec_in_namespace() -> None:
+    if isolated_network() or os.environ.get("SPRAYER_FIRMWARE_NETNS") == "1":
+        return
+    unshare = shutil.which("unshare")
+    if os.geteuid() != 0 or unshare is None:
+        sys.exit(
+            "firmware_loop: the SITL firmware binds 0.0.0.0; run as root (the script then "
+            "enters 'unshare -n' itself) or inside a private network namespace"
+        )
+    argv = " ".join(f"'{a}'" for a in [sys.executable, *sys.argv])
+    os.environ["SPRAYER_FIRMWARE_NETNS"] = "1"
+    os.execv(unshare, [unshare, "-n", "sh", "-c", f"ip link set lo up && exec {argv}"])
+
+
+def spray_errors(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Cross-track and height errors while the pump is on (flight-record rows)."""
+    xte, height = [], []
+    for row in rows:
+        try:
+            pump = float(row["pump_cmd"] or 0.0)
+        except ValueError:
+            continue
+        if pump <= 0.0 or row["phase"] in ("prestream", "land", "landed"):
+            continue
+        p = np.array([float(row["x_m"]), float(row["y_m"])])
+        ref = np.array([float(row["x_ref_m"]), float(row["y_ref_m"])])
+        v = np.array([float(row["vx_ref_mps"]), float(row["vy_ref_mps"])])
+        speed = float(np.hypot(*v))
+        if speed < 0.5:  # in a turn: no line to be across
+            continue
+        along = v / speed
+        d = p - ref
+        xte.append(abs(d[0] * along[1] - d[1] * along[0]))
+        height.append(abs(float(row["z_m"]) - float(row["z_ref_m"])))
+    return np.array(xte), np.array(height)
+
+
+def p95(values: np.ndarray) -> float | None:
+    return None if values.size == 0 else round(float(np.percentile(values, 95)), 3)
+
+
+def run(autopilot: str, controller: str, quick: bool, work: Path, speedup: float) -> dict:
+    profiles = QUICK_PROFILES if quick else PROFILES
+    vehicle_args = ["--wind", *map(str, WIND_ENU_MPS), "--gust", str(GUST_STD_MPS)]
+    flight = fly_once(
+        autopilot,
+        profiles[autopilot],
+        work,
+        controller=controller,
+        instance=INSTANCES[autopilot],
+        speedup=speedup,
+        vehicle_args=vehicle_args,
+    )
+    result: dict = {
+        "completed": flight.outcome == "completed",
+        "outcome": flight.outcome,
+        "reason": flight.summary.get("reason"),
+        "offboard_exit": flight.offboard_exit,
+        "wall_s": round(flight.wall_s, 1),
+    }
+    rows: list[dict] = []
+    if flight.record_dir is not None and (flight.record_dir / "flight.csv").exists():
+        with open(flight.record_dir / "flight.csv", newline="") as handle:
+            rows = list(csv.DictReader(handle))
+    xte, height = spray_errors(rows)
+    tracking = flight.summary.get("tracking") or {}
+    stats = flight.vehicle_stats
+    result.update(
+        xte_p95_m=p95(xte),
+        height_err_p95_m=p95(height),
+        rms_pos_m=None if "rms_pos_m" not in tracking else round(tracking["rms_pos_m"], 3),
+        spray_samples=int(xte.size),
+        real_time_factor=_round(stats.get("real_time_factor_flight")),
+        boot_real_time_factor=_round(stats.get("boot_real_time_factor")),
+        liquid_left_l=_round(stats.get("liquid_volume_l")),
+    )
+    if not result["completed"]:
+        result["notes"] = [*flight.notes, flight.offboard_output.strip()[-400:]]
+    return result
+
+
+def _round(value) -> float | None:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return None
+    return round(float(value), 2)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--quick", action="store_true", help="the test tier's short pass")
+    parser.add_argument("--autopilot", choices=["px4", "ardupilot"], action="append")
+    parser.add_argument("--controller", choices=CONTROLLERS, action="append")
+    parser.add_argument("--speedup", type=float, default=TARGET_RTF, help="at most N x real time")
+    args = parser.parse_args()
+    _reexec_in_namespace()
+    autopilots = args.autopilot or ["px4", "ardupilot"]
+    controllers = args.controller or list(CONTROLLERS)
+    results: dict = {
+        "measured_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "wind_enu_mps": list(WIND_ENU_MPS),
+        "gust_std_mps": GUST_STD_MPS,
+        "speedup_cap": args.speedup,
+        "target_real_time_factor": TARGET_RTF,
+    }
+    with tempfile.TemporaryDirectory(prefix="firmware-loop-") as tmp:
+        for autopilot in autopilots:
+            missing = firmware_missing_reason(autopilot)
+            if missing:
+                results[autopilot] = {"skipped": missing}
+                print(f"{autopilot}: skipped: {missing}")
+                continue
+            per: dict = {}
+            for controller in controllers:
+                per[controller] = run(
+                    autopilot, controller, args.quick, Path(tmp) / autopilot, args.speedup
+                )
+                r = per[controller]
+                print(
+                    f"{autopilot:9s} {controller:17s} completed={r['completed']!s:5s} "
+                    f"xte_p95={r['xte_p95_m']} m height_p95={r['height_err_p95_m']} m "
+                    f"rms={r['rms_pos_m']} m rtf={r['real_time_factor']} "
+                    f"({r['outcome']}: {r['reason']})",
+                    flush=True,
+                )
+            rtfs = [r["real_time_factor"] for r in per.values() if r.get("real_time_factor")]
+            per["real_time_factor"] = round(min(rtfs), 2) if rtfs else None
+            results[autopilot] = per
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
