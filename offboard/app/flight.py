@@ -32,13 +32,14 @@ import numpy as np
 from offboard.app.arming import engage_and_arm
 from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import make_controller
-from offboard.app.mission_factory import build_mission
+from offboard.app.mission_factory import build_mission, build_plan, ground_height_m
 from offboard.app.plan import FlightPlan
 from offboard.app.preflight import check_vehicle, connect_driver, refuse_if_moving
 from offboard.app.record import FlightRecorder, tick_row
 from offboard.app.session import EndpointOpener, Session, load_signing, open_session
 from offboard.app.step import Command, ControlFault, ControlStep, StepLimits, check_setpoint
 from offboard.app.supervisor import Decision, Do, EngageStatus, FlightSupervisor, Outcome, Snapshot
+from offboard.app.takeover import prepare_takeover
 from offboard.app.timing import LoopStats, VehicleTicker, WallTicker
 from offboard.autopilot import (
     AutopilotDriver,
@@ -308,6 +309,14 @@ class Flight:
         recorder.event(0.0, "autopilot", f"{driver.name} system {link.target_system}")
         logger.info("autopilot: %s (system %s)", driver.name, link.target_system)
         report = await check_vehicle(driver, session.decoder, profile, self._tank_reading)
+        await prepare_takeover(
+            profile,
+            driver,
+            session.decoder,
+            self.step,
+            self.tank_estimator.estimate.total_mass_kg,
+            report,
+        )
         recorder.summary["checks"] = [c.__dict__ for c in report.checks]
         recorder.summary["autopilot"] = driver.name
         for check in report.checks:
@@ -494,7 +503,7 @@ class Flight:
                         t_compute,
                     )  # fmt: skip
                     continue
-                self._take_off(state, driver)
+                self._take_off(state, driver, decoder.home_enu_m)
                 self._flight_time_s = 0.0
             else:
                 self._update_mass(est, dt, state, driver, pump_on)
@@ -521,6 +530,7 @@ class Flight:
                     distance_from_start_m=math.hypot(offset[0], offset[1]),
                     height_above_start_m=float(offset[2]),
                     tank_fault=tank_fault,
+                    on_ground=decoder.on_ground,
                 )
             )
             self._record_events(decision, flight_t)
@@ -538,7 +548,7 @@ class Flight:
                     flight_t, "pump", "on" if pump_on else f"off ({mass.liquid_volume_l:.2f} L)"
                 )
             if decision.do is not Do.FLY:  # on the ground after the plan
-                command = self.step.idle(state.q_body_to_enu, 0.0)
+                command = self.step.ground(dt, state.yaw_rad, profile.flight.touchdown_hold_s)
                 self._send(command, state)
                 self._record(
                     tick_row(
@@ -600,18 +610,12 @@ class Flight:
         )
         est.predict(dt, flow_cmd)
 
-    def _take_off(self, state: VehicleState, driver: AutopilotDriver) -> None:
-        profile = self.profile
-        plan = self.plan = FlightPlan(
-            self.mission,
-            state.position_enu_m,
-            relative_to_start=profile.mission.relative_to_start,
-            climb_speed_mps=profile.mission.climb_speed_mps,
-            land_speed_mps=profile.mission.land_speed_mps,
-            land=profile.flight.landing == "offboard",
-            # taken over in the air: heights are above the local origin
-            ground_z_m=0.0 if profile.flight.takeoff == "airborne" else None,
-        )
+    def _take_off(
+        self, state: VehicleState, driver: AutopilotDriver, home_enu_m: np.ndarray | None
+    ) -> None:
+        ground_z_m = ground_height_m(self.profile, state, home_enu_m)
+        plan, self.mission = build_plan(self.profile, state, ground_z_m)
+        self.plan = plan
         self.step.reset(state.q_body_to_enu)
         if self.recorder is not None:
             self.recorder.summary["start_enu_m"] = state.position_enu_m.tolist()

@@ -23,7 +23,13 @@ from offboard.control import (
     state_vector,
 )
 from offboard.estimation import GRAVITY_MPS2, HoverThrustEstimator, MassEstimate
-from offboard.frames import quat_conjugate, quat_multiply, quat_normalize, quat_to_rotation_matrix
+from offboard.frames import (
+    quat_conjugate,
+    quat_from_euler,
+    quat_multiply,
+    quat_normalize,
+    quat_to_rotation_matrix,
+)
 from offboard.missions import HoverReference, ReferenceSample
 
 
@@ -65,6 +71,25 @@ def slew_limit(
     return quat_normalize(quat_multiply(q_prev, partial)), True
 
 
+def clamp_tilt(q_body_to_enu: np.ndarray, max_tilt_rad: float) -> tuple[np.ndarray, bool]:
+    """Tip an attitude back to ``max_tilt_rad`` about the horizontal axis that keeps
+    its heading, if it leans further (a slew between two admissible attitudes, or
+    one started from the vehicle's own, may pass outside the cone)."""
+    q = np.asarray(q_body_to_enu, float)
+    body_z = quat_to_rotation_matrix(q)[:, 2]
+    if float(body_z[2]) >= math.cos(max_tilt_rad) - 1e-9:
+        return q, False
+    horizontal = float(np.hypot(body_z[0], body_z[1]))
+    if horizontal < 1e-9:  # upside down: no heading to keep, fall back to level
+        return np.array([1.0, 0.0, 0.0, 0.0]), True
+    tilt = math.atan2(horizontal, float(body_z[2]))
+    axis = np.cross(body_z, np.array([0.0, 0.0, 1.0]))
+    axis /= float(np.linalg.norm(axis))
+    back = tilt - max_tilt_rad + 1e-6
+    correction = np.concatenate([[math.cos(back / 2)], math.sin(back / 2) * axis])
+    return quat_normalize(quat_multiply(correction, q)), True
+
+
 class ControlStep:
     """Controller + thrust model + limits; :meth:`compute` once per tick."""
 
@@ -83,6 +108,8 @@ class ControlStep:
         self._last_thrust_norm: float | None = None
         self._last_thrust_n: float | None = None
         self._last_velocity: np.ndarray | None = None
+        self._ground_thrust: float | None = None
+        self._ground_ramp_rate = 0.0
 
     def reset(self, q_body_to_enu: np.ndarray | None = None) -> None:
         if self.controller is not None:
@@ -91,6 +118,7 @@ class ControlStep:
         self._last_thrust_norm = None
         self._last_thrust_n = None
         self._last_velocity = None
+        self._ground_thrust = None
 
     def warm_up(self, mass: MassEstimate) -> None:
         """Run the control law once on a synthetic hover and reset it: the first call
@@ -168,6 +196,7 @@ class ControlStep:
         slewed = False
         if self._q_prev is not None:
             q, slewed = slew_limit(self._q_prev, q, self.limits.max_attitude_rate_radps * dt_s)
+        q, _ = clamp_tilt(q, self.limits.max_tilt_rad)
         self._q_prev = q
         thrust_norm = self.thrust_model.thrust_to_normalised(setpoint.thrust_n)
         thrust_norm = min(
@@ -188,6 +217,27 @@ class ControlStep:
             np.zeros(3),
             False,
             False,
+        )
+
+    def ground(self, dt_s: float, yaw_rad: float, ramp_s: float) -> Command:
+        """On ground contact: no control law (its integrators stop where they are), the
+        attitude goes level at the vehicle's heading (slew-limited) and the thrust
+        ramps from the last one flown down to zero over ``ramp_s``."""
+        level = quat_from_euler(0.0, 0.0, yaw_rad)
+        q = level
+        if self._q_prev is not None:
+            q, _ = slew_limit(self._q_prev, level, self.limits.max_attitude_rate_radps * dt_s)
+        q, _ = clamp_tilt(q, self.limits.max_tilt_rad)
+        self._q_prev = q
+        if self._ground_thrust is None:
+            self._ground_thrust = self._last_thrust_norm or 0.0
+            self._ground_ramp_rate = max(self._ground_thrust, 0.05) / max(ramp_s, 1e-3)
+        self._ground_thrust = max(0.0, self._ground_thrust - self._ground_ramp_rate * dt_s)
+        thrust = min(self._ground_thrust, self.limits.max_thrust_norm)
+        self._last_thrust_norm = thrust
+        self._last_thrust_n = None
+        return Command(
+            q, thrust, thrust * self.thrust_model.thrust_scale_n, np.zeros(3), False, False
         )
 
     def hover_thrust_norm(self, total_mass_kg: float) -> float:

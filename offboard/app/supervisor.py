@@ -10,8 +10,17 @@ Phases::
 
     PRESTREAM --(stream ran offboard_prestream_s)--> ENGAGING
     ENGAGING  --(mode + arm confirmed)----------------> FLYING
-    FLYING    --(touched down and held still)---------> LANDED
+    FLYING    --(ground contact in the landing)-------> TOUCHDOWN
+    TOUCHDOWN --(thrust ramped down, still)----------> LANDED
     LANDED    --(disarm confirmed / given up)---------> done (COMPLETE)
+
+Ground contact is the autopilot's land detector (EXTENDED_SYS_STATE on ground,
+near the ground) or, without one, the vehicle low and slow. From there the
+control law no longer runs (its integrators stop), the attitude goes level and
+the thrust ramps down; the flight ends ``completed`` after the disarm. Heights
+(touchdown, geofence floor and ceiling) are measured from the take-off ground.
+With a hand-back landing (``landing = "hold"``...), the end of the mission hands
+the vehicle back in the air: that is the normal end, ``completed``.
 
 Before take-off a stall (telemetry gap, heartbeat gap, our own loop pausing)
 starts the pre-stream again, because the autopilot did not see an unbroken
@@ -30,8 +39,12 @@ from offboard.profile import Profile
 
 # a heartbeat that says "not ours" for this long (wall) is a takeover, not a glitch
 TAKEOVER_GRACE_S = 0.1
-# below this height above the start ground, with little vertical speed, is touchdown
+# below this height above the take-off ground, with little vertical speed, is touchdown
 TOUCHDOWN_HEIGHT_M = 0.25
+# the land detector's "on ground" counts only this near the ground (it may misjudge
+# a hard-braking descent higher up)
+LAND_DETECTOR_HEIGHT_M = 1.0
+LAND_DETECTOR_PATIENCE_S = 3.0
 # after touchdown: idle this long before asking to disarm
 DISARM_DELAY_S = 0.5
 # ... and give up waiting for the disarm confirmation after this long
@@ -62,6 +75,7 @@ class Phase(enum.Enum):
     PRESTREAM = "prestream"  # idle setpoints, counting the unbroken stream
     ENGAGING = "engaging"  # mode change and arming run as a side task; still idle
     FLYING = "flying"
+    TOUCHDOWN = "touchdown"  # ground contact: level, thrust ramping down
     LANDED = "landed"  # on the ground after the plan; idle, then disarm
 
 
@@ -81,6 +95,7 @@ class Do(enum.Enum):
     RESTART_PRESTREAM = "restart_prestream"  # cancel any engage task, idle, count again
     TAKE_OFF = "take_off"  # build the plan; the same tick continues in FLYING
     FLY = "fly"  # control step and setpoint
+    TOUCHDOWN = "touchdown"  # on the ground: level attitude, thrust ramping down
     LANDED = "landed"  # idle on the ground
     DISARM = "disarm"  # idle on the ground and ask to disarm (once)
     HAND_BACK = "hand_back"  # stop the stream, hand back with ``action``
@@ -111,6 +126,7 @@ class Snapshot:
     vertical_speed_mps: float = 0.0
     distance_from_start_m: float = 0.0
     height_above_start_m: float = 0.0
+    on_ground: bool | None = None  # the autopilot's land detector (None: not reported)
     tank_fault: TankFault | None = None  # a tank-sensor fault the mass estimate reports
 
 
@@ -131,6 +147,7 @@ class _Memory:
     armed_once: bool = False
     not_engaged_since: float | None = None
     touchdown_since: float | None = None
+    contact_at: float | None = None
     landed_at: float | None = None
     disarm_requested: bool = False
     tank_fault_reported: TankFault | None = None
@@ -171,7 +188,7 @@ class FlightSupervisor:
 
     @property
     def flying(self) -> bool:
-        return self._m.phase in (Phase.FLYING, Phase.LANDED)
+        return self._m.phase in (Phase.FLYING, Phase.TOUCHDOWN, Phase.LANDED)
 
     def flight_time_s(self, now: float) -> float:
         """Seconds since take-off on the loop clock (0 before)."""
@@ -262,7 +279,7 @@ class FlightSupervisor:
                     profile.failsafe.on_geofence,
                     f"geofence: {snap.distance_from_start_m:.1f} m from start",
                 )
-            height = snap.height_above_start_m
+            height = snap.height_above_ground_m
             if height > fence.max_altitude_m or height < fence.min_altitude_m:
                 return self._hand_back(
                     profile.failsafe.on_geofence, f"geofence: height {height:.1f} m"
@@ -277,18 +294,39 @@ class FlightSupervisor:
             action = profile.failsafe.on_tank_fault
             if action != "warn":
                 return self._hand_back(action, f"tank sensor fault: {fault.value}")
-        if snap.plan_phase == "landed" and m.landed_at is None:
+        if snap.plan_phase in ("land", "landed") and m.contact_at is None:
             slow = abs(snap.vertical_speed_mps) < profile.flight.touchdown_speed_mps
             low = snap.height_above_ground_m < TOUCHDOWN_HEIGHT_M
-            if slow and low:
+            detected = snap.on_ground is True and (
+                snap.height_above_ground_m < LAND_DETECTOR_HEIGHT_M
+            )
+            # low and still counts once the descent is over (near its end the reference
+            # itself is low and slow); the land detector's word counts during it
+            settled = low and slow and snap.plan_phase == "landed"
+            if detected or settled:
+                m.contact_at = snap.now
+                m.phase = Phase.TOUCHDOWN
+                how = "land detector" if detected else "low and still"
+                m.events.append(("touchdown", f"ground contact ({how}); thrust down"))
+        if m.contact_at is not None and m.landed_at is None:
+            slow = abs(snap.vertical_speed_mps) < profile.flight.touchdown_speed_mps
+            down = snap.height_above_ground_m < TOUCHDOWN_HEIGHT_M or snap.on_ground is True
+            # a land detector still saying "in air" this long after contact, with the
+            # vehicle low and still at no thrust, is wrong or slow: the motion decides
+            detector_ok = (
+                snap.on_ground is not False or snap.now - m.contact_at > LAND_DETECTOR_PATIENCE_S
+            )
+            if slow and down and detector_ok:
                 if m.touchdown_since is None:
                     m.touchdown_since = snap.now
                 if snap.now - m.touchdown_since >= profile.flight.touchdown_hold_s:
                     m.landed_at = snap.now
                     m.phase = Phase.LANDED
-                    m.events.append(("touchdown", "landed; disarming"))
+                    m.events.append(("landed", "landed; disarming"))
             else:
                 m.touchdown_since = None
+            if m.landed_at is None:
+                return Decision(Do.TOUCHDOWN)
         if m.landed_at is None:
             return Decision(Do.FLY)
         on_ground_s = snap.now - m.landed_at

@@ -96,6 +96,10 @@ class AutopilotDriver:
             (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, rate),
             (mav.MAVLINK_MSG_ID_ATTITUDE, 10.0),
             (mav.MAVLINK_MSG_ID_SYS_STATUS, 2.0),
+            # the take-off ground, the land detector, the thrust the autopilot flies
+            (mav.MAVLINK_MSG_ID_HOME_POSITION, 1.0),
+            (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
+            (mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0),
         ]
         if tank_source == "fuel_status":
             streams.append((MAVLINK_MSG_ID_FUEL_STATUS, 2.0))

@@ -32,6 +32,7 @@ MAV_MODE_FLAG_SAFETY_ARMED = _mav.MAV_MODE_FLAG_SAFETY_ARMED
 MAV_FUEL_TYPE_UNKNOWN = _mav.MAV_FUEL_TYPE_UNKNOWN
 MAV_FUEL_TYPE_LIQUID = _mav.MAV_FUEL_TYPE_LIQUID
 MAV_SYS_STATUS_PREARM_CHECK = _mav.MAV_SYS_STATUS_PREARM_CHECK
+MAV_LANDED_STATE_ON_GROUND = _mav.MAV_LANDED_STATE_ON_GROUND
 
 
 @dataclass
@@ -108,6 +109,13 @@ class TelemetryDecoder:
     heartbeat: HeartbeatInfo | None = None
     # SYS_STATUS pre-arm bit: None while the autopilot does not report it
     prearm_ok: bool | None = None
+    # HOME_POSITION's local position (ENU): the take-off ground; None until it arrives
+    home_enu_m: np.ndarray | None = None
+    # EXTENDED_SYS_STATE's MAV_LANDED_STATE (None: not reported)
+    landed_state: int | None = None
+    # ATTITUDE_TARGET: the collective thrust the autopilot is flying now (0..1)
+    thrust_target: float = math.nan
+    thrust_target_stamp: Stamped = field(default_factory=Stamped)
 
     def _reject(self, what: str) -> None:
         self.rejected[what] = self.rejected.get(what, 0) + 1
@@ -142,9 +150,34 @@ class TelemetryDecoder:
                 health = int(msg.onboard_control_sensors_health)
                 self.prearm_ok = bool(health & MAV_SYS_STATUS_PREARM_CHECK)
             return "sys_status"
+        if kind == "HOME_POSITION":
+            home_ned = np.array([msg.x, msg.y, msg.z], dtype=float)
+            if not np.all(np.isfinite(home_ned)):
+                self._reject("home_nonfinite")
+                return None
+            self.home_enu_m = ned_to_enu(home_ned)
+            return "home"
+        if kind == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+            return "landed_state"
+        if kind == "ATTITUDE_TARGET":
+            thrust = float(msg.thrust)
+            if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+                self._reject("attitude_target_thrust")
+                return None
+            self.thrust_target = thrust
+            self._stamp(self.thrust_target_stamp, self._vehicle_time(msg), received_s)
+            return "thrust_target"
         if hasattr(msg, "time_boot_ms"):
             self._vehicle_time(msg)
         return None
+
+    @property
+    def on_ground(self) -> bool | None:
+        """The autopilot's land detector says on the ground (None: it does not report)."""
+        if self.landed_state is None or self.landed_state == 0:  # 0: UNDEFINED
+            return None
+        return bool(self.landed_state == MAV_LANDED_STATE_ON_GROUND)
 
     def _local_position(self, msg: Any, received_s: float) -> str | None:
         ned = np.array([msg.x, msg.y, msg.z], dtype=float)

@@ -57,6 +57,7 @@ class HoverThrustEstimator:
 
     def reset(self) -> None:
         cfg = self.cfg
+        self._prior_n = cfg.max_thrust_n
         self._k_n = cfg.max_thrust_n
         self._var = (cfg.max_thrust_sigma_fraction * cfg.max_thrust_n) ** 2
         self._thrust_lp: float | None = None
@@ -75,6 +76,38 @@ class HoverThrustEstimator:
     @property
     def updates(self) -> int:
         return self._updates
+
+    @property
+    def prior_n(self) -> float:
+        """The value ``k`` started from (the profile's sizing, or the autopilot's hover)."""
+        return self._prior_n
+
+    def start_from_hover(
+        self, hover_thrust_norm: float, total_mass_kg: float, tilt_cos: float = 1.0
+    ) -> bool:
+        """Start ``k`` from the thrust the autopilot hovers the vehicle with.
+
+        Taking over in the air, the autopilot's own hover (``MPC_THR_HOVER``, its
+        hover-thrust estimate, ``MOT_THST_HOVER``, or the thrust it streams while
+        holding) is a better prior than the profile's sizing: our first setpoint then
+        asks for the thrust the vehicle is already flying. The learning bounds move
+        with it. Returns False (and keeps the prior) for an implausible hover.
+        """
+        cfg = self.cfg
+        values = (hover_thrust_norm, total_mass_kg, tilt_cos)
+        if not all(math.isfinite(v) for v in values) or total_mass_kg <= 0.0:
+            return False
+        if not cfg.min_thrust_norm <= hover_thrust_norm <= cfg.max_thrust_norm:
+            return False
+        if tilt_cos < math.cos(cfg.max_tilt_rad):
+            return False
+        k_n = total_mass_kg * GRAVITY_MPS2 / (hover_thrust_norm * tilt_cos)
+        self._prior_n = k_n
+        self._k_n = k_n
+        self._var = (cfg.max_thrust_sigma_fraction * k_n) ** 2
+        self._thrust_lp = None
+        self._accel_lp = 0.0
+        return True
 
     def hover_thrust_norm(self, total_mass_kg: float) -> float:
         return total_mass_kg * GRAVITY_MPS2 / self._k_n
@@ -105,7 +138,7 @@ class HoverThrustEstimator:
         else:
             self._thrust_lp += alpha * (thrust_eff - self._thrust_lp)
             self._accel_lp += alpha * (accel_up_mps2 - self._accel_lp)
-        self._var += (cfg.process_noise_fraction_per_sqrt_s * cfg.max_thrust_n) ** 2 * dt_s
+        self._var += (cfg.process_noise_fraction_per_sqrt_s * self._prior_n) ** 2 * dt_s
         steady = (
             airborne
             and abs(accel_up_mps2) <= cfg.max_abs_accel_mps2
@@ -123,8 +156,8 @@ class HoverThrustEstimator:
         gain = self._var * h / s
         self._k_n += gain * (measurement - h * self._k_n)
         self._var *= 1.0 - gain * h
-        low = cfg.max_thrust_n * (1.0 - cfg.max_deviation_fraction)
-        high = cfg.max_thrust_n * (1.0 + cfg.max_deviation_fraction)
+        low = self._prior_n * (1.0 - cfg.max_deviation_fraction)
+        high = self._prior_n * (1.0 + cfg.max_deviation_fraction)
         self._k_n = min(max(self._k_n, low), high)
         self._updates += 1
         return True

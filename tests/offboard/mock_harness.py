@@ -36,9 +36,11 @@ async def running_mock(
     liquid_l: float | None = None,
     params: dict[str, float] | None = None,
     mock_sections: dict[str, dict] | None = None,
+    ground_station_port: int | None = None,
 ):
     """Yields ``(vehicle, runner, url_for_offboard)``; ``mock_sections`` replace fields
-    of the mock profile's sections (e.g. ``{"px4": {"offboard_stream_min_s": 3.0}}``)."""
+    of the mock profile's sections (e.g. ``{"px4": {"offboard_stream_min_s": 3.0}}``);
+    ``ground_station_port``: also send a GCS link (normal mode) to that UDP port."""
     port = free_udp_port()
     mock_profile, path = load_mock_profile(REPO / "configs" / "mock" / "fast-test")
     if mock_sections:
@@ -61,7 +63,10 @@ async def running_mock(
     for name, value in (params or {}).items():
         vehicle.ap.params.set(name, value, persist=False)
     runner = VehicleRunner(vehicle, lockstep=lockstep)
-    await runner.open_links([LinkSettings(url=f"udpout://127.0.0.1:{port}", mode="onboard")])
+    links = [LinkSettings(url=f"udpout://127.0.0.1:{port}", mode="onboard")]
+    if ground_station_port is not None:
+        links.append(LinkSettings(url=f"udpout://127.0.0.1:{ground_station_port}"))
+    await runner.open_links(links)
     task = asyncio.create_task(runner.run())
     try:
         yield vehicle, runner, f"udpin://127.0.0.1:{port}"

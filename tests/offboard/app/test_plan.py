@@ -57,3 +57,77 @@ def test_plan_taken_over_in_the_air_keeps_heights_above_the_origin():
     )
     np.testing.assert_allclose(plan.sample(plan.t_mission_start_s + 1).position_enu_m, [2, 2, 3])
     assert plan.phase(plan.duration_s + 1) == "hold"
+
+
+def test_minimum_jerk_from_a_moving_start_joins_its_velocity_and_ends_at_rest():
+    v0 = np.array([0.6, -0.2, 0.3])
+    mj = MinimumJerk.between(np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.0, start_velocity=v0)
+    p0, v_start, a0 = mj.at(0.0)
+    np.testing.assert_allclose([*p0, *a0], 0.0, atol=1e-12)
+    np.testing.assert_allclose(v_start, v0, atol=1e-12)
+    p1, v1, a1 = mj.at(mj.duration_s - 1e-9)
+    np.testing.assert_allclose(p1, [0, 0, 1.0], atol=1e-6)
+    np.testing.assert_allclose([*v1, *a1], 0.0, atol=1e-6)
+    h, t = 1e-5, 0.4 * mj.duration_s
+    np.testing.assert_allclose(
+        (mj.at(t + h)[0] - mj.at(t - h)[0]) / (2 * h), mj.at(t)[1], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        (mj.at(t + h)[1] - mj.at(t - h)[1]) / (2 * h), mj.at(t)[2], atol=1e-5
+    )
+    # the time is long enough to bring the start velocity to rest gently
+    assert mj.duration_s >= 2.0 * float(np.linalg.norm(v0))
+
+
+def airborne_plan(mission, start, velocity=(0.0, 0.0, 0.0), yaw=0.0, ground=0.0):
+    return FlightPlan(
+        mission,
+        np.array(start),
+        relative_to_start=True,
+        climb_speed_mps=0.8,
+        land_speed_mps=0.5,
+        land=False,
+        ground_z_m=ground,
+        start_velocity_enu_mps=np.array(velocity),
+        start_yaw_rad=yaw,
+    )
+
+
+def test_taken_over_in_the_air_the_reference_starts_at_the_vehicle_state():
+    mission = HoverReference(position_enu_m=np.array([0.0, 0.0, 3.0]), yaw_rad=0.0)
+    plan = airborne_plan(mission, [4.0, -1.0, 2.5], velocity=(0.3, 0.0, -0.1), yaw=2.8)
+    first = plan.sample(0.0)
+    np.testing.assert_allclose(first.position_enu_m, [4.0, -1.0, 2.5])
+    np.testing.assert_allclose(first.velocity_enu_mps, [0.3, 0.0, -0.1])
+    assert first.yaw_rad == pytest.approx(2.8) and first.yaw_rate_radps == pytest.approx(0.0)
+    # the yaw turns the short way and arrives with the mission
+    yaws = [plan.sample(t).yaw_rad for t in np.linspace(0, plan.t_mission_start_s, 100)]
+    assert plan.sample(plan.t_mission_start_s).yaw_rad == pytest.approx(0.0)
+    assert np.all(np.abs(np.diff(np.unwrap(yaws))) < 0.1)
+    assert max(abs(plan.sample(t).yaw_rate_radps) for t in np.linspace(0, 20, 400)) <= 0.51
+    np.testing.assert_allclose(plan.sample(plan.t_mission_start_s + 1).position_enu_m, [4, -1, 3])
+
+
+def test_a_spray_pass_taken_over_above_its_altitude_start_climbs_never_descends(tmp_path):
+    # PX4's own take-off leaves the vehicle at 2.5 m above home (local z 2.7 here: the
+    # EKF origin 0.2 m below home); the pass flies at 3 m above home
+    from offboard.app.mission_factory import build_plan
+    from offboard.autopilot.telemetry import VehicleState
+    from offboard.missions import SprayPassConfig
+    from tests.offboard.mock_harness import sim_profile
+
+    pass_config = SprayPassConfig(width_m=10.0, length_m=20.0, altitude_m=3.0, hold_s=1.0)
+    profile = sim_profile(
+        "px4",
+        mission={"spray_pass": pass_config},
+        flight={"arming": "pilot", "takeoff": "airborne", "landing": "hold"},
+    )
+    state = VehicleState(
+        0.0, 0.0, np.array([1.0, 2.0, 2.7]), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), 0
+    )
+    plan, _ = build_plan(profile, state, ground_z_m=0.2)
+    heights = np.array([plan.sample(t).position_enu_m[2] for t in np.arange(0.0, 10.0, 0.05)])
+    assert heights[0] == pytest.approx(2.7)
+    assert np.all(np.diff(heights) >= -1e-9)  # up only
+    assert heights[-1] == pytest.approx(3.2)  # 3 m above home
+    assert plan.phase(plan.duration_s + 1.0) == "hold"

@@ -12,6 +12,7 @@ from offboard.app.step import (
     ControlStep,
     StepLimits,
     check_setpoint,
+    clamp_tilt,
     slew_limit,
 )
 from offboard.estimation import (
@@ -140,3 +141,49 @@ def test_non_finite_control_is_a_control_fault():
 def test_final_guard_names_what_is_wrong(q, thrust, why):
     problem = check_setpoint(np.array(q, float), thrust, math.radians(30.0), 0.9)
     assert problem is not None and why in problem
+
+
+def tilt_deg(q) -> float:
+    return math.degrees(math.acos(min(1.0, quat_to_rotation_matrix(q)[2, 2])))
+
+
+def test_clamp_tilt_tips_back_to_the_limit_keeping_the_heading():
+    q = quat_from_euler(math.radians(25), math.radians(25), 1.2)  # ~35 deg of tilt
+    clamped, changed = clamp_tilt(q, math.radians(30.0))
+    assert changed and tilt_deg(clamped) == pytest.approx(30.0, abs=1e-3)
+    lean = quat_to_rotation_matrix(q)[:2, 2]
+    lean_after = quat_to_rotation_matrix(clamped)[:2, 2]
+    assert math.atan2(lean[1], lean[0]) == pytest.approx(math.atan2(lean_after[1], lean_after[0]))
+    assert euler_from_quat(clamped)[2] == pytest.approx(1.2, abs=0.05)
+    inside = quat_from_euler(0.1, 0.0, 0.3)
+    assert clamp_tilt(inside, math.radians(30.0)) == (inside, False)
+
+
+def test_control_started_from_a_tilted_vehicle_never_leaves_the_tilt_limit():
+    # the slew starts at the vehicle's own attitude, here beyond the limit
+    step = make_step(max_tilt_deg=20.0)
+    step.reset(quat_from_euler(math.radians(35.0), 0.0, 0.0))
+    ref = HoverReference(position_enu_m=np.array([-50.0, 0.0, 3.0]), yaw_rad=2.5).sample(0)
+    for _ in range(30):
+        command = step.compute(0.01, state_at([0, 0, 3.0]), ref, mass_of(34.0))
+        q_ned = quat_enu_flu_to_ned_frd(command.q_body_to_enu)
+        assert check_setpoint(q_ned, command.thrust_norm, math.radians(20.0), 0.9) is None
+
+
+def test_on_the_ground_the_attitude_goes_level_and_the_thrust_ramps_to_zero():
+    step = make_step(max_tilt_deg=30.0)
+    ref = HoverReference(position_enu_m=np.array([3.0, 0.0, 0.0]), yaw_rad=0.4).sample(0)
+    step.reset(quat_from_euler(0.0, math.radians(29.0), 0.4))
+    flying = step.compute(0.01, state_at([0, 0, 0.1]), ref, mass_of(34.0))
+    thrusts, tilts = [], []
+    for _ in range(150):  # 1.5 s at 100 Hz, ramp 1 s
+        command = step.ground(0.01, 0.4, ramp_s=1.0)
+        thrusts.append(command.thrust_norm)
+        tilts.append(tilt_deg(command.q_body_to_enu))
+        q_ned = quat_enu_flu_to_ned_frd(command.q_body_to_enu)
+        assert check_setpoint(q_ned, command.thrust_norm, math.radians(30.0), 0.9) is None
+    steps = np.abs(np.diff([flying.thrust_norm, *thrusts]))
+    assert steps.max() < 0.02  # a ramp, not a cut
+    assert np.all(np.diff(thrusts) <= 1e-12) and thrusts[-1] == 0.0
+    assert tilts[-1] < 1e-6 and tilts[0] < 29.0
+    assert euler_from_quat(command.q_body_to_enu)[2] == pytest.approx(0.4)

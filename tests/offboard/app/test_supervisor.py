@@ -170,9 +170,17 @@ AIR_FAILSAFES = [
     ({"stop_reason": "signal SIGTERM"}, "hold", Outcome.HANDED_BACK, "SIGTERM"),
     ({"watchdog_reason": "setpoint watchdog"}, None, Outcome.HANDED_BACK, "watchdog"),
     ({"distance_from_start_m": 121.0}, "return", Outcome.HANDED_BACK, "geofence: 121.0 m"),
-    ({"height_above_start_m": 21.0}, "return", Outcome.HANDED_BACK, "geofence: height"),
-    ({"height_above_start_m": -1.5}, "return", Outcome.HANDED_BACK, "geofence: height"),
+    ({"height_above_ground_m": 21.0}, "return", Outcome.HANDED_BACK, "geofence: height"),
+    ({"height_above_ground_m": -1.5}, "return", Outcome.HANDED_BACK, "geofence: height"),
 ]
+
+
+def test_geofence_heights_are_above_the_ground_not_the_engage_point():
+    # taken over at 2.5 m, the reference climbs: 1.5 m below the engage point is still
+    # 1 m above the ground, inside the fence
+    sup = airborne()
+    fields = {**FLYING, "height_above_ground_m": 1.0, "height_above_start_m": -1.5}
+    assert sup.step(snap(11.0, **fields)).do is Do.FLY
 
 
 @pytest.mark.parametrize(("fields", "action", "outcome", "reason"), AIR_FAILSAFES)
@@ -245,9 +253,12 @@ ON_GROUND = {**FLYING, "plan_phase": "landed", "height_above_ground_m": 0.1}
 
 def landed(t: float = 40.0, hold_s: float = 1.0) -> FlightSupervisor:
     sup = airborne(supervisor(flight={"touchdown_hold_s": hold_s}))
-    assert sup.step(snap(t, **ON_GROUND)).do is Do.FLY
+    first = sup.step(snap(t, **ON_GROUND))
+    assert first.do is Do.TOUCHDOWN
+    assert first.events == (("touchdown", "ground contact (low and still); thrust down"),)
+    assert sup.phase is Phase.TOUCHDOWN
     decision = sup.step(snap(t + hold_s, **ON_GROUND))
-    assert decision.do is Do.LANDED and decision.events == (("touchdown", "landed; disarming"),)
+    assert decision.do is Do.LANDED and decision.events == (("landed", "landed; disarming"),)
     assert sup.phase is Phase.LANDED
     return sup
 
@@ -255,11 +266,67 @@ def landed(t: float = 40.0, hold_s: float = 1.0) -> FlightSupervisor:
 @pytest.mark.parametrize("moving", [{"vertical_speed_mps": -0.5}, {"height_above_ground_m": 0.4}])
 def test_touchdown_needs_low_and_slow_for_the_hold_time(moving):
     sup = airborne()
-    assert sup.step(snap(40.0, **ON_GROUND)).do is Do.FLY
-    assert sup.step(snap(40.6, **{**ON_GROUND, **moving})).do is Do.FLY  # bounced
-    assert sup.step(snap(40.7, **ON_GROUND)).do is Do.FLY  # the hold starts again
-    assert sup.step(snap(41.5, **ON_GROUND)).do is Do.FLY
+    assert sup.step(snap(40.0, **ON_GROUND)).do is Do.TOUCHDOWN
+    assert sup.step(snap(40.6, **{**ON_GROUND, **moving})).do is Do.TOUCHDOWN  # bounced
+    assert sup.step(snap(40.7, **ON_GROUND)).do is Do.TOUCHDOWN  # the hold starts again
+    assert sup.step(snap(41.5, **ON_GROUND)).do is Do.TOUCHDOWN
     assert sup.step(snap(41.7, **ON_GROUND)).do is Do.LANDED
+
+
+def test_high_or_fast_in_the_landing_is_not_ground_contact():
+    sup = airborne()
+    descending = {**FLYING, "plan_phase": "land", "height_above_ground_m": 0.1}
+    assert sup.step(snap(40.0, **{**descending, "vertical_speed_mps": -0.6})).do is Do.FLY
+    assert sup.step(snap(40.1, **{**descending, "height_above_ground_m": 0.5})).do is Do.FLY
+    # the land detector's "on ground" far above the ground is not believed
+    assert sup.step(snap(40.2, **{**FLYING, "plan_phase": "land", "on_ground": True})).do is Do.FLY
+    assert sup.phase is Phase.FLYING
+
+
+def test_the_land_detector_marks_ground_contact_before_the_vehicle_is_still():
+    sup = airborne(supervisor(flight={"touchdown_hold_s": 1.0}))
+    contact = {
+        **FLYING,
+        "plan_phase": "land",
+        "height_above_ground_m": 0.3,
+        "vertical_speed_mps": -0.4,
+        "on_ground": True,
+    }
+    decision = sup.step(snap(40.0, **contact))
+    assert decision.do is Do.TOUCHDOWN
+    assert decision.events == (("touchdown", "ground contact (land detector); thrust down"),)
+    still = {**contact, "vertical_speed_mps": 0.0}
+    assert sup.step(snap(40.1, **still)).do is Do.TOUCHDOWN
+    assert sup.step(snap(41.1, **still)).do is Do.LANDED
+
+
+def test_touchdown_does_not_finish_while_the_land_detector_says_airborne():
+    sup = airborne(supervisor(flight={"touchdown_hold_s": 1.0}))
+    assert sup.step(snap(40.0, **ON_GROUND)).do is Do.TOUCHDOWN
+    assert sup.step(snap(41.5, **{**ON_GROUND, "on_ground": False})).do is Do.TOUCHDOWN
+    assert sup.step(snap(41.6, **{**ON_GROUND, "on_ground": True})).do is Do.TOUCHDOWN
+    assert sup.step(snap(42.6, **{**ON_GROUND, "on_ground": True})).do is Do.LANDED
+
+
+def test_a_land_detector_that_never_says_landed_is_overruled_by_the_motion():
+    sup = airborne(supervisor(flight={"touchdown_hold_s": 1.0}))
+    never = {**ON_GROUND, "on_ground": False}
+    assert sup.step(snap(40.0, **never)).do is Do.TOUCHDOWN
+    assert sup.step(snap(42.9, **never)).do is Do.TOUCHDOWN
+    assert sup.step(snap(43.1, **never)).do is Do.TOUCHDOWN  # the hold starts here
+    assert sup.step(snap(44.1, **never)).do is Do.LANDED
+
+
+def test_the_end_of_the_mission_in_hold_is_a_completed_flight():
+    sup = airborne(supervisor(flight={"landing": "hold", "takeoff": "airborne"}))
+    assert sup.step(snap(20.0, **FLYING)).do is Do.FLY
+    decision = sup.step(snap(30.0, **{**FLYING, "plan_phase": "hold"}))
+    assert (decision.do, decision.action, decision.outcome) == (
+        Do.HAND_BACK,
+        "hold",
+        Outcome.COMPLETED,
+    )
+    assert decision.outcome.exit_code == 0
 
 
 def test_landed_idles_then_asks_to_disarm_once_then_completes():

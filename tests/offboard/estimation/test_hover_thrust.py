@@ -76,3 +76,25 @@ def test_estimate_is_bounded_around_the_prior():
     for _ in range(5000):  # the vehicle "hovers" at thrust 0.9: k would be ~330 N for 30 kg
         est.update(DT_S, 0.9, 1.0, 0.0, 30.0)
     assert est.thrust_scale_n == pytest.approx(600.0 * 0.8)
+
+
+def test_starting_from_the_autopilots_hover_asks_for_the_thrust_it_flies():
+    # the profile sizes a 920 N vehicle; the autopilot hovers this 34 kg one at 0.5
+    est = HoverThrustEstimator(HoverThrustConfig(max_thrust_n=920.0))
+    assert est.hover_thrust_norm(34.0) == pytest.approx(0.3626, abs=1e-3)
+    assert est.start_from_hover(0.5, 34.0)
+    assert est.hover_thrust_norm(34.0) == pytest.approx(0.5)
+    assert est.prior_n == pytest.approx(34.0 * GRAVITY_MPS2 / 0.5)
+    # the learning bounds moved with it: a true k 30 % above the new prior is reachable
+    true_k = 1.3 * est.prior_n
+    hover_flight(est, true_k, lambda t: 34.0, 60.0)
+    assert est.thrust_scale_n == pytest.approx(true_k, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    ("hover", "tilt_cos"), [(0.02, 1.0), (0.99, 1.0), (math.nan, 1.0), (0.5, 0.3)]
+)
+def test_an_implausible_autopilot_hover_keeps_the_prior(hover, tilt_cos):
+    est = HoverThrustEstimator(HoverThrustConfig(max_thrust_n=920.0))
+    assert not est.start_from_hover(hover, 34.0, tilt_cos)
+    assert est.thrust_scale_n == 920.0
