@@ -348,7 +348,7 @@ class VehicleLink:
         self.send(mav.MAVLink_timesync_message(0, stamp))
 
     async def _heartbeat_loop(self) -> None:
-        """Our heartbeat every :attr:`heartbeat_period_s`; TIMESYNC at 2 Hz once the autopilot is known."""
+        """Our heartbeat every ``heartbeat_period_s``; TIMESYNC at 2 Hz once the vehicle is known"""
         next_timesync_wall_s = 0.0
         while True:
             sent_wall_s = time.monotonic()
