@@ -280,7 +280,11 @@ class FlightSupervisor:
                     f"geofence: {snap.distance_from_start_m:.1f} m from start",
                 )
             height = snap.height_above_ground_m
-            if height > fence.max_altitude_m or height < fence.min_altitude_m:
+            # the landing descends to the ground on purpose: an estimator that puts the
+            # ground a metre off (baro drift over a long flight) is not a fence breach
+            landing = snap.plan_phase in ("land", "landed")
+            below_floor = height < fence.min_altitude_m and not landing
+            if height > fence.max_altitude_m or below_floor:
                 return self._hand_back(
                     profile.failsafe.on_geofence, f"geofence: height {height:.1f} m"
                 )

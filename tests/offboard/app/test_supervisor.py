@@ -183,6 +183,17 @@ def test_geofence_heights_are_above_the_ground_not_the_engage_point():
     assert sup.step(snap(11.0, **fields)).do is Do.FLY
 
 
+@pytest.mark.parametrize("phase", ["land", "landed"])
+def test_the_geofence_floor_does_not_fire_on_the_landing(phase):
+    # PX4's estimate of the ground drifts by a metre over a flight; the descent to it
+    # is the plan, the ceiling still holds
+    sup = airborne()
+    fields = {**FLYING, "plan_phase": phase, "height_above_ground_m": -1.5}
+    assert sup.step(snap(11.0, **fields)).do is not Do.HAND_BACK
+    fields["height_above_ground_m"] = 21.0
+    assert sup.step(snap(11.1, **fields)).do is Do.HAND_BACK
+
+
 @pytest.mark.parametrize(("fields", "action", "outcome", "reason"), AIR_FAILSAFES)
 def test_failsafes_in_the_air_hand_back_with_the_profile_action(fields, action, outcome, reason):
     sup = airborne()
