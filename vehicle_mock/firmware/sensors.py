@@ -16,10 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard.frames import quat_to_rotation_matrix
-
-EARTH_RADIUS_M = 6_378_137.0
-GRAVITY_MPS2 = 9.80665
+from offboard.frames import GRAVITY_MPS2, quat_to_rotation_matrix
+from vehicle_mock.geodesy import EARTH_RADIUS_M
 
 
 @dataclass(frozen=True)
@@ -90,6 +88,10 @@ def isa_temperature_degc(alt_amsl_m: float) -> float:
     return 15.0 - 0.0065 * alt_amsl_m
 
 
+# a skid gear stopping a 2 m/s touchdown within ~40 ms; far above any flight manoeuvre
+GEAR_DECELERATION_MPS2 = 5.0 * GRAVITY_MPS2
+
+
 @dataclass(frozen=True)
 class ImuSample:
     accel_frd_mps2: np.ndarray  # specific force
@@ -125,6 +127,7 @@ class SensorSuite:
         self._gps_queue: deque[tuple[float, GpsFix]] = deque()
         self._last_gps_t: float | None = None
         self._last_imu: tuple[float, np.ndarray] | None = None
+        self._gear_carry_mps = np.zeros(3)  # velocity change the landing gear still owes
 
     def imu(self, state) -> ImuSample:
         """Specific force and body rates of the airframe at its CoM (where the IMU sits).
@@ -136,11 +139,13 @@ class SensorSuite:
         """
         rotation = quat_to_rotation_matrix(state.q_body_to_enu)  # body FLU -> ENU
         t = float(state.t_s)
-        acceleration = state.acceleration_enu_mps2
+        acceleration = np.asarray(state.acceleration_enu_mps2, dtype=float)
         if self._last_imu is not None:
             t0, v0 = self._last_imu
             if t - t0 > 1e-9:
-                acceleration = (state.velocity_enu_mps - v0) / (t - t0)
+                acceleration = self._through_the_gear(
+                    (state.velocity_enu_mps - v0) + self._gear_carry_mps, t - t0
+                )
         self._last_imu = (t, np.array(state.velocity_enu_mps, dtype=float))
         specific_enu = acceleration + np.array([0.0, 0.0, GRAVITY_MPS2])
         accel = frd_from_flu(rotation.T @ specific_enu)
@@ -149,6 +154,20 @@ class SensorSuite:
         accel = accel + self._accel_bias + self._rng.normal(0.0, n.accel_noise_mps2, 3)
         gyro = gyro + self._gyro_bias + self._rng.normal(0.0, n.gyro_noise_radps, 3)
         return ImuSample(accel, gyro)
+
+    def _through_the_gear(self, delta_v_enu: np.ndarray, dt_s: float) -> np.ndarray:
+        """The plant stops a touchdown within one step, a real landing gear over tens of
+        milliseconds: beyond :data:`GEAR_DECELERATION_MPS2` the velocity change is carried
+        into the next samples, so the integral an estimator takes is kept and no single
+        sample is a 50 g spike (which an IMU would clip and an estimator distrust)."""
+        reach = GEAR_DECELERATION_MPS2 * dt_s
+        size = float(np.linalg.norm(delta_v_enu))
+        if size <= reach:
+            self._gear_carry_mps = np.zeros(3)
+            return delta_v_enu / dt_s
+        passed = delta_v_enu * (reach / size)
+        self._gear_carry_mps = delta_v_enu - passed
+        return passed / dt_s
 
     def mag_frd_gauss(self, state) -> np.ndarray:
         rotation = quat_to_rotation_matrix(state.q_body_to_enu)

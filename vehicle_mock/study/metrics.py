@@ -13,9 +13,8 @@ import math
 
 import numpy as np
 
+from offboard.frames import GRAVITY_MPS2
 from vehicle_mock.study.trace import SUBSYSTEMS, Trace
-
-GRAVITY_MPS2 = 9.80665
 
 
 def integral_abs(t_s: np.ndarray, values: np.ndarray) -> float:

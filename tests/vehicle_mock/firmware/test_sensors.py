@@ -12,6 +12,7 @@ import pytest
 from offboard.frames import quat_from_euler
 from vehicle_mock.firmware.airframe import FirmwareAirframe, rotor_speed_from_output
 from vehicle_mock.firmware.sensors import (
+    GEAR_DECELERATION_MPS2,
     GRAVITY_MPS2,
     Home,
     NoiseFigures,
@@ -170,11 +171,16 @@ def test_a_touchdown_shows_in_the_accelerometer_as_the_jolt_that_stops_the_desce
     up_total = 0.0
     period = 0.004
     suite.imu(airframe.plant.state)
+    peak = 0.0
     for _ in range(100):
         airframe.step(period)
         reading = suite.imu(airframe.plant.state)
         # body FRD z is down: the specific force upwards is -z
         up_total += (-reading.accel_frd_mps2[2] - GRAVITY_MPS2) * period
+        peak = max(peak, float(np.linalg.norm(reading.accel_frd_mps2)))
     assert airframe.plant.state.on_ground
     # integrated over the fall and the stop: the velocity change is zero, as it is
     assert abs(up_total) < 0.02
+    # ~2 m/s stopped within the gear's stroke, not as one 50 g sample an IMU clips
+    assert peak <= GEAR_DECELERATION_MPS2 + GRAVITY_MPS2 + 0.5
+    assert peak > 2.0 * GRAVITY_MPS2
