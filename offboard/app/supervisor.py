@@ -261,6 +261,15 @@ class FlightSupervisor:
     def _in_flight(self, snap: Snapshot) -> Decision:
         m = self._m
         profile = self.profile
+        if m.contact_at is not None and m.landed_at is None and snap.armed is False:
+            # the autopilot's own land detector confirmed first and disarmed (PX4's
+            # COM_DISARM_LAND): on the ground after our touchdown, that is the landing
+            return Decision(
+                Do.COMPLETE,
+                "landed and disarmed",
+                outcome=Outcome.COMPLETED,
+                events=(("disarmed", "the autopilot disarmed on the ground"),),
+            )
         if not snap.engaged or snap.armed is False:
             if m.not_engaged_since is None:
                 m.not_engaged_since = snap.wall_s

@@ -319,6 +319,25 @@ def test_touchdown_does_not_finish_while_the_land_detector_says_airborne():
     assert sup.step(snap(42.6, **{**ON_GROUND, "on_ground": True})).do is Do.LANDED
 
 
+def test_the_autopilot_disarming_after_contact_completes_the_flight():
+    # PX4's land detector may confirm and disarm (COM_DISARM_LAND) before our own hold
+    # is over, while its estimate still settles from the touchdown jolt
+    sup = airborne(supervisor(flight={"touchdown_hold_s": 1.0}))
+    assert sup.step(snap(40.0, **ON_GROUND)).do is Do.TOUCHDOWN
+    settling = {**ON_GROUND, "vertical_speed_mps": -0.8, "on_ground": True}
+    assert sup.step(snap(40.5, **settling)).do is Do.TOUCHDOWN
+    decision = sup.step(snap(40.6, **{**settling, "armed": False}))
+    assert (decision.do, decision.outcome) == (Do.COMPLETE, Outcome.COMPLETED)
+    assert decision.reason == "landed and disarmed"
+
+
+def test_a_disarm_in_the_air_is_still_a_take_over():
+    sup = airborne()
+    fields = {**FLYING, "armed": False, "mode_name": "POSCTL"}
+    sup.step(snap(11.0, wall_s=11.0, **fields))
+    assert sup.step(snap(11.2, wall_s=11.2, **fields)).outcome is Outcome.PILOT_TOOK_OVER
+
+
 def test_a_land_detector_that_never_says_landed_is_overruled_by_the_motion():
     sup = airborne(supervisor(flight={"touchdown_hold_s": 1.0}))
     never = {**ON_GROUND, "on_ground": False}
