@@ -34,6 +34,7 @@ import hmac
 import logging
 import math
 import os
+import socket
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
@@ -206,6 +207,20 @@ class _StreamProtocol(asyncio.Protocol):
         self.peer = None
 
 
+# An autopilot streams a few hundred frames a second; the kernel's default UDP buffer
+# (~200 kB) overflows when a busy companion computer deschedules this process for a
+# few tens of milliseconds, and every overflow reads as link loss.
+UDP_RECEIVE_BUFFER_BYTES = 1 << 21
+
+
+def _widen_receive_buffer(transport: asyncio.BaseTransport) -> None:
+    sock = transport.get_extra_info("socket")
+    if sock is None:
+        return
+    with contextlib.suppress(OSError):  # capped by net.core.rmem_max, never refused
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
+
+
 class MavlinkEndpoint:
     """One MAVLink link. Create with ``await MavlinkEndpoint.open(url, ...)``."""
 
@@ -297,6 +312,7 @@ class MavlinkEndpoint:
             )
             self._transport = transport
             self._local_address = transport.get_extra_info("sockname")[:2]
+            _widen_receive_buffer(transport)
         elif spec.kind == "udpout":
             family_host = "::" if ":" in spec.host else "0.0.0.0"
             transport, _ = await loop.create_datagram_endpoint(
@@ -304,6 +320,7 @@ class MavlinkEndpoint:
             )
             self._transport = transport
             self._local_address = transport.get_extra_info("sockname")[:2]
+            _widen_receive_buffer(transport)
             target = (_resolve_loopback(spec.host), spec.port)
             self._fixed_peer = _Peer(target, self._new_parser(), self._udp_writer(target))
             self._peers[target] = self._fixed_peer
