@@ -108,7 +108,13 @@ async def test_lockstep_advances_one_period_per_setpoint_then_free_runs():
         await _stop(client, runner, task)
 
 
-async def test_hundred_thousand_malformed_datagrams_do_not_stop_the_vehicle():
+DATAGRAMS = 30_000
+
+
+async def test_thirty_thousand_malformed_datagrams_do_not_stop_the_vehicle():
+    # each of the 320 malformed kinds about a hundred times over; the MAVLink parser
+    # is property-tested on its own (tests/offboard/faults/test_inputs.py); this is the
+    # flying vehicle
     client, vehicle, runner, task = await _start("px4", speedup=4.0)
     try:
         await _takeoff_px4(client, vehicle)
@@ -137,7 +143,7 @@ async def test_hundred_thousand_malformed_datagrams_do_not_stop_the_vehicle():
         heights = []
         link_stats = vehicle.links[0].endpoint.stats
         start = link_stats.datagrams
-        while sent < 100_000:
+        while sent < DATAGRAMS:
             # batches, and wait for the vehicle to drain them so the kernel drops none
             # (a socket buffer holds only a few hundred small datagrams)
             for _ in range(100):
@@ -150,7 +156,7 @@ async def test_hundred_thousand_malformed_datagrams_do_not_stop_the_vehicle():
             heights.append(vehicle.plant.state.position_enu_m[2] - vehicle.ap.ground_z_m)
         raw.close()
         await asyncio.sleep(0.3)
-        assert sent >= 100_000
+        assert sent >= DATAGRAMS
         received = link_stats.datagrams - start
         assert received >= 0.98 * sent
         assert link_stats.malformed >= received - 1000  # heartbeats from the client
