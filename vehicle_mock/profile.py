@@ -27,7 +27,7 @@ class SimSettings(StrictModel):
     * ``tick_s``: the real-time (and ``--speedup``) tick: a setpoint that arrives is
       applied at the next tick, and it is the finest telemetry period
       (SET_MESSAGE_INTERVAL can ask for up to 1 / ``tick_s``).
-    * ``lockstep_period_s``: the brief's lockstep control period: in ``--lockstep``
+    * ``lockstep_period_s``: the lockstep control period: in ``--lockstep``
       the mock advances this much on each setpoint and publishes then.
     """
 

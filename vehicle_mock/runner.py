@@ -8,7 +8,7 @@ tick goes out as soon as it is computed. If the host falls behind by more than
 half a second the anchor is moved (counted in ``overruns``) rather than racing
 to catch up.
 
-Lockstep (the brief's protocol): after each lockstep period (``[sim]
+Lockstep (the setpoint-driven protocol): after each lockstep period (``[sim]
 lockstep_period_s``, 10 ms) the runner waits for the next SET_ATTITUDE_TARGET and
 then advances one period at once; if none arrives within ``lockstep_timeout_s``
 of wall time it free-runs at ``speedup``, still in whole lockstep periods

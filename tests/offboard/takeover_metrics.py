@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-# the bounds
+# a bumpless take-over: the altitude barely moves and the thrust does not step
 MAX_EXCURSION_M = 0.3
 MAX_THRUST_STEP = 0.05
 WINDOW_S = 5.0

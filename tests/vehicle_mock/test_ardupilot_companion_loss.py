@@ -121,7 +121,7 @@ async def test_killed_offboard_ends_in_brake_held_by_the_mock(tmp_path):
 
 
 async def test_without_the_failsafe_the_mock_levels_and_coasts_away(tmp_path):
-    """What the issue saw on the firmware: no mode change; after GUID_TIMEOUT level at
+    """What ArduCopter 4.7 SITL does: no mode change; after GUID_TIMEOUT level at
     the same altitude, and nothing holds the position."""
     profile = sim_profile(
         "ardupilot",
