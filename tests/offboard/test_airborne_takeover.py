@@ -14,6 +14,8 @@ from tests.offboard.ground_station import GroundStation
 from tests.offboard.mock_harness import free_udp_port, running_mock, sim_profile
 from tests.offboard.takeover_metrics import MAX_EXCURSION_M, MAX_THRUST_STEP, takeover_metrics
 
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
+
 TAKEOFF_ALT_M = 2.5  # PX4's MIS_TAKEOFF_ALT default; ArduPilot is told the same
 # the pass flies at the pilot's take-off height: any excursion is the take-over's
 PASS = SprayPassConfig(

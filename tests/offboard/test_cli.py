@@ -81,6 +81,7 @@ def test_bad_connection_url_exit_2(tmp_path):
     assert result.returncode == 2 and "--connect" in result.stderr
 
 
+@pytest.mark.slow
 def test_signed_dry_run_against_the_mock(tmp_path, signed_mock):
     key = tmp_path / "key.hex"
     key.write_text(KEY_HEX)
@@ -96,6 +97,7 @@ def test_signed_dry_run_against_the_mock(tmp_path, signed_mock):
     assert result.stdout.index("control kernels ready in") < result.stdout.index("dry_run_ok")
 
 
+@pytest.mark.slow
 def test_wrong_signing_key_hears_no_autopilot(tmp_path, signed_mock):
     key = tmp_path / "key.hex"
     key.write_text("33" * 32)

@@ -17,6 +17,8 @@ from offboard.profile import HoverMission
 from tests.offboard.faulty_endpoint import FaultInjector
 from tests.offboard.mock_harness import SHORT_PASS, running_mock, sim_profile, wait_for
 
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
+
 PERSONALITIES = ["px4", "ardupilot"]
 # liquid at the start so that the short pass empties the tank half way: PX4 pumps
 # 8 L/min; ArduPilot's sprayer 10 %/(m/s) x 4 m/s x 8 L/min = 3.2 L/min

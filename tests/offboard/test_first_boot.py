@@ -10,12 +10,16 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from offboard.app.flight import Flight, FlightOptions, Outcome
 from offboard.mavlink import mavlink_dialect as mav
 from offboard.mavlink import read_tlog
 from offboard.profile import HoverMission
 from tests.offboard.faulty_endpoint import FaultInjector
 from tests.offboard.mock_harness import running_mock, sim_profile
+
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
 
 HOVER = {"kind": "hover", "hover": HoverMission(position_enu_m=(0.0, 0.0, 2.0), duration_s=2.0)}
 

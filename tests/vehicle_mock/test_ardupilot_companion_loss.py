@@ -17,10 +17,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pytest
 
 from offboard.app.flight import Flight, FlightOptions, Outcome
 from offboard.missions import SprayPassConfig
 from tests.offboard.mock_harness import running_mock, sim_profile, wait_for
+
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
 
 BRAKE, GUIDED_NOGPS = 17, 20
 PASS = SprayPassConfig(

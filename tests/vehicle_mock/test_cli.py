@@ -7,6 +7,8 @@ import asyncio
 import json
 import sys
 
+import pytest
+
 from offboard.mavlink import MavlinkEndpoint
 from offboard.mavlink import mavlink_dialect as mav
 
@@ -50,6 +52,7 @@ async def test_bad_link_url_exit_2(tmp_path):
     assert code == 2 and "connection url" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 async def test_run_talks_mavlink_and_writes_stats(tmp_path):
     gcs = await MavlinkEndpoint.open("udpin:127.0.0.1:0")
     port = gcs.local_address[1]

@@ -10,6 +10,8 @@ import os
 import random
 import socket
 
+import pytest
+
 from offboard.mavlink import MavlinkEndpoint, new_mavlink
 from offboard.mavlink import mavlink_dialect as mav
 from tests.vehicle_mock.conftest import FAST_PROFILE, free_tcp_port
@@ -111,6 +113,7 @@ async def test_lockstep_advances_one_period_per_setpoint_then_free_runs():
 DATAGRAMS = 30_000
 
 
+@pytest.mark.slow
 async def test_thirty_thousand_malformed_datagrams_do_not_stop_the_vehicle():
     # each of the 320 malformed kinds about a hundred times over; the MAVLink parser
     # is property-tested on its own (tests/offboard/faults/test_inputs.py); this is the
@@ -171,6 +174,7 @@ async def test_thirty_thousand_malformed_datagrams_do_not_stop_the_vehicle():
         await _stop(client, runner, task)
 
 
+@pytest.mark.slow
 async def test_setpoint_flood_with_bad_values_keeps_real_time():
     client, vehicle, runner, task = await _start("px4", speedup=1.0)
     try:

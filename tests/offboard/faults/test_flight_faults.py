@@ -8,11 +8,15 @@ import json
 import os
 import signal
 
+import pytest
+
 from offboard.app.flight import RECORD_INCOMPLETE_EXIT_CODE, Flight, FlightOptions, Outcome
 from offboard.mavlink import MavlinkEndpoint, TlogWriter
 from offboard.profile import HoverMission
 from tests.offboard.faults.disk import FullDisk
 from tests.offboard.mock_harness import SHORT_PASS, running_mock, sim_profile, wait_for
+
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
 
 HOVER = HoverMission(position_enu_m=(0.0, 0.0, 1.5), duration_s=3.0)
 

@@ -18,6 +18,8 @@ from tests.offboard.mock_harness import (
     wait_for,
 )
 
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
+
 
 def test_loss_is_the_share_of_missing_sequence_numbers_over_the_window():
     quality = LinkQuality(window_s=2.0)

@@ -40,6 +40,7 @@ def test_prearm_failure_is_failed_and_force_arm_works(ardupilot):
     assert ardupilot.command(ARM, 1, 21196) == mav.MAV_RESULT_ACCEPTED
 
 
+@pytest.mark.slow
 def test_thrust_half_holds_altitude_and_above_climbs_at_wpnav_speed(ardupilot):
     """Default GUID_OPTIONS = 0: thrust is a climb-rate demand."""
     ready_ardupilot_guided(ardupilot)
@@ -60,6 +61,7 @@ def test_thrust_half_holds_altitude_and_above_climbs_at_wpnav_speed(ardupilot):
     assert abs(ardupilot.vz_mps) < 0.1
 
 
+@pytest.mark.slow
 def test_guid_options_bit3_makes_thrust_real_thrust(ardupilot):
     _set_param(ardupilot, "GUID_OPTIONS", 8)
     assert ardupilot.ap.params["GUID_OPTIONS"] == 8
@@ -83,6 +85,7 @@ def test_guid_options_bit3_makes_thrust_real_thrust(ardupilot):
     assert accel == pytest.approx(expected, rel=0.1)
 
 
+@pytest.mark.slow
 def test_guid_timeout_levels_and_holds_altitude(ardupilot):
     ready_ardupilot_guided(ardupilot)
     _climb_to(ardupilot, 6.0)
@@ -99,6 +102,7 @@ def test_guid_timeout_levels_and_holds_altitude(ardupilot):
     assert ardupilot.heartbeat().custom_mode == GUIDED
 
 
+@pytest.mark.slow
 def test_lean_is_clamped_to_angle_max(ardupilot):
     ready_ardupilot_guided(ardupilot)
     _climb_to(ardupilot, 8.0)
@@ -106,6 +110,7 @@ def test_lean_is_clamped_to_angle_max(ardupilot):
     assert ardupilot.tilt_rad == pytest.approx(math.radians(30), abs=math.radians(2))
 
 
+@pytest.mark.slow
 def test_non_unit_quaternion_rejected_and_throttle_ignored_reinitialises(ardupilot):
     ready_ardupilot_guided(ardupilot)
     _climb_to(ardupilot, 5.0)
@@ -141,6 +146,7 @@ def test_streams_only_after_request(ardupilot):
     assert tank.current_consumed == 0 and tank.battery_remaining == 100
 
 
+@pytest.mark.slow
 def test_sprayer_flow_follows_ground_speed(ardupilot):
     ready_ardupilot_guided(ardupilot)
     _climb_to(ardupilot, 4.0)
@@ -161,6 +167,7 @@ def test_sprayer_flow_follows_ground_speed(ardupilot):
     assert ardupilot.vehicle.plant.state.pump_flow_lpm < 0.1
 
 
+@pytest.mark.slow
 def test_land_mode_lands_and_disarms(ardupilot):
     ready_ardupilot_guided(ardupilot)
     _climb_to(ardupilot, 3.0)

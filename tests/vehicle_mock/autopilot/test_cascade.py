@@ -61,6 +61,7 @@ def test_step_response_stable_and_overshoot_bounded(axis):
     assert np.abs(others).max() < 1e-9  # axes decoupled
 
 
+@pytest.mark.slow
 def test_integrator_rejects_constant_disturbance():
     """The velocity integrator removes a constant unknown acceleration."""
     disturbance = np.array([0.5, -0.3, -1.0])
@@ -113,6 +114,7 @@ def test_attitude_control_signs():
     np.testing.assert_allclose(ff, [0.0, 0.0, 0.7], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_attitude_and_rate_loops_stabilise_rigid_body():
     """Attitude P -> rate PID -> torque on a rigid body (Euler's equations) converges."""
     inertia = np.array([0.03, 0.03, 0.05])

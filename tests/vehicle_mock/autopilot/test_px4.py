@@ -84,6 +84,7 @@ def test_offboard_attitude_is_tracked(px4):
     assert velocity @ right > 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("action", "mode"), [(5, HOLD), (4, LAND), (3, RTL), (0, POSCTL)])
 def test_offboard_loss_failsafe_after_com_of_loss_t(px4, action, mode):
     px4.deliver(
@@ -111,6 +112,7 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(px4, action, mode):
         assert px4.vz_mps < -0.3 or px4.height_m < height_at_loss - 1.0
 
 
+@pytest.mark.slow
 def test_takeoff_hold_land_and_auto_disarm(px4):
     px4.run(1.2)
     # PX4 takes the takeoff as a mode change even disarmed; the climb starts on arming
@@ -239,6 +241,7 @@ def test_random_extreme_setpoints_never_break_the_physics(tmp_path, autopilot):
     assert sum(h.ap.counters.rejected.values()) > 50
 
 
+@pytest.mark.slow
 def test_command_int_path_and_flight_termination(px4):
     # PX4 refuses termination while disarmed
     assert px4.command(mav.MAV_CMD_DO_FLIGHTTERMINATION, 1) == mav.MAV_RESULT_DENIED
@@ -264,6 +267,7 @@ def test_command_int_path_and_flight_termination(px4):
     assert px4.command(ARM, 1) == mav.MAV_RESULT_TEMPORARILY_REJECTED
 
 
+@pytest.mark.slow
 def test_rtl_returns_home_and_lands(px4):
     px4.deliver(
         mav.MAVLink_param_set_message(1, 1, b"RTL_RETURN_ALT", 6.0, mav.MAV_PARAM_TYPE_REAL32)
@@ -291,6 +295,7 @@ def test_rtl_returns_home_and_lands(px4):
     assert px4.height_m < 0.1 and not px4.ap.armed
 
 
+@pytest.mark.slow
 def test_offboard_position_target_flies_to_the_point_and_yaw(px4):
     """SET_POSITION_TARGET_LOCAL_NED (NED, yaw from north) flown by the mock's own cascade."""
     target = mav.MAVLink_set_position_target_local_ned_message(

@@ -17,7 +17,10 @@ from vehicle_mock.runner import VehicleRunner
 from vehicle_mock.vehicle import MockVehicle
 
 MAVPROXY = shutil.which("mavproxy.py", path=str(Path(sys.executable).parent))
-pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed")
+pytestmark = [
+    pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed"),
+    pytest.mark.slow,
+]
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])

@@ -18,6 +18,8 @@ from vehicle_mock.profile import LinkSettings, load_profile  # noqa: E402
 from vehicle_mock.runner import VehicleRunner  # noqa: E402
 from vehicle_mock.vehicle import MockVehicle  # noqa: E402
 
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
+
 
 async def _first(stream, condition=lambda _: True, timeout_s: float = 5.0):
     async def pick():

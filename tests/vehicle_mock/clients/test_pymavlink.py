@@ -15,6 +15,8 @@ from vehicle_mock.profile import LinkSettings, load_profile
 from vehicle_mock.runner import VehicleRunner
 from vehicle_mock.vehicle import MockVehicle
 
+pytestmark = pytest.mark.slow  # flies a vehicle: not in the quick tier
+
 SPEEDUP = 4.0
 
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-pytestmark = pytest.mark.firmware
+pytestmark = [pytest.mark.firmware, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[3]
 PROFILE = REPO / "configs" / "sim-ardupilot-quad.toml"

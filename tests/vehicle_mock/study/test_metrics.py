@@ -103,6 +103,7 @@ def test_comparison_schema_and_reductions():
     assert json_safe({"a": float("nan"), "b": np.float64(2.0)}) == {"a": None, "b": 2.0}
 
 
+@pytest.mark.slow
 def test_plots_are_written(tmp_path):
     trace = _synthetic_trace(n=401)
     paths = plot_run(trace, "synthetic", tmp_path)

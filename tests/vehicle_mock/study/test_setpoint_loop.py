@@ -105,6 +105,7 @@ def test_the_setpoint_is_control_steps_command(sprayer):
     assert result.trace.thrust_sp_n[-1] == pytest.approx(ticks[-1].command.thrust_norm * thrust_max)
 
 
+@pytest.mark.slow
 def test_spray_metrics_in_the_result(sprayer):
     from vehicle_mock.study.scenario_catalogue import spray_scenario
 
