@@ -716,6 +716,9 @@ class Flight:
         ground_z_m = ground_height_m(self.profile, state, home_enu_m)
         plan, self.mission = build_plan(self.profile, state, ground_z_m)
         self.plan = plan
+        if driver.position_targets and self.profile.flight.takeoff != "airborne":
+            climb_to = plan.sample(plan.t_mission_start_s).position_enu_m[2] - ground_z_m
+            self._spawn(self._lift_off(driver, float(climb_to)))
         self.step.reset(state.q_body_to_enu)
         if self.recorder is not None:
             self.recorder.summary["start_enu_m"] = state.position_enu_m.tolist()
@@ -723,6 +726,12 @@ class Flight:
             0.0, "engaged", f"{driver.mode_name()} armed; flying {plan.duration_s:.1f} s plan"
         )
         logger.info("engaged and armed; plan %.1f s", plan.duration_s)
+
+    async def _lift_off(self, driver: AutopilotDriver, height_m: float) -> None:
+        result = await driver.lift_off(height_m)
+        if not result.ok:
+            logger.warning("take-off for position targets: %s", result.value)
+        self._event(self._flight_time_s, "lift_off", f"{height_m:.1f} m: {result.value}")
 
     def _record_events(self, decision: Decision, flight_t: float = 0.0) -> None:
         for kind, text in decision.events:

@@ -126,6 +126,11 @@ class AutopilotDriver:
     async def hand_back(self, action: str) -> CommandResult:
         raise NotImplementedError
 
+    async def lift_off(self, height_m: float) -> CommandResult:
+        """Armed on the ground with position targets: whatever the stack needs to leave
+        the ground for them (PX4's position controller climbs to the first target)."""
+        return CommandResult.ACCEPTED
+
     async def pump(self, on: bool, fraction: float) -> CommandResult:
         raise NotImplementedError
 
@@ -327,6 +332,15 @@ class ArduPilotDriver(AutopilotDriver):
                 retries=1,
             )
         return result
+
+    async def lift_off(self, height_m: float) -> CommandResult:
+        # GUIDED keeps a landed vehicle on the ground whatever the position target
+        # (ModeGuided::pos_control_run: make_safe_ground_handling) until a take-off
+        if not self.position_targets:
+            return CommandResult.ACCEPTED
+        return await self.link.command(
+            mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, max(height_m, 0.5), retries=2
+        )
 
     async def pump(self, on: bool, fraction: float) -> CommandResult:
         # the flow is ArduPilot's own (SPRAY_PUMP_RATE, scaled by ground speed)

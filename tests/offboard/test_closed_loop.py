@@ -294,3 +294,29 @@ async def test_geofence_breach_returns_home(tmp_path):
     assert result.outcome is Outcome.HANDED_BACK and "geofence" in result.reason
     hand_back = [e for e in result.summary["events"] if e["kind"] == "hand_back"]
     assert hand_back[0]["text"] == "return: accepted"
+
+
+@pytest.mark.parametrize("personality", ["px4", "ardupilot"])
+async def test_the_autopilots_own_position_controller_takes_off_and_flies_a_hover(
+    personality, tmp_path
+):
+    """The autopilot_cascade baseline: position targets, which ArduPilot's GUIDED flies
+    only after a take-off command (a landed vehicle ignores them)."""
+    hover = HoverMission(position_enu_m=(0.0, 0.0, 2.0), duration_s=2.0)
+    profile = sim_profile(
+        personality,
+        mission={"kind": "hover", "hover": hover},
+        control={"controller": "autopilot_cascade"},
+    )
+    async with running_mock(personality, tmp_path) as (vehicle, _runner, url):
+        flight = Flight(profile, options(tmp_path, connect_url=url))
+        task = asyncio.create_task(flight.run())
+        peak_m = 0.0
+        while not task.done():
+            peak_m = max(peak_m, float(vehicle.plant.state.position_enu_m[2]))
+            await asyncio.sleep(0.05)
+        result = task.result()
+    assert result.outcome is Outcome.COMPLETED, result.reason
+    assert peak_m > 1.5
+    kinds = [e["kind"] for e in result.summary["events"]]
+    assert "touchdown" in kinds and "failsafe" not in kinds

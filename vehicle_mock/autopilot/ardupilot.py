@@ -343,7 +343,9 @@ class ArduPilotAutopilot(Autopilot):
             if sp.climb_rate_mps is not None:
                 return sp.climb_rate_mps > 0.0
             return (sp.thrust_n or 0.0) > self.thrust_min_n
-        return sp.kind in (SetpointKind.POSITION, SetpointKind.VELOCITY)
+        # position and velocity targets never lift a landed vehicle: GUIDED needs
+        # MAV_CMD_NAV_TAKEOFF first (ModeGuided::pos_control_run)
+        return False
 
     def on_takeoff_complete(self) -> None:
         self.guided_takeoff = False
@@ -447,7 +449,8 @@ class ArduPilotAutopilot(Autopilot):
             if yaw_rate_radps is not None and math.isfinite(yaw_rate_radps)
             else None,
         )
-        self.guided_takeoff = False
+        if not self.landed:  # a take-off in progress ends once off the ground
+            self.guided_takeoff = False
         return True
 
     def attitude_thrust_from_setpoint(

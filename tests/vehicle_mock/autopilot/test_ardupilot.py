@@ -180,3 +180,24 @@ def test_do_set_actuator_is_unsupported_and_sprayer_needs_enable(ardupilot):
     assert ardupilot.command(mav.MAV_CMD_DO_SET_ACTUATOR, 1) == mav.MAV_RESULT_UNSUPPORTED
     _set_param(ardupilot, "SPRAY_ENABLE", 0, mav.MAV_PARAM_TYPE_INT8)
     assert ardupilot.command(mav.MAV_CMD_DO_SPRAYER, 1) == mav.MAV_RESULT_FAILED
+
+
+def test_a_position_target_leaves_a_landed_vehicle_on_the_ground_until_nav_takeoff(ardupilot):
+    """ArduCopter's GUIDED keeps a landed vehicle on the ground whatever the position
+    target (pos_control_run: make_safe_ground_handling); MAV_CMD_NAV_TAKEOFF lifts it."""
+    ready_ardupilot_guided(ardupilot)
+
+    def three_metres_up():
+        ardupilot.deliver(
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b110111111000, 0, 0, -3, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+
+    ardupilot.run(3.0, three_metres_up)
+    assert ardupilot.height_m < 0.05
+    assert (
+        ardupilot.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0) == mav.MAV_RESULT_ACCEPTED
+    )
+    ardupilot.run(8.0, three_metres_up)
+    assert ardupilot.height_m == pytest.approx(3.0, abs=0.4)
