@@ -30,6 +30,8 @@ from pydantic import Field
 from offboard.configuration import StrictModel
 from offboard.frames import GRAVITY_MPS2 as GRAVITY_MPS2
 
+SETTLE_TIME_CONSTANTS = 3.0  # the low-passed samples count from then on (95 % settled)
+
 
 class HoverThrustConfig(StrictModel):
     # prior: the vehicle's nominal thrust at full normalised command, in newtons
@@ -62,6 +64,7 @@ class HoverThrustEstimator:
         self._var = (cfg.max_thrust_sigma_fraction * cfg.max_thrust_n) ** 2
         self._thrust_lp: float | None = None
         self._accel_lp = 0.0
+        self._filtered_s = 0.0
         self._updates = 0
 
     @property
@@ -107,6 +110,7 @@ class HoverThrustEstimator:
         self._var = (cfg.max_thrust_sigma_fraction * k_n) ** 2
         self._thrust_lp = None
         self._accel_lp = 0.0
+        self._filtered_s = 0.0
         return True
 
     def hover_thrust_norm(self, total_mass_kg: float) -> float:
@@ -138,9 +142,15 @@ class HoverThrustEstimator:
         else:
             self._thrust_lp += alpha * (thrust_eff - self._thrust_lp)
             self._accel_lp += alpha * (accel_up_mps2 - self._accel_lp)
+        self._filtered_s += dt_s
         self._var += (cfg.process_noise_fraction_per_sqrt_s * self._prior_n) ** 2 * dt_s
+        # the filters start from one raw sample (a differentiated velocity, metres per
+        # second squared of noise): while the prior is wide, one such sample would move
+        # k by several percent, a thrust step at a take-over
+        settled = self._filtered_s >= SETTLE_TIME_CONSTANTS * cfg.filter_time_constant_s
         steady = (
             airborne
+            and settled
             and abs(accel_up_mps2) <= cfg.max_abs_accel_mps2
             and cfg.min_thrust_norm <= thrust_norm <= cfg.max_thrust_norm
             and tilt_cos >= math.cos(cfg.max_tilt_rad)

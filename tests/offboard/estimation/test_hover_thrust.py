@@ -98,3 +98,19 @@ def test_an_implausible_autopilot_hover_keeps_the_prior(hover, tilt_cos):
     est = HoverThrustEstimator(HoverThrustConfig(max_thrust_n=920.0))
     assert not est.start_from_hover(hover, 34.0, tilt_cos)
     assert est.thrust_scale_n == 920.0
+
+
+def test_one_noisy_first_sample_does_not_step_the_thrust_map():
+    """Taken over at a steady hover, the first differentiated-velocity samples carry
+    about 1 m/s^2 of noise; they must not move k by more than a fraction of a percent
+    (a 5 % jump is a 0.02 thrust step on the first tick of control)."""
+    est = HoverThrustEstimator(HoverThrustConfig(max_thrust_n=920.0))
+    assert est.start_from_hover(0.36, 34.0)
+    prior = est.thrust_scale_n
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(100):  # one second at the true hover: only noise to learn from
+        est.update(DT_S, 0.36, 1.0, float(rng.normal(0.0, 1.0)), 34.0)
+        worst = max(worst, abs(est.thrust_scale_n - prior) / prior)
+    assert worst < 0.01
+    assert est.updates > 0  # it does learn once its filters have settled
