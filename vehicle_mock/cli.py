@@ -60,6 +60,14 @@ def run(
         typer.Option("--onboard-link", help="extra API-style link URL, PX4 onboard rates"),
     ] = None,
     no_default_links: Annotated[bool, typer.Option("--no-default-links")] = False,
+    forward: Annotated[
+        bool,
+        typer.Option(
+            "--forward",
+            help="route other systems' messages between the links (as SITL does): a "
+            "companion's STATUSTEXT / NAMED_VALUE_FLOAT reach the GCS link",
+        ),
+    ] = False,
     params_file: Annotated[
         Path | None, typer.Option("--params-file", help="parameter store (JSON)")
     ] = None,
@@ -110,6 +118,8 @@ def run(
         )
         links += [LinkSettings(url=url, mode="normal") for url in link or []]
         links += [LinkSettings(url=url, mode="onboard") for url in onboard_link or []]
+        if forward:
+            links = [settings.model_copy(update={"forward": True}) for settings in links]
         if not links:
             raise ConfigError("no links: give --link/--onboard-link or drop --no-default-links")
         vehicle = MockVehicle(

@@ -133,6 +133,11 @@ class LinkSettings(StrictModel):
     url: str
     # PX4 MAVLink instance mode: "onboard" (API port, high rates) or "normal" (GCS)
     mode: Literal["normal", "onboard"] = "normal"
+    # MAVLink routing: what another system sends on a forwarding link (a companion's
+    # STATUSTEXT, NAMED_VALUE_FLOAT, HEARTBEAT) goes out on the other forwarding links,
+    # as PX4's ``mavlink start -f`` instances and ArduPilot's routing do; messages
+    # addressed to the vehicle alone stay here
+    forward: bool = False
 
 
 class MockProfile(StrictModel):

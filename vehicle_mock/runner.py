@@ -117,7 +117,9 @@ class VehicleRunner:
                 queue_size=64,
             )
             self.endpoints.append(endpoint)
-            self.vehicle.add_link(endpoint, mode=settings.mode, name=settings.url)
+            self.vehicle.add_link(
+                endpoint, mode=settings.mode, name=settings.url, forward=settings.forward
+            )
 
     def stop(self) -> None:
         self._stop.set()

@@ -121,8 +121,11 @@ class MockVehicle:
 
     # --- links ---------------------------------------------------------------------------
 
-    def add_link(self, endpoint: Any, mode: str = "normal", name: str = "") -> Link:
+    def add_link(
+        self, endpoint: Any, mode: str = "normal", name: str = "", forward: bool = False
+    ) -> Link:
         link = self.streams.new_link(endpoint, mode, name or str(endpoint.spec.url))
+        link.forward = forward
         self.links.append(link)
         endpoint.add_handler(lambda msg, link=link: self.handle(link, msg))
         return link
@@ -207,6 +210,22 @@ class MockVehicle:
             handler = self._handlers.get(msg.get_type())
             if handler is not None:
                 handler(link, msg)
+            if link.forward:
+                self._forward(link, msg)
         except Exception:
             self.stats.handler_errors += 1
             logger.exception("handling %s", msg.get_type())
+
+    def _forward(self, came_on: Link, msg: Any) -> None:
+        """Route another system's message to the other forwarding links, bytes unchanged
+        (source, sequence and signature as sent); not what is addressed to us alone."""
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+            return
+        target = getattr(msg, "target_system", 0)
+        if target == self.sysid:
+            return
+        frame = msg.get_msgbuf()
+        for link in self.links:
+            if link is not came_on and link.forward:
+                link.endpoint.send_bytes(frame)
+                self.stats.forwarded += 1

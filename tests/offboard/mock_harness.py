@@ -38,11 +38,13 @@ async def running_mock(
     mock_sections: dict[str, dict] | None = None,
     port: int | None = None,
     ground_station_port: int | None = None,
+    forward: bool = False,
 ):
     """Yields ``(vehicle, runner, url_for_offboard)``; ``mock_sections`` replace fields
     of the mock profile's sections (e.g. ``{"px4": {"offboard_stream_min_s": 3.0}}``);
     ``port``: where the mock sends (a relay in between), else a free port;
-    ``ground_station_port``: also send a GCS link (normal mode) to that UDP port."""
+    ``ground_station_port``: also send a GCS link (normal mode) to that UDP port;
+    ``forward``: route between the links (a companion's STATUSTEXT reaches the GCS)."""
     port = port or free_udp_port()
     mock_profile, path = load_mock_profile(REPO / "configs" / "mock" / "fast-test")
     if mock_sections:
@@ -65,9 +67,9 @@ async def running_mock(
     for name, value in (params or {}).items():
         vehicle.ap.params.set(name, value, persist=False)
     runner = VehicleRunner(vehicle, lockstep=lockstep)
-    links = [LinkSettings(url=f"udpout://127.0.0.1:{port}", mode="onboard")]
+    links = [LinkSettings(url=f"udpout://127.0.0.1:{port}", mode="onboard", forward=forward)]
     if ground_station_port is not None:
-        links.append(LinkSettings(url=f"udpout://127.0.0.1:{ground_station_port}"))
+        links.append(LinkSettings(url=f"udpout://127.0.0.1:{ground_station_port}", forward=forward))
     await runner.open_links(links)
     task = asyncio.create_task(runner.run())
     try:

@@ -296,3 +296,39 @@ async def test_signed_links_reject_unsigned_commands():
         if intruder is not None:
             await intruder.close()
         await _stop(client, runner, task)
+
+
+async def test_forwarding_links_route_a_companions_messages_to_the_ground_station():
+    """SITL routes between its links: what the companion sends reaches the GCS link
+    with the companion's identity; what is addressed to the vehicle stays there."""
+    gcs = await MavlinkEndpoint.open("udpin:127.0.0.1:0")
+    gcs_port = gcs.local_address[1]
+    client = await MavlinkEndpoint.open("udpin:127.0.0.1:0", source_system=1, source_component=191)
+    companion_port = client.local_address[1]
+    links = [
+        LinkSettings(url=f"udpout://127.0.0.1:{companion_port}", mode="onboard", forward=True),
+        LinkSettings(url=f"udpout://127.0.0.1:{gcs_port}", forward=True),
+    ]
+    profile, _ = load_profile(FAST_PROFILE)
+    vehicle = MockVehicle("ardupilot", profile, lockstep=False)
+    runner = VehicleRunner(vehicle, speedup=4.0)
+    await runner.open_links(links)
+    task = asyncio.create_task(runner.run())
+    texts = gcs.subscribe("STATUSTEXT")
+    commands = gcs.subscribe("COMMAND_LONG")
+    try:
+        await client.recv_match("HEARTBEAT", timeout_s=3)
+        client.send(mav.MAVLink_statustext_message(mav.MAV_SEVERITY_INFO, b"offboard: hi", 0, 0))
+        _command(client, mav.MAV_CMD_REQUEST_MESSAGE, 148)  # to the vehicle
+        routed = await asyncio.wait_for(texts.get(), 3.0)
+        while routed.get_srcComponent() != 191:  # the vehicle's own texts come too
+            routed = await asyncio.wait_for(texts.get(), 3.0)
+        await asyncio.sleep(0.3)
+        commands_routed = commands.qsize()
+    finally:
+        await _stop(client, runner, task)
+        await gcs.close()
+    assert routed.text == "offboard: hi"
+    assert routed.get_srcSystem() == 1
+    assert commands_routed == 0  # addressed to the vehicle: answered, not routed
+    assert vehicle.stats.forwarded >= 1

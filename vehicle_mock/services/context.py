@@ -28,6 +28,7 @@ class VehicleStats:
     foreign_target: int = 0
     commands: Counter = field(default_factory=Counter)
     handler_errors: int = 0
+    forwarded: int = 0  # frames routed from one link to the others (LinkSettings.forward)
     # per SET_ATTITUDE_TARGET addressed to us (the most recent ones): time_boot_ms when
     # it was received and at the end of the tick that applied it (see MockVehicle.advance)
     setpoint_received_ms: deque = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))

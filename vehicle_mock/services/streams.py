@@ -62,6 +62,7 @@ class Link:
     intervals_s: dict[int, float] = field(default_factory=dict)
     next_due_s: dict[int, float] = field(default_factory=dict)
     name: str = ""
+    forward: bool = False  # route other systems' messages to the other forwarding links
 
     def send(self, message: Any, peer: Any = None) -> None:
         if peer is not None:
