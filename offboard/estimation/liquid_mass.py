@@ -22,6 +22,11 @@ outside the innovation gate, or that stay frozen while the model says the
 level must have moved, are rejected; so is everything once the readings stop
 arriving (stale). The estimate then runs on the model alone and says so in
 ``fault`` (healthy is False), which the app turns into a warning.
+
+A vehicle without a tank (or whose tank never reports, when the profile says
+so) flies a *fixed* mass instead: :meth:`TankMassEstimator.fix_volume` pins the
+liquid at one volume; the pump model no longer drains it and readings are
+ignored, so the controller never flies a tank that is not there.
 """
 
 from __future__ import annotations
@@ -123,6 +128,7 @@ class TankMassEstimator:
         if start is None:
             start = cfg.initial_volume_l if cfg.initial_volume_l is not None else cfg.capacity_l
         self._anchor_on_first = liquid_volume_l is None and cfg.initial_volume_l is None
+        self._fixed = False
         self._x = np.array([float(start), 0.0])
         self._p = np.diag([cfg.initial_volume_sigma_l**2, cfg.initial_flow_scale_sigma**2])
         self._flow_model_lpm = 0.0
@@ -149,6 +155,9 @@ class TankMassEstimator:
         if not (math.isfinite(dt_s) and dt_s >= 0.0):
             raise ValueError(f"dt_s must be finite and >= 0, got {dt_s!r}")
         cfg = self.cfg
+        if self._fixed:
+            self._t_s += dt_s
+            return
         command = pump_flow_cmd_lpm if math.isfinite(pump_flow_cmd_lpm) else 0.0
         command = min(max(command, 0.0), cfg.pump_max_flow_lpm)
         if self._x[0] <= 0.0:
@@ -176,6 +185,22 @@ class TankMassEstimator:
         if self._accepted and self._age_since_reading_s > cfg.stale_after_s:
             self._fault = TankFault.STALE
 
+    def fix_volume(self, liquid_volume_l: float) -> None:
+        """From now on the liquid is ``liquid_volume_l``: no drain, no readings."""
+        value = float(liquid_volume_l)
+        if not (math.isfinite(value) and 0.0 <= value <= self.cfg.capacity_l):
+            raise ValueError(f"fixed volume must be within 0..capacity, got {value!r}")
+        self._fixed = True
+        self._anchor_on_first = False
+        self._x = np.array([value, 0.0])
+        self._p = np.zeros((2, 2))
+        self._flow_model_lpm = 0.0
+        self._fault = TankFault.NONE
+
+    @property
+    def fixed(self) -> bool:
+        return self._fixed
+
     # --- measurements -------------------------------------------------------------------
 
     def update_level(
@@ -188,6 +213,8 @@ class TankMassEstimator:
         reading's clock need not match the caller's.
         """
         del source  # kept in the signature for the caller's records
+        if self._fixed:
+            return False
         cfg = self.cfg
         if self._last_reading_t_s is not None and t_s <= self._last_reading_t_s:
             return False

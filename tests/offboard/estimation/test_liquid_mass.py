@@ -209,3 +209,32 @@ def test_config_errors_name_the_field():
         validate_config(TankEstimatorConfig, {"capacity_l": -1}, "tank")
     with pytest.raises(ConfigError, match="initial_volume_l"):
         validate_config(TankEstimatorConfig, {"capacity_l": 5, "initial_volume_l": 6}, "tank")
+
+
+def test_fixed_volume_is_not_drained_by_the_pump_and_ignores_readings(cfg):
+    est = TankMassEstimator(cfg)
+    est.fix_volume(0.0)  # a vehicle without a tank
+    for step in range(1000):
+        est.predict(DT_S, 8.0)  # the pump is commanded (a spraying mission), 10 s
+        if step % 50 == 0:
+            est.update_level(step * DT_S, 12.0, "test")  # a stray reading
+    estimate = est.estimate
+    assert est.fixed
+    assert estimate.liquid_volume_l == 0.0
+    assert estimate.total_mass_kg == pytest.approx(cfg.dry_mass_kg)
+    assert estimate.liquid_mass_rate_kgps == 0.0
+    assert estimate.healthy
+
+
+def test_model_only_without_readings_drains_from_full(cfg):
+    est = TankMassEstimator(cfg)
+    for _ in range(6000):
+        est.predict(DT_S, 8.0)  # one minute at 8 L/min
+    estimate = est.estimate
+    assert estimate.fault is TankFault.NO_DATA
+    assert estimate.liquid_volume_l == pytest.approx(16.0 - 8.0, abs=0.1)
+
+
+def test_fixed_volume_outside_the_tank_is_refused(cfg):
+    with pytest.raises(ValueError, match="fixed volume"):
+        TankMassEstimator(cfg).fix_volume(cfg.capacity_l + 1.0)
