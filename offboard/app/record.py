@@ -203,6 +203,32 @@ class FlightRecorder:
     def recording_stopped(self) -> str | None:
         return self.writer.stopped_reason
 
+    @classmethod
+    def load(cls, folder: str | Path) -> FlightRecorder:
+        """A written record folder read back (``summary.json``, ``flight.csv``)."""
+        recorder = cls.__new__(cls)
+        recorder.folder = Path(folder)
+        recorder.summary = json.loads((recorder.folder / "summary.json").read_text())
+        recorder.events = list(recorder.summary.get("events", []))
+        recorder.rows = []
+        csv_path = recorder.folder / "flight.csv"
+        if csv_path.is_file():
+            with csv_path.open(newline="") as handle:
+                reader = csv.DictReader(handle)
+                for line in reader:
+                    recorder.rows.append(
+                        tuple(_parse(name, line.get(name, "")) for name in COLUMNS)
+                    )
+        return recorder
+
+    def redraw(self, path: Path | None = None) -> Path | None:
+        """Draw ``report.png`` again (None: no ticks recorded)."""
+        if not self.rows:
+            return None
+        target = path or self.folder / "report.png"
+        self._plot(target)
+        return target
+
     @property
     def tlog_path(self) -> Path:
         return self.folder / "flight.tlog"
@@ -339,6 +365,15 @@ class FlightRecorder:
         fig.tight_layout()
         fig.savefig(path, dpi=90)
         plt.close(fig)
+
+
+def _parse(name: str, text: str) -> Any:
+    if name in ("phase", "tank_fault"):
+        return text
+    try:
+        return float(text) if text != "" else math.nan
+    except ValueError:
+        return math.nan
 
 
 def _safe_component(name: str) -> bool:
