@@ -1,5 +1,11 @@
 """``offboard``: fly a vehicle (the mock, PX4 or ArduPilot) with AIPI-SMC.
 
+``offboard --connect URL`` without ``--profile`` asks the vehicle who it is and
+flies the matching simulation profile (sim-px4 / sim-ardupilot for the vehicle
+mock's sprayer, sim-px4-sih / sim-ardupilot-quad for the firmware's own SITL
+quad); field profiles are only ever flown when named. ``offboard report DIR
+[DIR2 ...]`` redraws a flight record's report and prints its summary.
+
 Exit codes: 0 flight completed (or dry run passed), 2 bad profile/arguments,
 3 refused before arming (pre-flight check failed, no autopilot), 4 a failsafe
 or the pilot ended the flight (vehicle handed back), 5 stopped before take-off.
@@ -17,12 +23,25 @@ import typer
 
 from offboard.configuration import ConfigError
 
+# the shipped profiles (the bare command picks among the simulation ones)
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+# the bare command waits this long for an autopilot (a firmware booting with us), unless
+# --set connection.connect_timeout_s=... says otherwise
+IDENTIFY_TIMEOUT_S = 60.0
+
 app = typer.Typer(add_completion=False, help=__doc__, pretty_exceptions_enable=False)
 
 
 @app.command()
 def run(
-    profile: Annotated[str, typer.Option("--profile", "-p", help="configs/<name>[.toml]")],
+    profile: Annotated[
+        str | None,
+        typer.Option(
+            "--profile",
+            "-p",
+            help="configs/<name>[.toml]; default: the simulation profile of the vehicle heard",
+        ),
+    ] = None,
     connect: Annotated[
         str | None,
         typer.Option(
@@ -41,6 +60,14 @@ def run(
     record_dir: Annotated[Path | None, typer.Option(help="where flight records go")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live status line")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    overrides: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="section.field=VALUE over the profile (TOML value), e.g. "
+            "mission.spray_pass.length_m=20; repeatable",
+        ),
+    ] = None,
 ) -> None:
     """Connect, check, fly the profile's mission, land, and write the flight record."""
     logging.basicConfig(
@@ -48,8 +75,9 @@ def run(
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     from offboard.app.flight import Flight, FlightOptions
-    from offboard.profile import load_profile
+    from offboard.profile import apply_overrides, load_profile
 
+    identity_line: str | None = None
     try:
         if clock not in (None, "wall", "vehicle"):
             raise ConfigError(f"--clock: expected wall or vehicle, got {clock!r}")
@@ -62,7 +90,11 @@ def run(
                 parse_connection_url(connect)
             except ValueError as exc:
                 raise ConfigError(f"--connect: {exc}") from None
-        loaded = load_profile(profile)
+        if profile is None:
+            identity_line, profile = _identify_or_exit(
+                connect, _identify_timeout_s(overrides or []), show_waiting=not quiet
+            )
+        loaded = apply_overrides(load_profile(profile), overrides or [])
         options = FlightOptions(
             connect_url=connect,
             clock=clock,
@@ -75,6 +107,13 @@ def run(
     except ConfigError as exc:
         typer.echo(f"offboard: {exc}".replace("\n", "; "), err=True)
         raise typer.Exit(2) from None
+    from offboard.app.identify import sizing_text
+
+    sizing = sizing_text(loaded.vehicle.dry_mass_kg, loaded.tank)
+    if identity_line is not None:
+        typer.echo(f"offboard: {identity_line}; profile {loaded.name}: {sizing}")
+    else:
+        typer.echo(f"offboard: profile {loaded.name}: {sizing}")
     # before the link opens: no deadline may start while the control law compiles
     typer.echo(f"offboard: control kernels ready in {flight.compile_kernels():.1f} s")
     result = asyncio.run(flight.run())
@@ -93,8 +132,58 @@ def run(
     raise typer.Exit(result.exit_code)
 
 
+def _identify_timeout_s(overrides: list[str]) -> float:
+    """How long the bare command listens for an autopilot."""
+    from offboard.profile import ConnectionConfig, apply_overrides, load_profile
+
+    if not any(item.startswith("connection.connect_timeout_s") for item in overrides):
+        return IDENTIFY_TIMEOUT_S
+    # validated as any profile value would be (bounds, one error naming the field)
+    only = [item for item in overrides if item.startswith("connection.")]
+    connection: ConnectionConfig = apply_overrides(
+        load_profile(CONFIGS / "sim-px4"), only
+    ).connection
+    return connection.connect_timeout_s
+
+
+def _identify_or_exit(connect: str | None, timeout_s: float, show_waiting: bool) -> tuple[str, str]:
+    """``(identity line, profile path)`` of the vehicle on ``connect``; exit 3 if none fits."""
+    from offboard.app.console import ConsoleStatus
+    from offboard.app.identify import NoProfileMatch, identify_vehicle, pick_simulation_profile
+    from offboard.profile import ConnectionConfig
+
+    url = connect or ConnectionConfig().url
+    waiting = ConsoleStatus(show_waiting)
+    heard = "an autopilot"
+    try:
+        identity = asyncio.run(identify_vehicle(url, timeout_s, waiting.update_waiting))
+        heard = identity.describe()
+        picked = pick_simulation_profile(identity)
+    except TimeoutError:
+        typer.echo(
+            f"offboard: no autopilot HEARTBEAT on {url} within {timeout_s:.0f} s",
+            err=True,
+        )
+        raise typer.Exit(3) from None
+    except NoProfileMatch as exc:
+        typer.echo(f"offboard: {heard}: {exc}", err=True)
+        raise typer.Exit(3) from None
+    except OSError as exc:
+        typer.echo(f"offboard: link: {exc}", err=True)
+        raise typer.Exit(3) from None
+    finally:
+        waiting.stop()
+    return identity.describe(), str(CONFIGS / picked) if CONFIGS.is_dir() else picked
+
+
 def main(argv: list[str] | None = None) -> None:
-    app(args=argv if argv is not None else sys.argv[1:], prog_name="offboard")
+    args = argv if argv is not None else sys.argv[1:]
+    if args and args[0] == "report":
+        from offboard.app.report import report_app
+
+        report_app(args=args[1:], prog_name="offboard report")
+        return
+    app(args=args, prog_name="offboard")
 
 
 if __name__ == "__main__":

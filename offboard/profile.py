@@ -13,13 +13,20 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import urlparse
 
-from pydantic import BaseModel, Field, field_validator, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
-from offboard.configuration import ConfigError, StrictModel, load_config, resolve_config_path
+from offboard.configuration import (
+    ConfigError,
+    StrictModel,
+    format_validation_error,
+    load_config,
+    resolve_config_path,
+)
 from offboard.estimation import HoverThrustConfig, TankEstimatorConfig
 from offboard.frames import GRAVITY_MPS2
 from offboard.mavlink.urls import parse_connection_url
@@ -57,6 +64,10 @@ class ConnectionConfig(StrictModel):
     command_timeout_s: float = Field(1.0, gt=0.0, le=10.0)
     command_retries: int = Field(3, ge=1, le=10)
     signing: SigningConfig = SigningConfig()
+    # STATUSTEXT / NAMED_VALUE_FLOAT also go straight to this ground station (udpout:...);
+    # they always go to the autopilot, which forwards them to its own GCS links
+    ground_station_url: str | None = None
+    ground_station_rate_hz: float = Field(4.0, ge=0.0, le=20.0)  # NAMED_VALUE_FLOAT
 
     @field_validator("url")
     @classmethod
@@ -74,7 +85,9 @@ class AutopilotConfig(StrictModel):
     telemetry_rate_hz: float = Field(100.0, gt=0.0, le=500.0)  # requested position/attitude rate
     # read the autopilot's own loss-of-offboard parameters and refuse if they are unsafe
     check_failsafe_params: bool = True
-    ready_timeout_s: float = Field(30.0, gt=0.0, le=600.0)  # waiting for telemetry / pre-arm
+    # waiting for heartbeat, the estimator's local position, GPS, pre-arm and the tank before
+    # arming: covers a firmware booting at the same moment (ArduCopter SITL: ~40 s to a position)
+    ready_timeout_s: float = Field(90.0, gt=0.0, le=600.0)
     # ArduPilot: what the autopilot does by itself when this process dies - its GCS
     # failsafe keyed to our HEARTBEAT (offboard/autopilot/companion_failsafe.py). Checked
     # before flight: refused unless configured, or set where this allows it (simulators)
@@ -191,6 +204,11 @@ class TankConfig(StrictModel):
     # how the actuator value maps to the pump: PX4 maps -1..1 onto the output's
     # min..max ("minus_one_to_one", -1 = off); some setups (the mock) use 0..1
     px4_actuator_range: Literal["minus_one_to_one", "zero_to_one"] = "minus_one_to_one"
+    # the mass the controller flies while no tank reading has come (or with source
+    # "none"): model_only drains the model from initial_volume_l (None: full) with the
+    # pump command; fixed holds initial_volume_l (None: empty), a vehicle without a tank
+    mass_without_reading: Literal["model_only", "fixed"] = "model_only"
+    reading_timeout_s: float = Field(5.0, gt=0.0, le=120.0)  # first reading, before arming
     mqtt: MqttConfig | None = None
     estimator: TankEstimatorTuning = TankEstimatorTuning()
 
@@ -428,3 +446,42 @@ def _resolve_near(base: Path, path: Path) -> Path:
     if path.exists():
         return path
     return base / path
+
+
+def apply_overrides(profile: Profile, assignments: list[str]) -> Profile:
+    """``profile`` with ``section.field[.field]=VALUE`` assignments (``--set``) applied.
+
+    VALUE is a TOML value (``20``, ``"hold"``, ``true``); a bare word is a string.
+    The result is validated as a whole, so a wrong key or value is a
+    :class:`ConfigError` naming the field, exactly as in a profile file.
+    """
+    if not assignments:
+        return profile
+    data = profile.model_dump(mode="python")
+    for assignment in assignments:
+        key, sep, text = assignment.partition("=")
+        path = [part.strip() for part in key.split(".")]
+        if not sep or len(path) < 2 or not all(path):
+            raise ConfigError(f"--set {assignment!r}: expected section.field=value")
+        node = data
+        for part in path[:-1]:
+            child = node.get(part) if isinstance(node, dict) else None
+            if child is None and isinstance(node, dict) and part not in node:
+                raise ConfigError(f"--set {key}: no section {part!r}")
+            if child is None:
+                child = node[part] = {}  # an optional table the profile left out
+            if not isinstance(child, dict):
+                raise ConfigError(f"--set {key}: {part!r} is a value, not a table")
+            node = child
+        node[path[-1]] = _toml_value(text.strip())
+    try:
+        return Profile.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, "--set")) from None
+
+
+def _toml_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string

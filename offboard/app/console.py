@@ -1,8 +1,13 @@
-"""The live one-line status on the terminal (rich), refreshed a few times a second."""
+"""The live one-line status on the terminal (rich), refreshed a few times a second.
+
+Not on a terminal (a log file, a service), waiting for the vehicle is still
+visible: the waiting line goes to stderr every ``PLAIN_WAITING_EVERY_S``.
+"""
 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from typing import Any
 
@@ -14,6 +19,9 @@ from offboard.autopilot import VehicleState
 from offboard.estimation import MassEstimate
 from offboard.missions import ReferenceSample
 
+PLAIN_WAITING_EVERY_S = 10.0
+PLAIN_FIRST_AFTER_S = 2.0
+
 
 class ConsoleStatus:
     """Shows one line on a terminal; does nothing when disabled or not a terminal."""
@@ -22,6 +30,9 @@ class ConsoleStatus:
         self._live: Any = None
         self._text: Any = None
         self._last = 0.0
+        self._enabled = enabled
+        self._last_plain = -math.inf
+        self._waiting_since: float | None = None
         if enabled:
             from rich.console import Console
             from rich.live import Live
@@ -41,6 +52,24 @@ class ConsoleStatus:
             return
         self._last = time.monotonic()
         self._live.update(self._text(line))
+
+    def update_waiting(self, line: str) -> None:
+        """A line about what the flight waits for: live on a terminal, else now and then."""
+        if self._live is not None:
+            if self.due():
+                self.update(line)
+            return
+        now = time.monotonic()
+        if self._waiting_since is None:
+            self._waiting_since = now
+        # a short wait (the first telemetry of a running vehicle) is not worth a line
+        if (
+            self._enabled
+            and now - self._waiting_since >= PLAIN_FIRST_AFTER_S
+            and now - self._last_plain >= PLAIN_WAITING_EVERY_S
+        ):
+            self._last_plain = now
+            print(f"offboard: {line}", file=sys.stderr, flush=True)
 
     def stop(self) -> None:
         if self._live is not None:

@@ -34,7 +34,12 @@ from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import make_controller
 from offboard.app.mission_factory import build_mission, build_plan, ground_height_m
 from offboard.app.plan import FlightPlan
-from offboard.app.preflight import check_vehicle, connect_driver, refuse_if_moving
+from offboard.app.preflight import (
+    check_vehicle,
+    connect_driver,
+    record_identity,
+    refuse_if_moving,
+)
 from offboard.app.record import (
     FileOpener,
     FlightRecorder,
@@ -42,7 +47,13 @@ from offboard.app.record import (
     open_file,
     tick_row,
 )
-from offboard.app.session import EndpointOpener, Session, load_signing, open_session
+from offboard.app.session import (
+    EndpointOpener,
+    Session,
+    load_signing,
+    open_session,
+    publish_values,
+)
 from offboard.app.step import Command, ControlFault, ControlStep, StepLimits, check_setpoint
 from offboard.app.supervisor import Decision, Do, EngageStatus, FlightSupervisor, Outcome, Snapshot
 from offboard.app.takeover import prepare_takeover
@@ -394,12 +405,24 @@ class Flight:
         profile, recorder = self.profile, self.recorder
         assert recorder is not None
         link = session.link
-        self.driver = driver = await connect_driver(
-            link, profile, self.url, position_targets=self.controller is None
-        )
-        recorder.event(0.0, "autopilot", f"{driver.name} system {link.target_system}")
-        logger.info("autopilot: %s (system %s)", driver.name, link.target_system)
-        report = await check_vehicle(driver, session.decoder, profile, self._tank_reading)
+        waiting = ConsoleStatus(self.console_enabled)
+        try:
+            self.driver = driver = await connect_driver(
+                link, profile, self.url, self.controller is None, waiting.update_waiting
+            )
+            recorder.event(0.0, "autopilot", f"{driver.name} system {link.target_system}")
+            logger.info("autopilot: %s (system %s)", driver.name, link.target_system)
+            recorder.summary["autopilot_identity"] = await record_identity(link, profile)
+            report = await check_vehicle(
+                driver,
+                session.decoder,
+                profile,
+                self._tank_reading,
+                self.tank_estimator,
+                waiting.update_waiting,
+            )
+        finally:
+            waiting.stop()
         await prepare_takeover(
             profile,
             driver,
@@ -456,12 +479,12 @@ class Flight:
         assert self.recorder is not None
         self._streaming = False
         t = self._flight_time_s
-        self.recorder.event(t, "failsafe", reason)
+        self._event(t, "failsafe", reason)
         logger.warning("handing back (%s): %s", action, reason)
         pump_off = asyncio.ensure_future(self._pump(False))  # always, whatever we believe
         if action is not None:
             result = await self._persistent_hand_back(driver, action)
-            self.recorder.event(t, "hand_back", f"{action}: {result.value}")
+            self._event(t, "hand_back", f"{action}: {result.value}")
         await pump_off
         if outcome is Outcome.HANDED_BACK and not self.supervisor.armed_once:
             outcome = Outcome.ABORTED  # nothing was armed: nothing to hand back
@@ -612,6 +635,7 @@ class Flight:
             assert plan is not None
             flight_t = self._flight_time_s
             phase = plan.phase(flight_t)
+            session.ground_station.phase(phase)
             ref = plan.sample(flight_t)
             offset = state.position_enu_m - plan.start_enu_m
             tank_fault = None
@@ -663,6 +687,7 @@ class Flight:
                 if decision.do is Do.DISARM:
                     self._spawn(driver.arm(False))
                 if decision.do is Do.COMPLETE:
+                    self._event(flight_t, "completed", decision.reason)
                     return FlightResult(Outcome.COMPLETED, decision.reason, None)
                 continue
             self.step.learn(dt, state, mass, airborne)
@@ -685,6 +710,7 @@ class Flight:
                 snapshot.state_age_s,
                 t_compute,
             )  # fmt: skip
+            publish_values(session.ground_station, tick.now, state, ref, mass, command)
             if status.due():
                 status.update(
                     status_line(
@@ -742,6 +768,8 @@ class Flight:
     def _event(self, t_s: float, kind: str, text: str) -> None:
         if self.recorder is not None:
             self.recorder.event(t_s, kind, text)
+        if self.session is not None:
+            self.session.ground_station.event(kind, text)
 
     def _link_quality(self, link: VehicleLink, wall: float) -> str | None:
         """Sample the link's loss and round trip; the reason it is too poor, if it is."""
@@ -881,6 +909,8 @@ class Flight:
         recorder.summary.update(
             {
                 "profile": self.profile.name,
+                # and on ours: the profile as flown (after --set), for a comparison
+                "profile_values": self.profile.model_dump(mode="json"),
                 "connect": self.url,
                 "controller": self.controller_kind,
                 "clock": self.clock_mode,
@@ -906,6 +936,8 @@ class Flight:
                 "timesync_replies": link.quality.replies,
                 "last_round_trip_ms": link.quality.last_round_trip_s * 1e3,
             }
+            # what shaped the flight on the autopilot's side (failsafe, guided, sprayer)
+            recorder.summary["autopilot_params"] = dict(sorted(link.params_answered.items()))
         if self.signals_received:
             recorder.summary["signals"] = list(self.signals_received)
         tlog = None if self.session is None else getattr(self.session.endpoint, "tlog", None)

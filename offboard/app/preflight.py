@@ -1,13 +1,24 @@
 """Before anything is armed: find the autopilot, pick its driver, check the vehicle.
 
 Every failure here is a :class:`PreflightRefused` (exit 3, nothing armed).
+
+Waiting is visible and bounded: while the autopilot is not ready the status
+callback gets one line naming what is still missing (heartbeat, EKF local
+position, attitude, pre-arm, GPS, tank reading) and for how long; after the
+profile's patience (``connection.connect_timeout_s`` for the heartbeat,
+``autopilot.ready_timeout_s`` for the rest, ``tank.reading_timeout_s`` for the
+tank) the flight is refused with the missing items named. GPS is shown but not
+waited for: the pre-arm checks of the stack decide whether it matters.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -21,24 +32,32 @@ from offboard.autopilot import (
 )
 from offboard.autopilot.companion_failsafe import CompanionLossPolicy
 from offboard.autopilot.telemetry import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+from offboard.estimation import TankMassEstimator
 from offboard.profile import Profile
 
-# waiting for the first tank reading (the model starts full without one)
-TANK_READING_TIMEOUT_S = 5.0
+StatusSink = Callable[[str], None]
+_MAV_SYS_STATUS_SENSOR_GPS = 32
 _EXPECTED_AUTOPILOT = {"px4": MAV_AUTOPILOT_PX4, "ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA}
 
 
 async def connect_driver(
-    link: VehicleLink, profile: Profile, url: str, position_targets: bool
+    link: VehicleLink,
+    profile: Profile,
+    url: str,
+    position_targets: bool,
+    status: StatusSink | None = None,
 ) -> AutopilotDriver:
     """Wait for the autopilot's HEARTBEAT and build the driver for its stack."""
     timeout_s = profile.connection.connect_timeout_s
-    try:
-        await asyncio.wait_for(link.autopilot_heartbeat.wait(), timeout_s)
-    except TimeoutError:
-        raise PreflightRefused(
-            f"no autopilot HEARTBEAT on {url} within {timeout_s:.0f} s"
-        ) from None
+    started = time.monotonic()
+    while not link.autopilot_heartbeat.is_set():
+        waited = time.monotonic() - started
+        if waited > timeout_s:
+            raise PreflightRefused(f"no autopilot HEARTBEAT on {url} within {timeout_s:.0f} s")
+        if status is not None:
+            status(waiting_line([("heartbeat", f"none on {url}")], waited, timeout_s))
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(link.autopilot_heartbeat.wait(), 0.25)
     want = profile.autopilot.expect
     if want != "any" and link.autopilot != _EXPECTED_AUTOPILOT[want]:
         raise PreflightRefused(
@@ -67,18 +86,137 @@ async def check_vehicle(
     decoder: TelemetryDecoder,
     profile: Profile,
     tank_reading: Callable[[], float | None],
+    tank_estimator: TankMassEstimator | None = None,
+    status: StatusSink | None = None,
 ) -> PrepareReport:
-    """Streams requested, the stack's own checks, telemetry and tank present.
+    """Streams requested, the stack's own checks, telemetry, pre-arm and tank present.
 
     ``tank_reading()`` is the latest tank volume (L) the flight has queued, None
-    before the first.
+    before the first. ``tank_estimator`` gets the profile's mass choice when no
+    reading comes (:func:`settle_tank_mass`).
     """
     await driver.request_streams(profile.tank.source)
     report = PrepareReport()
     await driver.prepare(report, profile.autopilot.check_failsafe_params)
-    await _wait_for_state(report, decoder, profile.autopilot.ready_timeout_s)
-    await _wait_for_tank(report, profile.tank.source, tank_reading)
+    gps = _GpsWatch()
+    driver.link.add_listener(gps.on_telemetry)
+    await _wait_until_ready(report, decoder, profile, tank_reading, gps, status)
+    if tank_estimator is not None:
+        settle_tank_mass(tank_estimator, report, profile, tank_reading() is not None)
     return report
+
+
+def settle_tank_mass(
+    estimator: TankMassEstimator, report: PrepareReport, profile: Profile, have_reading: bool
+) -> None:
+    """No tank reading: the controller's mass follows the profile's explicit choice."""
+    tank = profile.tank
+    if have_reading:
+        return
+    if tank.mass_without_reading == "fixed":
+        volume_l = tank.initial_volume_l or 0.0
+        estimator.fix_volume(volume_l)
+        total = estimator.estimate.total_mass_kg
+        report.add("mass", True, f"fixed {total:.2f} kg ({volume_l:g} L liquid)", fatal=False)
+    else:
+        volume_l = estimator.estimate.liquid_volume_l
+        report.add(
+            "mass",
+            True,
+            f"model only: {volume_l:g} L drained by the pump command, no sensor to correct it",
+            fatal=False,
+        )
+
+
+@dataclass
+class _GpsWatch:
+    """SYS_STATUS GPS health (present and healthy); None while not reported."""
+
+    healthy: bool | None = None
+
+    def on_telemetry(self, part: str, msg: Any) -> None:
+        if part != "sys_status":
+            return
+        present = int(msg.onboard_control_sensors_present) & _MAV_SYS_STATUS_SENSOR_GPS
+        if present:
+            self.healthy = bool(int(msg.onboard_control_sensors_health) & present)
+
+
+def missing_items(
+    decoder: TelemetryDecoder,
+    gps_healthy: bool | None,
+    tank_source: str,
+    tank_seen: bool,
+    tank_waiting: bool,
+) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+    """``(blocking, shown)``: what arming waits for, and what is only reported."""
+    blocking: list[tuple[str, str]] = []
+    shown: list[tuple[str, str]] = []
+    if decoder.position.count == 0:
+        blocking.append(("EKF local position", "no LOCAL_POSITION_NED"))
+    if decoder.attitude.count == 0:
+        blocking.append(("attitude", "no ATTITUDE(_QUATERNION)"))
+    if decoder.prearm_ok is False:
+        blocking.append(("pre-arm", "SYS_STATUS pre-arm checks failing"))
+    if gps_healthy is False:
+        shown.append(("GPS", "not healthy"))
+    if tank_source != "none" and not tank_seen:
+        (blocking if tank_waiting else shown).append(("tank reading", f"no {tank_source}"))
+    return blocking, shown
+
+
+def waiting_line(missing: list[tuple[str, str]], waited_s: float, patience_s: float) -> str:
+    """``waiting 12 s / 90 s for: EKF local position (no LOCAL_POSITION_NED), ...``."""
+    items = ", ".join(f"{name} ({detail})" for name, detail in missing)
+    return f"waiting {waited_s:.0f} s / {patience_s:.0f} s for: {items}"
+
+
+async def _wait_until_ready(
+    report: PrepareReport,
+    decoder: TelemetryDecoder,
+    profile: Profile,
+    tank_reading: Callable[[], float | None],
+    gps: _GpsWatch,
+    status: StatusSink | None,
+) -> None:
+    patience_s = profile.autopilot.ready_timeout_s
+    tank = profile.tank
+    started = time.monotonic()
+    while True:
+        waited = time.monotonic() - started
+        tank_waiting = waited < tank.reading_timeout_s
+        blocking, shown = missing_items(
+            decoder, gps.healthy, tank.source, tank_reading() is not None, tank_waiting
+        )
+        if not blocking:
+            break
+        if waited > patience_s:
+            state_missing = [item for item in blocking if item[0] != "tank reading"]
+            if state_missing:
+                names = "; ".join(f"{n}: {d}" for n, d in state_missing)
+                report.add("telemetry", False, f"not ready after {patience_s:.0f} s: {names}")
+                return
+            break
+        if status is not None:
+            status(waiting_line(blocking + shown, waited, patience_s))
+        await asyncio.sleep(0.1)
+    state = decoder.state()
+    fine = bool(np.all(np.isfinite(state.position_enu_m)))
+    report.add("telemetry", fine, f"position {np.round(state.position_enu_m, 2).tolist()} m ENU")
+    if gps.healthy is False:
+        report.add("GPS", False, "SYS_STATUS: GPS not healthy", fatal=False)
+    _tank_check(report, tank.source, tank.reading_timeout_s, tank_reading())
+
+
+def _tank_check(
+    report: PrepareReport, source: str, timeout_s: float, volume_l: float | None
+) -> None:
+    if source == "none":
+        report.add("tank", True, "no tank sensor (tank.source = 'none')", fatal=False)
+    elif volume_l is not None:
+        report.add("tank", True, f"{source}: {volume_l:.2f} L")
+    else:
+        report.add("tank", False, f"no {source} reading in {timeout_s:.0f} s", fatal=False)
 
 
 def refuse_if_moving(decoder: TelemetryDecoder, profile: Profile) -> None:
@@ -90,31 +228,21 @@ def refuse_if_moving(decoder: TelemetryDecoder, profile: Profile) -> None:
             raise PreflightRefused("vehicle is already armed and moving; takeoff = 'airborne'?")
 
 
-async def _wait_for_state(
-    report: PrepareReport, decoder: TelemetryDecoder, timeout_s: float
-) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not decoder.has_state:
-        if time.monotonic() > deadline:
-            report.add("telemetry", False, "no LOCAL_POSITION_NED + attitude telemetry")
-            return
-        await asyncio.sleep(0.05)
-    state = decoder.state()
-    fine = bool(np.all(np.isfinite(state.position_enu_m)))
-    report.add("telemetry", fine, f"position {np.round(state.position_enu_m, 2).tolist()} m ENU")
+async def record_identity(link: VehicleLink, profile: Profile) -> dict[str, Any]:
+    """The autopilot's identity and the parameters that shaped this flight (for the record)."""
+    from offboard.app.identify import NoProfileMatch, identify_autopilot
 
-
-async def _wait_for_tank(
-    report: PrepareReport, source: str, tank_reading: Callable[[], float | None]
-) -> None:
-    if source == "none":
-        report.add("tank", True, "no tank sensor; mass from the pump model only", fatal=False)
-        return
-    deadline = time.monotonic() + TANK_READING_TIMEOUT_S
-    while tank_reading() is None and time.monotonic() < deadline:
-        await asyncio.sleep(0.05)
-    volume_l = tank_reading()
-    if volume_l is not None:
-        report.add("tank", True, f"{source}: {volume_l:.2f} L")
-    else:
-        report.add("tank", False, f"no {source} reading yet; the model starts full", fatal=False)
+    hb = link.heartbeat
+    if hb is None:
+        return {}
+    try:
+        identity = await identify_autopilot(
+            link.endpoint,
+            timeout_s=profile.connection.connect_timeout_s,
+            heard=(hb.system_id, hb.component_id, hb.autopilot, hb.vehicle_type),
+            reply_timeout_s=profile.connection.command_timeout_s,
+            attempts=2,
+        )
+    except (NoProfileMatch, TimeoutError) as exc:
+        return {"error": str(exc)}
+    return identity.as_dict()

@@ -1,21 +1,31 @@
 """One flight's link to the autopilot: open it, and close it whatever happened.
 
-The endpoint (with its tlog), the telemetry decoder and the :class:`VehicleLink`
-with our 1 Hz heartbeat. ``open_endpoint`` is the seam where a test puts a
-wrapper (dropping, corrupting or delaying messages) around the real endpoint.
+The endpoint (with its tlog), the telemetry decoder, the :class:`VehicleLink`
+with our 1 Hz heartbeat, and what the ground station hears from us
+(:class:`GroundStationReporter`: through the autopilot, and straight to the
+profile's ``connection.ground_station_url`` if it names one). ``open_endpoint``
+is the seam where a test puts a wrapper (dropping, corrupting or delaying
+messages) around the real endpoint.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from offboard.autopilot import TelemetryDecoder, VehicleLink
+import numpy as np
+
+from offboard.app.step import Command
+from offboard.autopilot import TelemetryDecoder, VehicleLink, VehicleState
+from offboard.autopilot.ground_station import GroundStationReporter
 from offboard.configuration import ConfigError
+from offboard.estimation import MassEstimate
 from offboard.mavlink import MavlinkEndpoint
 from offboard.mavlink import SigningConfig as WireSigning
+from offboard.missions import ReferenceSample
 from offboard.profile import Profile
 
 EndpointOpener = Callable[..., Awaitable[Any]]
@@ -42,10 +52,14 @@ class Session:
     endpoint: Any  # a MavlinkEndpoint, or a test's wrapper around one
     decoder: TelemetryDecoder
     link: VehicleLink
+    ground_station: GroundStationReporter = field(default_factory=lambda: GroundStationReporter([]))
+    ground_station_endpoint: Any = None
 
     async def close(self) -> None:
         await self.link.stop()
         await self.endpoint.close()
+        if self.ground_station_endpoint is not None:
+            await self.ground_station_endpoint.close()
         if self.endpoint.tlog is not None:
             self.endpoint.tlog.close()
 
@@ -82,4 +96,42 @@ async def open_session(
         command_retries=connection.command_retries,
     )
     link.start_heartbeat()
-    return Session(endpoint, decoder, link)
+    senders: list[Any] = [link.send]
+    gcs_endpoint = None
+    if connection.ground_station_url is not None:
+        try:
+            gcs_endpoint = await MavlinkEndpoint.open(
+                connection.ground_station_url,
+                source_system=connection.source_system,
+                source_component=connection.source_component,
+                connect_timeout_s=connection.connect_timeout_s,
+            )
+        except BaseException:
+            await link.stop()
+            await endpoint.close()
+            raise
+        senders.append(gcs_endpoint.send)
+    reporter = GroundStationReporter(senders, connection.ground_station_rate_hz)
+    return Session(endpoint, decoder, link, reporter, gcs_endpoint)
+
+
+def publish_values(
+    reporter: GroundStationReporter,
+    now_s: float,
+    state: VehicleState,
+    ref: ReferenceSample,
+    mass: MassEstimate,
+    command: Command | None,
+) -> None:
+    """The live NAMED_VALUE_FLOATs of one flying tick (rate-limited by the reporter)."""
+    error_m = float(np.linalg.norm(state.position_enu_m - ref.position_enu_m))
+    saturated = math.nan if command is None else float(command.saturated)
+    vehicle_ms = state.vehicle_time_s * 1e3 if math.isfinite(state.vehicle_time_s) else 0.0
+    reporter.values(
+        now_s,
+        int(vehicle_ms),
+        mass.total_mass_kg,
+        mass.liquid_volume_l,
+        error_m,
+        saturated,
+    )

@@ -194,6 +194,8 @@ class VehicleLink:
         self._listeners: list[Callable[[str, Any], None]] = []
         self._acks: dict[int, asyncio.Future[CommandResult]] = {}
         self._params: dict[str, asyncio.Future[float]] = {}
+        # every parameter the flight asked for (read or set), as the vehicle answered
+        self.params_answered: dict[str, float] = {}
         self._heartbeat_task: asyncio.Task[None] | None = None
         # who the vehicle is on the wire, and what else was heard
         self.peer_change_allowed = True
@@ -261,7 +263,9 @@ class VehicleLink:
             name = decode_param_id(msg.param_id)
             answer = self._params.get(name)
             if answer is not None and not answer.done():
-                answer.set_result(self._param_value(msg))
+                value = self._param_value(msg)
+                self.params_answered[name] = value
+                answer.set_result(value)
             return
         if kind == "STATUSTEXT":
             text = StatusText(int(msg.severity), str(msg.text).rstrip("\x00"), now)

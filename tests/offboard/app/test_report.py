@@ -82,3 +82,12 @@ def test_not_a_record_is_exit_2(tmp_path):
     result = CliRunner().invoke(report_app, [str(tmp_path)])
     assert result.exit_code == 2
 
+
+def test_offboard_report_is_a_subcommand_of_the_flight_command(tmp_path, capsys):
+    from offboard.cli import main
+
+    folder = write_record(tmp_path, "a", 0.2)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["report", str(folder), "--no-png"])
+    assert exit_info.value.code == 0
+    assert "completed: plan flown" in capsys.readouterr().out
