@@ -437,8 +437,12 @@ class Flight:
             recorder.event(
                 0.0, "check", f"{check.name}: {'ok' if check.ok else 'FAIL'} {check.detail}"
             )
+            if not check.ok:  # the pilot sees the findings before anything moves
+                session.ground_station.event("finding", f"{check.name}: {check.detail}")
         if report.refused:
-            raise PreflightRefused("; ".join(f"{c.name}: {c.detail}" for c in report.refused))
+            reason = "; ".join(f"{c.name}: {c.detail}" for c in report.refused)
+            session.ground_station.event("refused", reason)
+            raise PreflightRefused(reason)
         record_problem = recorder.check_writable()
         if record_problem is not None:
             raise PreflightRefused(f"record: {record_problem}")

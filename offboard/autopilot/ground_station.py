@@ -31,6 +31,10 @@ EVENT_SEVERITY = {
     "phase": mav.MAV_SEVERITY_INFO,
     "failsafe": mav.MAV_SEVERITY_CRITICAL,
     "hand_back": mav.MAV_SEVERITY_WARNING,
+    "hand_back_retry": mav.MAV_SEVERITY_WARNING,
+    "link_quality": mav.MAV_SEVERITY_WARNING,
+    "finding": mav.MAV_SEVERITY_WARNING,  # a pre-flight check that did not pass
+    "refused": mav.MAV_SEVERITY_CRITICAL,  # the flight will not start
     "watchdog": mav.MAV_SEVERITY_CRITICAL,
     "tank_fault": mav.MAV_SEVERITY_WARNING,
     "completed": mav.MAV_SEVERITY_NOTICE,

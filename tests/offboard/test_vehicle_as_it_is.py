@@ -69,6 +69,7 @@ async def test_patience_ends_in_a_refusal_naming_what_is_missing(tmp_path):
     assert result.outcome is Outcome.REFUSED
     assert result.exit_code == 3
     assert "EKF local position" in result.reason and "2 s" in result.reason
+    assert "LOCAL_POSITION_NED" in result.reason  # what exactly never came
     assert not armed
 
 
@@ -79,16 +80,27 @@ async def test_tank_that_never_reports_is_a_finding_and_the_mass_follows_the_cho
     tmp_path, choice, mass_detail
 ):
     # the mock's fuel monitor is battery 1; this profile listens for battery 5
+    port = free_udp_port()
+    gcs = PymavlinkGroundStation(port)
+    listener = asyncio.create_task(gcs.listen())
     profile = sim_profile(
         "ardupilot",
         tank={"battery_id": 5, "mass_without_reading": choice, "reading_timeout_s": 1.0},
+        connection={"ground_station_url": f"udpout://127.0.0.1:{port}"},
     )
-    async with running_mock("ardupilot", tmp_path) as (_vehicle, _runner, url):
-        result = await Flight(profile, options(tmp_path, url, dry_run=True)).run()
+    try:
+        async with running_mock("ardupilot", tmp_path) as (_vehicle, _runner, url):
+            result = await Flight(profile, options(tmp_path, url, dry_run=True)).run()
+        await asyncio.sleep(0.2)
+    finally:
+        listener.cancel()
+        gcs.conn.close()
     assert result.outcome is Outcome.DRY_RUN_OK, result.reason
     tank = check(result, "tank")
     assert not tank["ok"] and not tank["fatal"] and "no battery reading" in tank["detail"]
     assert mass_detail in check(result, "mass")["detail"]
+    # the pilot is told too, before anything moves
+    assert any(t.startswith("offboard: finding: tank: no battery") for t in gcs.all_texts())
 
 
 async def test_vehicle_without_a_tank_flies_a_fixed_mass(tmp_path):
