@@ -124,6 +124,8 @@ def publish_values(
     command: Command | None,
 ) -> None:
     """The live NAMED_VALUE_FLOATs of one flying tick (rate-limited by the reporter)."""
+    if not reporter.values_due(now_s):
+        return  # most ticks: nothing to compute
     error_m = float(np.linalg.norm(state.position_enu_m - ref.position_enu_m))
     saturated = math.nan if command is None else float(command.saturated)
     vehicle_ms = state.vehicle_time_s * 1e3 if math.isfinite(state.vehicle_time_s) else 0.0

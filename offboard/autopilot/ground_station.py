@@ -114,6 +114,9 @@ class GroundStationReporter:
             self._phase = phase
             self.event("phase", f"phase {phase}")
 
+    def values_due(self, now_s: float) -> bool:
+        return now_s - self._last_values_s >= self.values_period_s
+
     def values(
         self,
         now_s: float,
@@ -124,7 +127,7 @@ class GroundStationReporter:
         saturated: float,
     ) -> bool:
         """Send the live values if their period has passed; True if sent."""
-        if now_s - self._last_values_s < self.values_period_s:
+        if not self.values_due(now_s):
             return False
         self._last_values_s = now_s
         self._send(named_values(time_boot_ms, mass_kg, tank_l, tracking_error_m, saturated))
