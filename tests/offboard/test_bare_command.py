@@ -50,6 +50,7 @@ def lockstep_mock(request, tmp_path):
             process.wait()
 
 
+@pytest.mark.slow
 def test_bare_command_names_what_it_flies_and_completes(lockstep_mock, tmp_path):
     personality, url = lockstep_mock
     result = run_offboard(

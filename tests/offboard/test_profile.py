@@ -7,12 +7,22 @@ from pathlib import Path
 import pytest
 
 from offboard.configuration import ConfigError
-from offboard.profile import Profile, load_profile
+from offboard.profile import Profile, apply_overrides, load_profile
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize("name", ["sim-px4", "sim-ardupilot", "field-px4", "field-ardupilot"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "sim-px4",
+        "sim-ardupilot",
+        "sim-px4-sih",
+        "sim-ardupilot-quad",
+        "field-px4",
+        "field-ardupilot",
+    ],
+)
 def test_bundled_profiles_load(name):
     profile = load_profile(REPO / "configs" / name)
     assert profile.name == name
@@ -54,3 +64,41 @@ def test_patience_fields_are_validated_and_cover_a_booting_autopilot():
         Profile.model_validate({**base, "autopilot": {"engage_patience_s": 0}})
     with pytest.raises(ValueError, match="ground_stall_patience_s"):
         Profile.model_validate({**base, "autopilot": {"ground_stall_patience_s": -1}})
+
+
+def test_overrides_change_one_value_each_and_keep_the_rest():
+    base = load_profile(REPO / "configs" / "sim-px4")
+    changed = apply_overrides(
+        base,
+        [
+            "mission.spray_pass.length_m=20",
+            "control.controller=pid",  # a bare word is a string
+            'connection.ground_station_url="udpout:127.0.0.1:14551"',
+            "autopilot.check_failsafe_params=false",
+        ],
+    )
+    assert changed.mission.spray_pass.length_m == 20.0
+    assert changed.control.controller == "pid"
+    assert changed.connection.ground_station_url == "udpout:127.0.0.1:14551"
+    assert changed.autopilot.check_failsafe_params is False
+    # everything else as loaded, the resolved gain files included
+    assert changed.control.gains == base.control.gains
+    assert changed.vehicle == base.vehicle
+    assert apply_overrides(base, []) is base
+
+
+@pytest.mark.parametrize(
+    ("assignment", "message"),
+    [
+        ("mission.spray_pass.lenght_m=20", r"mission\.spray_pass\.lenght_m: unknown key"),
+        ("limits.max_tilt_deg=80", r"limits\.max_tilt_deg"),
+        ("geofence.max_radius_m=inf", r"geofence"),  # no inf switches a limit off
+        ("nosuch.x=1", "no section 'nosuch'"),
+        ("vehicle.dry_mass_kg.x=1", "is a value, not a table"),
+        ("length_m=20", "expected section.field=value"),
+        ("mission.spray_pass.length_m", "expected section.field=value"),
+    ],
+)
+def test_a_bad_override_is_one_error_naming_it(assignment, message):
+    with pytest.raises(ConfigError, match=message):
+        apply_overrides(load_profile(REPO / "configs" / "sim-px4"), [assignment])

@@ -35,6 +35,7 @@ def check(result, name):
     return next(c for c in result.summary["checks"] if c["name"] == name)
 
 
+@pytest.mark.slow
 async def test_booting_autopilot_is_waited_for_visibly_then_flown(tmp_path, capsys):
     """ArduPilot started with us: no local position for seconds; the wait says so."""
     profile = sim_profile(
@@ -103,6 +104,7 @@ async def test_tank_that_never_reports_is_a_finding_and_the_mass_follows_the_cho
     assert any(t.startswith("offboard: finding: tank: no battery") for t in gcs.all_texts())
 
 
+@pytest.mark.slow
 async def test_vehicle_without_a_tank_flies_a_fixed_mass(tmp_path):
     profile = sim_profile(
         "px4",
@@ -153,6 +155,7 @@ class PymavlinkGroundStation:
         return self.texts + list(self._chunks.values())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
 async def test_ground_station_hears_engage_phases_and_live_values(personality, tmp_path):
     """Through the autopilot's GCS link (the mock routes as SITL does), and straight to
@@ -197,6 +200,7 @@ async def test_ground_station_hears_engage_phases_and_live_values(personality, t
     assert len(direct.values["OB_MASS"]) == len(routed.values["OB_MASS"])
 
 
+@pytest.mark.slow
 async def test_a_failsafe_and_its_hand_back_reach_the_ground_station(tmp_path):
     """The pilot hears why the companion gave the vehicle back, and to what."""
     port = free_udp_port()
