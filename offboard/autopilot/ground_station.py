@@ -15,11 +15,14 @@ rate limit (:class:`GroundStationReporter`) are pure; sending is the caller's
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+logger = logging.getLogger(__name__)
 
 STATUSTEXT_CHARS = 50  # one STATUSTEXT carries 50 characters; longer texts are chunked
 MAX_CHUNKS = 4  # the rest of a very long text is dropped ("..." marks it)
@@ -91,11 +94,17 @@ class GroundStationReporter:
         self._text_id = 0
         self._phase: str | None = None
         self.sent_texts: list[str] = []
+        self.send_failures = 0
 
     def _send(self, messages: list[Any]) -> None:
+        # what the pilot hears is a courtesy: it never costs a hand-back or a tick
         for send in self.senders:
             for msg in messages:
-                send(msg)
+                try:
+                    send(msg)
+                except Exception:
+                    self.send_failures += 1
+                    logger.debug("ground-station message not sent", exc_info=True)
 
     def text(self, severity: int, text: str) -> None:
         self._text_id += 1

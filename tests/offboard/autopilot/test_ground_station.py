@@ -62,3 +62,15 @@ def test_reporter_rate_limits_values_and_announces_each_phase_once():
     ]
     failsafe = [m for m in sent if m.get_type() == "STATUSTEXT"][-1]
     assert failsafe.severity == mav.MAV_SEVERITY_CRITICAL
+
+
+def test_a_sender_that_fails_costs_nothing_but_its_messages():
+    heard: list = []
+
+    def broken(msg):
+        raise OSError("gone")
+
+    reporter = GroundStationReporter([broken, heard.append])
+    reporter.event("failsafe", "telemetry lost")
+    assert reporter.send_failures == 1
+    assert [m.get_type() for m in heard] == ["STATUSTEXT"]
