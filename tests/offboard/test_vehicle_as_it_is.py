@@ -9,6 +9,7 @@ import pytest
 from pymavlink import mavutil
 
 from offboard.app.flight import Flight, FlightOptions, Outcome
+from offboard.app.record import FlightRecorder
 from offboard.profile import HoverMission
 from tests.offboard.mock_harness import SHORT_PASS, free_udp_port, running_mock, sim_profile
 
@@ -165,7 +166,7 @@ async def test_ground_station_hears_engage_phases_and_live_values(personality, t
     listeners = [asyncio.create_task(gcs.listen()) for gcs in (routed, direct)]
     profile = sim_profile(
         personality,
-        mission={"kind": "spray_pass", "spray_pass": TWO_LINES},
+        mission={"kind": "hover", "hover": HOVER.model_copy(update={"duration_s": 4.0})},
         connection={"ground_station_url": f"udpout://127.0.0.1:{direct_port}"},
     )
     try:
@@ -189,8 +190,10 @@ async def test_ground_station_hears_engage_phases_and_live_values(personality, t
     assert any(t.startswith("offboard: completed:") for t in texts), texts
     assert routed.sources == {(1, 191)}  # the companion's own identity, kept on the way
     assert set(routed.values) == {"OB_MASS", "OB_TANK", "OB_ERR", "OB_SAT"}
-    # a few Hz (4 by default) over a flight of more than ten seconds
-    assert len(routed.values["OB_MASS"]) > 30
+    # a few Hz: 4 by default, over the flown ticks of the record
+    ticks = FlightRecorder.load(result.record_dir).column("t_s")
+    flown_s = float(ticks[-1] - ticks[0])
+    assert 3.5 * flown_s <= len(routed.values["OB_MASS"]) <= 4.0 * flown_s + 1
     assert max(routed.values["OB_MASS"]) <= 18.0 + 1.0 + 1e-3
     assert min(routed.values["OB_MASS"]) >= 18.0 - 1e-3
     assert max(routed.values["OB_ERR"]) < 0.6
