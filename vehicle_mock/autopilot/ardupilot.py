@@ -57,12 +57,12 @@ _AUTO = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 
 # only HEARTBEAT until the client asks (REQUEST_DATA_STREAM / SET_MESSAGE_INTERVAL)
 ARDUPILOT_DEFAULT_RATES_HZ = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0}
-# REQUEST_DATA_STREAM groups (ArduCopter's GCS_MAVLink stream sets, the part we send)
+# REQUEST_DATA_STREAM groups (ArduCopter's GCS_MAVLink stream sets, the part we send);
+# EXTENDED_SYS_STATE and HOME_POSITION are in none of them: ArduCopter 4.7 SITL sends
+# them only on SET_MESSAGE_INTERVAL / REQUEST_MESSAGE (and HOME_POSITION when home
+# is set), tests/vehicle_mock/firmware/test_differential.py
 ARDUPILOT_STREAM_GROUPS = {
-    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (
-        mavlink.MAVLINK_MSG_ID_SYS_STATUS,
-        mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-    ),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink.MAVLINK_MSG_ID_SYS_STATUS,),
     mavlink.MAV_DATA_STREAM_POSITION: (
         mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
         mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -72,7 +72,6 @@ ARDUPILOT_STREAM_GROUPS = {
     mavlink.MAV_DATA_STREAM_EXTRA3: (
         mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
         mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
-        mavlink.MAVLINK_MSG_ID_HOME_POSITION,
     ),
 }
 # BATT2_MONITOR values that make the second monitor a fuel level (the tank)

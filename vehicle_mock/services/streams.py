@@ -148,7 +148,7 @@ class StreamScheduler:
         msg_id = int(msg_id_f)
         interval_us = int(interval_us_f)
         if msg_id == ID_HEARTBEAT and not vehicle.ap.heartbeat_interval_settable:
-            return MSG.MAV_RESULT_DENIED
+            return MSG.MAV_RESULT_FAILED  # as PX4 v1.16 answers it
         if msg_id not in STREAMABLE:
             return MSG.MAV_RESULT_UNSUPPORTED
         if interval_us < 0:

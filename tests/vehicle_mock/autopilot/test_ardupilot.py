@@ -141,6 +141,24 @@ def test_streams_only_after_request(ardupilot):
     assert tank.current_consumed == 0 and tank.battery_remaining == 100
 
 
+def test_all_data_streams_leave_out_what_arducopter_sends_only_on_request(ardupilot):
+    """As ArduCopter 4.7 SITL (test_differential.py): REQUEST_DATA_STREAM ALL brings no
+    EXTENDED_SYS_STATE or HOME_POSITION; SET_MESSAGE_INTERVAL does."""
+    ardupilot.deliver(mav.MAVLink_request_data_stream_message(1, 1, mav.MAV_DATA_STREAM_ALL, 4, 1))
+    ardupilot.link_endpoint.clear()
+    ardupilot.run(2.0)
+    sent = {m.get_type() for m in ardupilot.link_endpoint.sent}
+    assert {"SYS_STATUS", "ATTITUDE", "GLOBAL_POSITION_INT", "BATTERY_STATUS"} <= sent
+    assert not sent & {"EXTENDED_SYS_STATE", "HOME_POSITION"}
+    for msg_id in (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, mav.MAVLINK_MSG_ID_HOME_POSITION):
+        result = ardupilot.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 500000)
+        assert result == mav.MAV_RESULT_ACCEPTED
+    ardupilot.link_endpoint.clear()
+    ardupilot.run(2.0)
+    assert len(ardupilot.link_endpoint.of_type("EXTENDED_SYS_STATE")) >= 3
+    assert len(ardupilot.link_endpoint.of_type("HOME_POSITION")) >= 3
+
+
 def test_sprayer_flow_follows_ground_speed(ardupilot):
     ready_ardupilot_guided(ardupilot)
     _climb_to(ardupilot, 4.0)

@@ -96,8 +96,8 @@ def test_request_message_and_message_interval(px4):
     assert px4.command(mav.MAV_CMD_REQUEST_MESSAGE, 242) == mav.MAV_RESULT_ACCEPTED
     assert px4.link_endpoint.of_type("HOME_POSITION")
     assert px4.command(mav.MAV_CMD_REQUEST_MESSAGE, 9999) == mav.MAV_RESULT_UNSUPPORTED
-    # PX4 refuses to change the heartbeat rate, accepts the others
-    assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100000) == mav.MAV_RESULT_DENIED
+    # PX4 refuses to change the heartbeat rate (FAILED, as v1.16 SITL), accepts the others
+    assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 100000) == mav.MAV_RESULT_FAILED
     assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 32, 100000) == mav.MAV_RESULT_ACCEPTED
     assert px4.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 1, 500000) == mav.MAV_RESULT_ACCEPTED
     px4.link_endpoint.clear()
@@ -109,6 +109,16 @@ def test_request_message_and_message_interval(px4):
     px4.link_endpoint.clear()
     px4.run(0.5)
     assert not px4.link_endpoint.of_type("LOCAL_POSITION_NED")
+
+
+def test_px4_onboard_link_default_rates_are_the_firmwares(px4):
+    """PX4 v1.16 SITL's onboard link, measured by test_differential.py."""
+    px4.run(1.0)
+    px4.link_endpoint.clear()
+    px4.run(4.0)
+    assert len(px4.link_endpoint.of_type("LOCAL_POSITION_NED")) == pytest.approx(120, abs=2)
+    assert len(px4.link_endpoint.of_type("BATTERY_STATUS")) == pytest.approx(2, abs=1)
+    assert len(px4.link_endpoint.of_type("ATTITUDE_QUATERNION")) == pytest.approx(200, abs=2)
 
 
 def test_timesync_and_ping_answers(px4):
