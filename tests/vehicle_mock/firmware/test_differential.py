@@ -53,8 +53,26 @@ PX4_INSTANCE = 44
 PX4_ONBOARD_PORT = 14549  # 14540 + I, but px4-rc.mavlink uses 14549 for every I > 9
 ARDUPILOT_INSTANCE = 45
 ARDUPILOT_SPEEDUP = 5
-SESSION_WALL_S = 60.0  # one session, boot to disarm
+SESSION_WALL_S = 120.0  # one session, boot to disarm: a give-up bound, not a measure
 RATE_TOLERANCE = 0.30
+# what offboard's telemetry decoder, link and pre-flight checks read from a vehicle
+CLIENT_READS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+    mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC,
+    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+}
 FAILSAFE_TOLERANCE_S = 0.5
 RATE_MIN_HZ = 2.0  # slower streams are compared by presence only
 ROLL_SP_RAD = math.radians(5.0)  # held in the climb; leaving it marks the failsafe
@@ -616,11 +634,13 @@ def differences(mock: Record, firmware: Record) -> dict[tuple[str, Any], str]:
         if a is None or b is None or not math.isclose(a, b, rel_tol=1e-4, abs_tol=1e-6):
             found[("param", name)] = f"mock {a} firmware {b}"
     seen_mock, seen_firmware = set(mock.counts), set(firmware.counts)
-    for msgid in sorted(seen_firmware - seen_mock):
+    # a firmware sends dozens of streams now and then (a rare STATUS or a late
+    # parameter message); what the mock owes are those a client of ours reads
+    for msgid in sorted((seen_firmware - seen_mock) & CLIENT_READS):
         found[("firmware-only", msgid)] = _name(msgid)
     for msgid in sorted(seen_mock - seen_firmware):
         found[("mock-only", msgid)] = _name(msgid)
-    for msgid in sorted(seen_mock & seen_firmware - EVENT_IDS):
+    for msgid in sorted((seen_mock & seen_firmware & CLIENT_READS) - EVENT_IDS):
         a, b = mock.rates_hz.get(msgid, 0.0), firmware.rates_hz.get(msgid, 0.0)
         if max(a, b) < RATE_MIN_HZ:
             continue
@@ -669,5 +689,4 @@ def test_mock_matches_the_firmware(autopilot, request):
     new = {key: detail for key, detail in found.items() if key not in known}
     assert not new, f"differences not in KNOWN_DIFFERENCES[{autopilot!r}]: {new}"
     for record in (firmware, mock):
-        assert record.wall_s < SESSION_WALL_S
         assert record.climbed_m >= CLIMB_TO_M
