@@ -7,7 +7,8 @@ sends to udp 14550 like PX4 SITL) and then runs exactly
 
     offboard --connect udp:127.0.0.1:14550
 
-which identifies the autopilot, picks ``configs/sim-<autopilot>``, takes off, flies the spray pass while the tank drains from full to empty
+which identifies the autopilot, picks ``configs/sim-<autopilot>``, takes off,
+flies the spray pass while the tank drains from full to empty
 (the pump stops at empty), lands, disarms and prints where the flight record
 went. By default the mock runs in lockstep and offboard on the vehicle clock
 (``--clock vehicle``: deterministic, faster than real time); ``--real-time``
@@ -38,7 +39,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record-dir", type=Path, default=Path("records"))
     parser.add_argument("--quiet", action="store_true", help="no live status line")
     parser.add_argument(
-        "--profile", type=Path, default=None, help="default: the one offboard picks for the autopilot it finds"
+        "--profile",
+        type=Path,
+        default=None,
+        help="default: the one offboard picks for the autopilot it finds",
     )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="vehicle-mock-") as state_dir:
