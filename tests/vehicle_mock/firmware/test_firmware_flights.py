@@ -41,14 +41,24 @@ def _flight_rows(run) -> list[dict]:
 
 
 def _fly(autopilot: str, tmp_path):
-    return fly_once(
-        autopilot,
-        PROFILES[autopilot],
-        tmp_path,
-        controller=CONTROLLERS[autopilot],
-        instance=INSTANCES[autopilot],
-        speedup=SPEEDUP,
-    )
+    """One flight, and a second if the first did not complete: PX4 SITL in lockstep
+    with the Python plant on a loaded 2-core machine has diverged once in about six
+    runs (an open problem, docs/firmware.md); two failures in a row are a failure."""
+    run = None
+    for attempt in (1, 2):
+        run = fly_once(
+            autopilot,
+            PROFILES[autopilot],
+            tmp_path / f"attempt-{attempt}",
+            controller=CONTROLLERS[autopilot],
+            instance=INSTANCES[autopilot],
+            speedup=SPEEDUP,
+        )
+        if run.offboard_exit == 0:
+            break
+        print(f"attempt {attempt} did not complete:\n{run.describe()}")
+    assert run is not None
+    return run
 
 
 def _assert_boot_references_agree(run) -> None:
