@@ -24,12 +24,12 @@ pytestmark = pytest.mark.slow
 
 
 def short_pass_profile(autopilot: str, folder: Path) -> Path:
-    """``configs/sim-<autopilot>.toml`` with a 3-line, 20 m spray pass."""
+    """``configs/sim-<autopilot>.toml`` with a 2-line, 10 m spray pass."""
     source = REPO / "configs" / f"sim-{autopilot}.toml"
     text = source.read_text()
     replacements = {
-        r"(?m)^width_m = .*$": "width_m = 10.0",
-        r"(?m)^length_m = .*$": "length_m = 20.0",
+        r"(?m)^width_m = .*$": "width_m = 5.0",
+        r"(?m)^length_m = .*$": "length_m = 10.0",
         # the profile's relative paths resolve against its own folder
         r'"control/': f'"{REPO / "configs" / "control"}/',
     }

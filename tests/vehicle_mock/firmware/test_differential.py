@@ -55,6 +55,7 @@ ARDUPILOT_INSTANCE = 45
 ARDUPILOT_SPEEDUP = 5
 SESSION_WALL_S = 120.0  # one session, boot to disarm: a give-up bound, not a measure
 RATE_TOLERANCE = 0.30
+MOCK_SPEEDUP = 2.0
 # what offboard's telemetry decoder, link and pre-flight checks read from a vehicle
 CLIENT_READS = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT,
@@ -479,6 +480,9 @@ def start_mock(stack: Stack, port: int, work: Path) -> subprocess.Popen:
         str(work / "params.json"),
         "--wipe-params",
         "--quiet",
+        # every time the session measures is the vehicle's (time_boot_ms)
+        "--speedup",
+        str(MOCK_SPEEDUP),
     ]
     log = open(work / "mock.log", "wb")  # noqa: SIM115 - the child writes it
     return subprocess.Popen(
