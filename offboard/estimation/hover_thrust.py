@@ -18,7 +18,10 @@ thrust is derived, ``T_hover = M g / k``.
 
 Thrust and acceleration are low-passed with the same first-order filter so the
 lag of motors, attitude loop and velocity differencing does not bias ``k``
-(PX4 does the same with its acceleration low-pass).
+(PX4 does the same with its acceleration low-pass). Nothing is learned until the
+filters have run for WARM_UP_TIME_CONSTANTS: their first sample is one raw velocity
+difference, and after a take-over in the air the prior is wide, so one noisy sample
+would move ``k`` (and the thrust we send) by a step.
 """
 
 from __future__ import annotations
@@ -29,6 +32,9 @@ from pydantic import Field
 
 from offboard.configuration import StrictModel
 from offboard.frames import GRAVITY_MPS2 as GRAVITY_MPS2
+
+# the first filtered sample weighs exp(-3) = 5 % once learning starts
+WARM_UP_TIME_CONSTANTS = 3.0
 
 
 class HoverThrustConfig(StrictModel):
@@ -62,6 +68,7 @@ class HoverThrustEstimator:
         self._var = (cfg.max_thrust_sigma_fraction * cfg.max_thrust_n) ** 2
         self._thrust_lp: float | None = None
         self._accel_lp = 0.0
+        self._filtered_s = 0.0  # how long the low-pass filters have run
         self._updates = 0
 
     @property
@@ -107,6 +114,7 @@ class HoverThrustEstimator:
         self._var = (cfg.max_thrust_sigma_fraction * k_n) ** 2
         self._thrust_lp = None
         self._accel_lp = 0.0
+        self._filtered_s = 0.0
         return True
 
     def hover_thrust_norm(self, total_mass_kg: float) -> float:
@@ -138,9 +146,11 @@ class HoverThrustEstimator:
         else:
             self._thrust_lp += alpha * (thrust_eff - self._thrust_lp)
             self._accel_lp += alpha * (accel_up_mps2 - self._accel_lp)
+            self._filtered_s += dt_s
         self._var += (cfg.process_noise_fraction_per_sqrt_s * self._prior_n) ** 2 * dt_s
         steady = (
             airborne
+            and self._filtered_s >= WARM_UP_TIME_CONSTANTS * cfg.filter_time_constant_s
             and abs(accel_up_mps2) <= cfg.max_abs_accel_mps2
             and cfg.min_thrust_norm <= thrust_norm <= cfg.max_thrust_norm
             and tilt_cos >= math.cos(cfg.max_tilt_rad)

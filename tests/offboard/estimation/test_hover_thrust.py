@@ -98,3 +98,22 @@ def test_an_implausible_autopilot_hover_keeps_the_prior(hover, tilt_cos):
     est = HoverThrustEstimator(HoverThrustConfig(max_thrust_n=920.0))
     assert not est.start_from_hover(hover, 34.0, tilt_cos)
     assert est.thrust_scale_n == 920.0
+
+
+def test_one_noisy_first_sample_after_taking_over_in_the_air_does_not_move_k():
+    """The first acceleration after a take-over comes from one velocity difference
+    (noise of metres per second squared): with the wide prior of ``start_from_hover``,
+    learning from it unfiltered moved k by 14 % in one tick, a thrust step of 0.07."""
+    est = HoverThrustEstimator(HoverThrustConfig(max_thrust_n=920.0))
+    assert est.start_from_hover(0.36, 34.0)
+    prior = est.thrust_scale_n
+    rng = np.random.default_rng(1)
+    # the first sample a -2 m/s^2 spike, then a true hover with accelerometer noise, 1 s
+    accels = [-2.0, *rng.normal(0.0, 0.5, 100)]
+    largest_step = 0.0
+    for accel in accels:
+        before = est.hover_thrust_norm(34.0)
+        est.update(DT_S, 0.36, 1.0, accel, 34.0)
+        largest_step = max(largest_step, abs(est.hover_thrust_norm(34.0) - before))
+    assert abs(est.thrust_scale_n / prior - 1.0) < 0.02
+    assert largest_step < 0.005
