@@ -11,6 +11,7 @@ import contextlib
 import socket
 from pathlib import Path
 
+from offboard.app.flight import FlightOptions
 from offboard.missions import SprayPassConfig
 from offboard.profile import Profile, load_profile
 from vehicle_mock.profile import LinkSettings
@@ -76,6 +77,17 @@ async def running_mock(
         runner.stop()
         await asyncio.wait_for(task, 10.0)
         await runner.close()
+
+
+def vehicle_clock_options(tmp_path: Path, url: str) -> FlightOptions:
+    """A test flight: on the vehicle's clock, records under ``tmp_path``, no console."""
+    return FlightOptions(
+        connect_url=url,
+        clock="vehicle",
+        record_dir=tmp_path / "records",
+        console=False,
+        install_signal_handlers=False,
+    )
 
 
 def sim_profile(personality: str, **sections) -> Profile:

@@ -8,10 +8,15 @@ import asyncio
 
 import pytest
 
-from offboard.app.flight import Flight, FlightOptions, Outcome
+from offboard.app.flight import Flight, Outcome
 from offboard.missions import SprayPassConfig
 from tests.offboard.ground_station import GroundStation
-from tests.offboard.mock_harness import free_udp_port, running_mock, sim_profile
+from tests.offboard.mock_harness import (
+    free_udp_port,
+    running_mock,
+    sim_profile,
+    vehicle_clock_options,
+)
 from tests.offboard.takeover_metrics import MAX_EXCURSION_M, MAX_THRUST_STEP, takeover_metrics
 
 TAKEOFF_ALT_M = 2.5  # PX4's MIS_TAKEOFF_ALT default; ArduPilot is told the same
@@ -38,14 +43,7 @@ async def test_pilot_takes_off_offboard_takes_over_bumplessly_and_hands_back(per
             await asyncio.to_thread(gcs.wait_heartbeat, 20.0)
             await asyncio.to_thread(gcs.take_off, personality, TAKEOFF_ALT_M, 60.0)
             gcs.start_heartbeat()
-            options = FlightOptions(
-                connect_url=url,
-                clock="vehicle",
-                record_dir=tmp_path / "records",
-                console=False,
-                install_signal_handlers=False,
-            )
-            result = await Flight(profile, options).run()
+            result = await Flight(profile, vehicle_clock_options(tmp_path, url)).run()
             await asyncio.to_thread(gcs.listen, 1.0)
             in_hold = gcs.mode_is_hold(personality)
         finally:

@@ -10,24 +10,14 @@ from __future__ import annotations
 
 import time
 
-from offboard.app.flight import Flight, FlightOptions, Outcome
+from offboard.app.flight import Flight, Outcome
 from offboard.mavlink import mavlink_dialect as mav
 from offboard.mavlink import read_tlog
 from offboard.profile import HoverMission
 from tests.offboard.faulty_endpoint import FaultInjector
-from tests.offboard.mock_harness import running_mock, sim_profile
+from tests.offboard.mock_harness import running_mock, sim_profile, vehicle_clock_options
 
 HOVER = {"kind": "hover", "hover": HoverMission(position_enu_m=(0.0, 0.0, 2.0), duration_s=2.0)}
-
-
-def options(tmp_path, url) -> FlightOptions:
-    return FlightOptions(
-        connect_url=url,
-        clock="vehicle",
-        record_dir=tmp_path / "records",
-        console=False,
-        install_signal_handlers=False,
-    )
 
 
 def set_mode_answers(record_dir) -> list[int]:
@@ -42,7 +32,7 @@ async def test_temporarily_rejected_engage_is_retried_with_the_stream_running(tm
     profile = sim_profile("px4", mission=HOVER)
     slow_px4 = {"px4": {"offboard_stream_min_s": 3.0}}  # we pre-stream 1.5 s
     async with running_mock("px4", tmp_path, mock_sections=slow_px4) as (vehicle, _r, url):
-        flight = Flight(profile, options(tmp_path, url))
+        flight = Flight(profile, vehicle_clock_options(tmp_path, url))
         result = await flight.run()
         setpoints = vehicle.stats.setpoints_received
     assert result.outcome is Outcome.COMPLETED, result.reason
@@ -56,7 +46,7 @@ async def test_engage_refusal_names_the_last_answer_when_the_patience_is_spent(t
     profile = sim_profile("px4", mission=HOVER, autopilot={"engage_patience_s": 1.0})
     never = {"px4": {"offboard_stream_min_s": 1e6}}
     async with running_mock("px4", tmp_path, mock_sections=never) as (vehicle, _r, url):
-        result = await Flight(profile, options(tmp_path, url)).run()
+        result = await Flight(profile, vehicle_clock_options(tmp_path, url)).run()
         armed = vehicle.ap.armed
     assert result.outcome is Outcome.REFUSED
     assert result.reason == "engage failed: mode change refused (temporarily_rejected)"
@@ -68,7 +58,7 @@ async def test_telemetry_gap_before_take_off_restarts_the_prestream(tmp_path):
     profile = sim_profile("px4", mission=HOVER)
     async with running_mock("px4", tmp_path) as (_vehicle, _r, url):
         faults = FaultInjector()
-        flight = Flight(profile, options(tmp_path, url), open_endpoint=faults.open)
+        flight = Flight(profile, vehicle_clock_options(tmp_path, url), open_endpoint=faults.open)
         gap = {"positions": 0, "until": None}
 
         def stalled() -> bool:
@@ -97,7 +87,9 @@ async def test_kernels_are_compiled_before_the_link_opens(tmp_path):
         seen.append(flight.kernels_compile_s)
         raise OSError("no link in this test")
 
-    flight = Flight(profile, options(tmp_path, "udpin://127.0.0.1:1"), open_endpoint=opener)
+    flight = Flight(
+        profile, vehicle_clock_options(tmp_path, "udpin://127.0.0.1:1"), open_endpoint=opener
+    )
     result = await flight.run()
     assert result.outcome is Outcome.REFUSED and "no link" in result.reason
     assert seen and seen[0] is not None and seen[0] >= 0.0

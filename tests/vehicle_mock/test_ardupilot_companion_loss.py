@@ -18,25 +18,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard.app.flight import Flight, FlightOptions, Outcome
+from offboard.app.flight import Flight, Outcome
 from offboard.missions import SprayPassConfig
-from tests.offboard.mock_harness import running_mock, sim_profile, wait_for
+from tests.offboard.mock_harness import running_mock, sim_profile, vehicle_clock_options, wait_for
 
 BRAKE, GUIDED_NOGPS = 17, 20
 PASS = SprayPassConfig(
     width_m=10.0, length_m=30.0, line_spacing_m=5.0, speed_mps=2.5, altitude_m=4.0, hold_s=1.0
 )
 STEP_S = 0.05
-
-
-def options(tmp_path, url: str) -> FlightOptions:
-    return FlightOptions(
-        connect_url=url,
-        clock="vehicle",
-        record_dir=tmp_path / "records",
-        console=False,
-        install_signal_handlers=False,
-    )
 
 
 async def fly_until_a_spray_line(vehicle, flight: Flight) -> asyncio.Task:
@@ -100,7 +90,9 @@ async def test_killed_offboard_ends_in_brake_held_by_the_mock(tmp_path):
     profile = sim_profile("ardupilot", mission={"kind": "spray_pass", "spray_pass": PASS})
     assert profile.autopilot.set_companion_failsafe
     async with running_mock("ardupilot", tmp_path, liquid_l=0.0) as (vehicle, runner, url):
-        task = await fly_until_a_spray_line(vehicle, Flight(profile, options(tmp_path, url)))
+        task = await fly_until_a_spray_line(
+            vehicle, Flight(profile, vehicle_clock_options(tmp_path, url))
+        )
         params = vehicle.ap.params
         assert params.int("MAV_GCS_SYSID") == profile.connection.source_system
         assert params.int("FS_GCS_ENABLE") == 7 and params["FS_GCS_TIMEOUT"] == 1.0
@@ -129,7 +121,9 @@ async def test_without_the_failsafe_the_mock_levels_and_coasts_away(tmp_path):
         autopilot={"set_companion_failsafe": False, "check_failsafe_params": False},
     )
     async with running_mock("ardupilot", tmp_path, liquid_l=0.0) as (vehicle, runner, url):
-        task = await fly_until_a_spray_line(vehicle, Flight(profile, options(tmp_path, url)))
+        task = await fly_until_a_spray_line(
+            vehicle, Flight(profile, vehicle_clock_options(tmp_path, url))
+        )
         assert vehicle.ap.params.int("FS_GCS_ENABLE") == 0
         t_kill = vehicle.ap.t_s
         died = vehicle.plant.state.position_enu_m.copy()
@@ -149,7 +143,7 @@ async def test_without_the_failsafe_the_mock_levels_and_coasts_away(tmp_path):
 async def test_offboard_refuses_the_mock_without_the_companion_failsafe(tmp_path):
     profile = sim_profile("ardupilot", autopilot={"set_companion_failsafe": False})
     async with running_mock("ardupilot", tmp_path) as (vehicle, _runner, url):
-        result = await Flight(profile, options(tmp_path, url)).run()
+        result = await Flight(profile, vehicle_clock_options(tmp_path, url)).run()
         armed = vehicle.ap.armed
     assert result.outcome is Outcome.REFUSED
     assert "FS_GCS_ENABLE: 0, want 7" in result.reason
