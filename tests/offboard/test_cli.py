@@ -3,9 +3,12 @@ run against a ``vehicle-mock`` process over a signed MAVLink 2 link."""
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -40,16 +43,21 @@ def write_profile(tmp_path: Path, key_file: Path, connect_timeout_s: float = 15.
     return path
 
 
-@pytest.fixture
-def signed_mock(tmp_path):
+@contextlib.contextmanager
+def mock_process(
+    personality: str, tmp_path: Path, profile: str = "fast-test", params: dict | None = None
+) -> Iterator[str]:
+    """``vehicle-mock`` signing with KEY_HEX on a free port; ``params`` written to its
+    parameter store first (the rest at their defaults). Yields offboard's URL."""
     port = free_udp_port()
+    params_file = tmp_path / f"{personality}-params.json"
+    params_file.write_text(json.dumps(params or {}))
     process = subprocess.Popen(
         [
-            sys.executable, "-m", "vehicle_mock.cli", "--autopilot", "px4",
-            "--profile", str(REPO / "configs" / "mock" / "fast-test"),
+            sys.executable, "-m", "vehicle_mock.cli", "--autopilot", personality,
+            "--profile", str(REPO / "configs" / "mock" / profile),
             "--no-default-links", "--link", f"udpout://127.0.0.1:{port}",
-            "--params-file", str(tmp_path / "params.json"), "--wipe-params",
-            "--signing-key", KEY_HEX, "--quiet",
+            "--params-file", str(params_file), "--signing-key", KEY_HEX, "--quiet",
         ],
         cwd=REPO,
         stdout=subprocess.DEVNULL,
@@ -64,6 +72,12 @@ def signed_mock(tmp_path):
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+
+
+@pytest.fixture
+def signed_mock(tmp_path):
+    with mock_process("px4", tmp_path) as url:
+        yield url
 
 
 def test_bad_profile_is_one_line_naming_the_field_exit_2(tmp_path):
@@ -106,3 +120,44 @@ def test_wrong_signing_key_hears_no_autopilot(tmp_path, signed_mock):
     )  # fmt: skip
     assert result.returncode == 3
     assert "no autopilot HEARTBEAT" in result.stdout
+
+
+# what docs/field-guide.md has the user set on an ArduCopter before the first flight
+# (the field profile may not set them itself)
+FIELD_ARDUPILOT_PARAMS = {
+    "GUID_OPTIONS": 8,
+    "MAV_GCS_SYSID": 1,
+    "FS_GCS_ENABLE": 7,
+    "FS_GCS_TIMEOUT": 1,
+    "FS_OPTIONS": 24,
+}
+FIELD_PARAMS = {"px4": {}, "ardupilot": FIELD_ARDUPILOT_PARAMS}
+
+
+@pytest.mark.parametrize("personality", ["px4", "ardupilot"])
+def test_field_profile_on_the_simulators_port_passes_a_dry_run(personality, tmp_path):
+    """configs/field-<personality> as shipped, but for its connection (the serial port
+    becomes the simulator's, the signing key a test key), checks out against the mock's
+    30 kg sprayer set up as the field guide says."""
+    key = tmp_path / "key.hex"
+    key.write_text(KEY_HEX)
+    with mock_process(personality, tmp_path, "sprayer-30kg", FIELD_PARAMS[personality]) as url:
+        text = (REPO / "configs" / f"field-{personality}.toml").read_text()
+        connection = {
+            'url = "serial:///dev/ttyTHS1:921600"': f'url = "{url}"',
+            'key_file = "/etc/sprayer/mavlink-signing.key"': f'key_file = "{key}"',
+            # the profile is moved away from configs/, where its gains are
+            '= "control/': f'= "{REPO / "configs" / "control"}/',
+        }
+        for field, simulator in connection.items():
+            assert field in text, field
+            text = text.replace(field, simulator)
+        profile = tmp_path / f"field-{personality}.toml"
+        profile.write_text(text)
+        result = run_offboard(
+            "--profile", str(profile), "--dry-run", "--quiet",
+            "--record-dir", str(tmp_path / "records"),
+        )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "dry_run_ok" in result.stdout
+    assert "refused" not in result.stdout
