@@ -548,6 +548,7 @@ class Flight:
                 watchdog_reason=self._watchdog_reason,
                 engage=engage,
                 engage_error=_task_error(engage_task),
+                on_ground=decoder.on_ground,
             )
             if not supervisor.flying or not tick.fresh:
                 decision = supervisor.step(snapshot)
@@ -630,7 +631,6 @@ class Flight:
                     distance_from_start_m=math.hypot(offset[0], offset[1]),
                     height_above_start_m=float(offset[2]),
                     tank_fault=tank_fault,
-                    on_ground=decoder.on_ground,
                 )
             )
             self._record_events(decision, flight_t)

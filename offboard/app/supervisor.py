@@ -244,6 +244,15 @@ class FlightSupervisor:
             return self._restart_prestream(f"setpoint stream paused {snap.loop_gap_s:.2f} s")
         if m.phase is Phase.PRESTREAM:
             if snap.now - m.stream_t0 >= self.profile.autopilot.offboard_prestream_s:
+                if self.profile.flight.takeoff == "airborne" and snap.on_ground is True:
+                    # engaging would launch a vehicle the pilot has not taken off,
+                    # from a pre-stream at hover thrust
+                    return self._hand_back(
+                        None,
+                        "flight.takeoff = airborne, but the autopilot reports the vehicle "
+                        "on the ground: take off first",
+                        Outcome.REFUSED,
+                    )
                 m.phase = Phase.ENGAGING
                 return Decision(Do.START_ENGAGE)
             return Decision(Do.PRESTREAM)

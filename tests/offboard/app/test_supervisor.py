@@ -71,6 +71,28 @@ def test_prestream_runs_its_time_before_engaging():
     assert sup.step(snap(PRESTREAM_S + 0.01, engage=EngageStatus.RUNNING)).do is Do.PRESTREAM
 
 
+AIRBORNE = {"arming": "pilot", "takeoff": "airborne", "landing": "hold"}
+
+
+def test_airborne_take_over_of_a_vehicle_on_the_ground_is_refused_before_engaging():
+    sup = supervisor(flight=AIRBORNE)
+    assert sup.step(snap(0.0, armed=True, on_ground=True)).do is Do.PRESTREAM
+    decision = sup.step(snap(PRESTREAM_S, armed=True, on_ground=True))
+    assert (decision.do, decision.outcome, decision.action) == (
+        Do.HAND_BACK,
+        Outcome.REFUSED,
+        None,
+    )
+    assert "on the ground" in decision.reason and not sup.armed_once
+
+
+@pytest.mark.parametrize("on_ground", [False, None])  # in the air, or not reported
+def test_airborne_take_over_engages_a_vehicle_in_the_air(on_ground):
+    sup = supervisor(flight=AIRBORNE)
+    sup.step(snap(0.0, armed=True, on_ground=on_ground))
+    assert sup.step(snap(PRESTREAM_S, armed=True, on_ground=on_ground)).do is Do.START_ENGAGE
+
+
 def test_take_off_starts_the_flight_clock():
     sup = airborne(t=10.0)
     assert sup.flight_time_s(10.0) == 0.0
