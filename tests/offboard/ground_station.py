@@ -19,8 +19,12 @@ PX4_AUTO = 4
 PX4_AUTO_LOITER = 3
 ARDUPILOT_GUIDED = 4
 ARDUPILOT_LOITER = 5
-STILL_MPS = 0.1  # settled in a hold: vertical speed under this for SETTLE_S
-SETTLE_S = 1.0
+# settled: within SETTLE_BAND_M of the take-off height, vertical speed under STILL_MPS
+# for SETTLE_S of the vehicle's time (PX4 overshoots its take-off by 0.2 m and comes
+# back at 0.2 m/s: a take-over then starts from a descent)
+STILL_MPS = 0.1
+SETTLE_S = 2.0
+SETTLE_BAND_M = 0.25
 # ArduPilot SITL's RC input (UDP, 16 x uint16 PWM): roll, pitch, yaw centred; throttle
 # low to arm, centred once in the air so that Loiter holds height (SITL's own RC leaves
 # it at 1000, and Loiter would descend); channels 5..8 as SITL starts them, so no mode
@@ -175,7 +179,7 @@ class GroundStation:
     def take_off(self, autopilot: str, altitude_m: float, timeout_s: float) -> None:
         """Arm and climb with the autopilot's own take-off; then it holds (PX4 Hold,
         ArduPilot Loiter). Returns once it holds still near ``altitude_m`` above home
-        for SETTLE_S of the vehicle's time."""
+        for SETTLE_S of the vehicle's time (ArduPilot: in GUIDED, then in Loiter)."""
         # neither arms for a take-off before its estimator has a local position
         self.wait_for("local position", timeout_s, lambda: math.isfinite(self.z_up_m))
         if autopilot == "px4":
@@ -187,16 +191,21 @@ class GroundStation:
             self.arm(timeout_s)
             takeoff = (0, 0, 0, 0, 0, 0, altitude_m)
         self.until_accepted("take-off", 5.0, mav.MAV_CMD_NAV_TAKEOFF, *takeoff)
-        self.wait_for(
-            f"climb to {altitude_m} m", timeout_s, lambda: self.height_m > altitude_m - 0.3
-        )
+        self.wait_for(f"hover at {altitude_m} m", timeout_s, lambda: self.settled(altitude_m))
         if autopilot == "ardupilot":
             self.throttle_pwm = THROTTLE_CENTRED
             self.until_accepted("LOITER", 5.0, mav.MAV_CMD_DO_SET_MODE, 1, ARDUPILOT_LOITER)
+            self.still_since_s = self.t_boot_s  # settled again, in Loiter
         self.wait_for(
-            "still hold",
+            "settled hold",
             timeout_s,
-            lambda: self.mode_is_hold(autopilot) and self.t_boot_s - self.still_since_s >= SETTLE_S,
+            lambda: self.mode_is_hold(autopilot) and self.settled(altitude_m),
+        )
+
+    def settled(self, altitude_m: float) -> bool:
+        return (
+            abs(self.height_m - altitude_m) < SETTLE_BAND_M
+            and self.t_boot_s - self.still_since_s >= SETTLE_S
         )
 
     def mode_is_hold(self, autopilot: str) -> bool:

@@ -111,6 +111,23 @@ def _px4_command_links(firmware: Firmware, work: Path) -> Path:
     return target
 
 
+def _start_px4(
+    firmware: Firmware,
+    instance: int,
+    sim_env: dict[str, str],
+    params: dict[str, str],
+    workdir: Path | None,
+) -> FirmwareProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PX4_", "SPRAYER_"))}
+    env.update(sim_env)
+    env.update({f"PX4_PARAM_{name}": value for name, value in params.items()})
+    work = _workdir(f"px4-{instance}-", workdir)
+    binary = _px4_command_links(firmware, work)
+    env["PATH"] = f"{binary.parent}{os.pathsep}{env.get('PATH', '')}"
+    argv = [str(binary), "-d", "-i", str(instance), "-w", str(work), str(firmware.px4_etc)]
+    return FirmwareProcess(argv, env, work, "px4.log")
+
+
 def start_px4(
     firmware: Firmware,
     instance: int,
@@ -122,48 +139,48 @@ def start_px4(
     its ``simulator_mavlink`` connects to TCP 4560 + instance."""
     params = read_params(params_path)
     params.update(extra_params or {})
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("PX4_", "SPRAYER_"))}
-    env["PX4_SIM_MODEL"] = "none_iris"
-    env.update({f"PX4_PARAM_{name}": value for name, value in params.items()})
-    work = _workdir(f"px4-{instance}-", workdir)
-    binary = _px4_command_links(firmware, work)
-    env["PATH"] = f"{binary.parent}{os.pathsep}{env.get('PATH', '')}"
-    argv = [
-        str(binary),
-        "-d",
-        "-i",
-        str(instance),
-        "-w",
-        str(work),
-        str(firmware.px4_etc),
-    ]
-    return FirmwareProcess(argv, env, work, "px4.log")
+    return _start_px4(firmware, instance, {"PX4_SIM_MODEL": "none_iris"}, params, workdir)
+
+
+def start_px4_sih(
+    firmware: Firmware,
+    instance: int,
+    params: dict[str, str] | None = None,
+    workdir: Path | None = None,
+) -> FirmwareProcess:
+    """PX4 SITL flying its built-in SIH physics: a 1 kg quadrotor X hovering near
+    thrust 0.5 (airframe sihsim_quadx); ``params`` go in as ``PX4_PARAM_<NAME>``."""
+    sim_env = {"PX4_SIM_MODEL": "sihsim_quadx", "PX4_SIMULATOR": "sihsim"}
+    return _start_px4(firmware, instance, sim_env, dict(params or {}), workdir)
 
 
 def start_arducopter(
     firmware: Firmware,
     instance: int,
     serial_urls: list[str],
-    params_path: Path = ARDUPILOT_PARAMS,
+    params_path: Path | None = ARDUPILOT_PARAMS,
     home: str = "47.397742,8.545594,488.0,0",
     speedup: float = 1.0,
     workdir: Path | None = None,
     extra_params_path: Path | None = None,
+    model: str = "JSON:127.0.0.1",
 ) -> FirmwareProcess:
-    """ArduCopter SITL on the JSON physics backend (frames to UDP 9002 + 10 * instance).
+    """ArduCopter SITL on the JSON physics backend (frames to UDP 9002 + 10 * instance),
+    or on one of its own models (``model="quad"``: 3 kg, hover throttle 0.39).
 
-    ``serial_urls``: SERIAL0.. as SITL spells them (``udpclient:127.0.0.1:14550``).
+    ``serial_urls``: SERIAL0.. as SITL spells them (``udpclient:127.0.0.1:14550``);
+    ``params_path`` None: the firmware's own ``copter.parm`` defaults only.
     """
-    read_params(params_path)  # a bad line is one clear error, before the firmware starts
-    defaults = [str(firmware.ardupilot_defaults), str(params_path)]
-    if extra_params_path is not None:
-        read_params(extra_params_path)
-        defaults.append(str(extra_params_path))
+    defaults = [str(firmware.ardupilot_defaults)]
+    for path in (params_path, extra_params_path):
+        if path is not None:
+            read_params(path)  # a bad line is one clear error, before the firmware starts
+            defaults.append(str(path))
     work = _workdir(f"arducopter-{instance}-", workdir)
     argv = [
         str(firmware.binary),
         "--model",
-        "JSON:127.0.0.1",
+        model,
         "--speedup",
         f"{speedup:g}",
         "--defaults",
