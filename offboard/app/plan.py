@@ -55,7 +55,8 @@ class MinimumJerk:
         v0 = None
         if start_velocity is not None and float(np.linalg.norm(start_velocity)) > 0.0:
             v0 = np.asarray(start_velocity, float).copy()
-            duration = max(duration, 2.0 * float(np.linalg.norm(v0)) / JOIN_MAX_ACCEL_MPS2)
+            # stopping v0 on the spot, the quintic's peak deceleration is 3.9 v0 / T
+            duration = max(duration, 4.0 * float(np.linalg.norm(v0)) / JOIN_MAX_ACCEL_MPS2)
         return MinimumJerk(np.asarray(start, float), np.asarray(end, float), duration, v0)
 
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,24 +123,29 @@ class FlightPlan:
         moving = v0 is not None and float(np.linalg.norm(v0)) > 0.02
         turning = abs(self.yaw_turn_rad) > 0.02
         far = float(np.linalg.norm(first_position - self.start_enu_m)) > min_climb_m
+        # the position join and the yaw turn each take their own time: stretching the
+        # join for a slow yaw turn lets the engage velocity carry the reference on (a
+        # quintic from 0.26 m/s over 6 s overshot 0.3 m on PX4 SIH); the position waits
+        # at the mission's first point while the turn ends
+        self.climb_yaw_s = 1.875 * abs(self.yaw_turn_rad) / JOIN_MAX_YAW_RATE_RADPS
         if far or moving or turning:
             self.climb = MinimumJerk.between(
                 self.start_enu_m,
                 first_position,
                 climb_speed_mps,
                 start_velocity=v0 if moving else None,
-                min_duration_s=1.875 * abs(self.yaw_turn_rad) / JOIN_MAX_YAW_RATE_RADPS,
             )
         else:
             self.climb = MinimumJerk(first_position, first_position, 0.0)
             self.yaw_turn_rad = 0.0
+            self.climb_yaw_s = 0.0
         last = mission.sample(mission.duration_s)
         self.last_yaw_rad = last.yaw_rad
         last_position = last.position_enu_m + self.offset_enu_m
         self.land = land
         touchdown = np.array([last_position[0], last_position[1], self.ground_z_m])
         self.descent = MinimumJerk.between(last_position, touchdown, land_speed_mps)
-        self.t_mission_start_s = self.climb.duration_s
+        self.t_mission_start_s = max(self.climb.duration_s, self.climb_yaw_s)
         self.t_mission_end_s = self.t_mission_start_s + mission.duration_s
         self.t_land_end_s = self.t_mission_end_s + (self.descent.duration_s if land else 0.0)
 
@@ -181,7 +187,7 @@ class FlightPlan:
 
     def _climb_yaw(self, t_s: float) -> tuple[float, float]:
         """From the yaw at engage to the mission's, minimum-jerk over the climb."""
-        duration = self.climb.duration_s
+        duration = self.t_mission_start_s
         if duration <= 0.0 or self.yaw_turn_rad == 0.0:
             return self.first_yaw_rad, 0.0
         tau = min(max(t_s / duration, 0.0), 1.0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -131,3 +133,17 @@ def test_a_spray_pass_taken_over_above_its_altitude_start_climbs_never_descends(
     assert np.all(np.diff(heights) >= -1e-9)  # up only
     assert heights[-1] == pytest.approx(3.2)  # 3 m above home
     assert plan.phase(plan.duration_s + 1.0) == "hold"
+
+
+def test_a_slow_yaw_turn_does_not_let_the_engage_velocity_carry_the_reference_on():
+    """Taken over climbing at 0.26 m/s with a quarter turn to make: the reference stops
+    within a few centimetres (over the 6 s of the turn, it had overshot 0.3 m)."""
+    mission = HoverReference(position_enu_m=np.array([0.0, 0.0, 2.5]), yaw_rad=0.0)
+    plan = airborne_plan(mission, [0.0, 0.0, 2.5], velocity=(0.0, 0.0, 0.26), yaw=math.pi / 2)
+    heights = [
+        plan.sample(t).position_enu_m[2] for t in np.linspace(0, plan.t_mission_start_s, 300)
+    ]
+    assert max(abs(z - 2.5) for z in heights) < 0.1
+    assert plan.sample(plan.t_mission_start_s).yaw_rad == pytest.approx(0.0)
+    accels = [plan.sample(t).acceleration_enu_mps2[2] for t in np.linspace(0, 5, 500)]
+    assert max(abs(a) for a in accels) <= 1.05  # JOIN_MAX_ACCEL_MPS2: a thrust change of 10 %
