@@ -52,11 +52,10 @@ class MinimumJerk:
         distance = float(np.linalg.norm(end - start))
         # the peak speed of the profile is 1.875 d / T
         duration = max(1.875 * distance / speed_mps, min_duration_s, 0.0)
+        # never faster than JOIN_MAX_ACCEL_MPS2 (the profile's peak acceleration is
+        # 5.77 d / T^2), however short the way (4 cm at the climb speed took 0.09 s)
+        duration = max(duration, math.sqrt(5.77 * distance / JOIN_MAX_ACCEL_MPS2))
         v0 = None
-        if start_velocity is not None:
-            # a join from a vehicle in the air: never faster than JOIN_MAX_ACCEL_MPS2
-            # (the profile's peak acceleration is 5.77 d / T^2), however short the way
-            duration = max(duration, math.sqrt(5.77 * distance / JOIN_MAX_ACCEL_MPS2))
         if start_velocity is not None and float(np.linalg.norm(start_velocity)) > 0.0:
             v0 = np.asarray(start_velocity, float).copy()
             # stopping v0 on the spot, the quintic's peak deceleration is 3.9 v0 / T

@@ -153,9 +153,12 @@ def test_joining_a_nearby_first_point_from_a_slow_drift_is_gentle():
     """Engaged 4 cm below the mission, drifting at 3 cm/s (ArduCopter's Loiter): the
     join took 0.12 s, a 14 m/s^2 reference and a thrust step from 0.39 to 0.9."""
     mission = HoverReference(position_enu_m=np.array([0.0, 0.0, 2.5]), yaw_rad=0.0)
-    plan = airborne_plan(mission, [0.0, 0.0, 2.464], velocity=(0.02, -0.02, 0.009), yaw=0.0)
-    accels = [
-        float(np.linalg.norm(plan.sample(t).acceleration_enu_mps2))
-        for t in np.linspace(0, plan.t_mission_start_s, 500)
-    ]
-    assert max(accels) <= 1.05
+    # drifting (joined with its velocity), or all but still (joined from rest), with
+    # a turn to make
+    for velocity, yaw in (((0.02, -0.02, 0.009), 0.0), ((0.01, 0.0, 0.01), 0.5)):
+        plan = airborne_plan(mission, [0.0, 0.0, 2.464], velocity=velocity, yaw=yaw)
+        accels = [
+            float(np.linalg.norm(plan.sample(t).acceleration_enu_mps2))
+            for t in np.linspace(0, plan.t_mission_start_s, 500)
+        ]
+        assert max(accels) <= 1.05, (velocity, yaw)
