@@ -1,11 +1,40 @@
-"""Build the translational controller a profile asks for."""
+"""Build the translational controller, and the control step around it, that a
+profile asks for: one builder for the field process and the study's setpoint loop."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+from offboard.app.step import ControlStep, StepLimits
 from offboard.configuration import ConfigError, ModelT, load_config
 from offboard.control import Channels, Controller
+from offboard.estimation import HoverThrustEstimator
+from offboard.profile import Profile
+
+
+def build_control_step(profile: Profile, controller: Controller | None) -> ControlStep:
+    """The tick's control path: ``controller`` (None: the autopilot's own position
+    loop flies), the thrust map learned from the profile's sizing, the profile's limits."""
+    limits = profile.limits
+    return ControlStep(
+        controller,
+        HoverThrustEstimator(profile.vehicle.thrust_config()),
+        StepLimits(
+            max_tilt_rad=limits.max_tilt_rad,
+            min_thrust_norm=limits.min_thrust_norm,
+            max_thrust_norm=limits.max_thrust_norm,
+            max_attitude_rate_radps=math.radians(limits.max_attitude_rate_dps),
+        ),
+        learn_thrust=profile.vehicle.learn_thrust,
+    )
+
+
+def controller_for(profile: Profile, kind: str) -> Controller | None:
+    """The profile's gains for ``kind``; None for ``autopilot_cascade``."""
+    if kind == "autopilot_cascade":
+        return None
+    return make_controller(kind, getattr(profile.control.gains, kind))
 
 
 def make_controller(kind: str, gains_file: Path | None = None) -> Controller:

@@ -31,7 +31,7 @@ import numpy as np
 
 from offboard.app.arming import engage_and_arm
 from offboard.app.console import ConsoleStatus, status_line
-from offboard.app.controllers import make_controller
+from offboard.app.controllers import build_control_step, controller_for
 from offboard.app.mission_factory import build_mission, build_plan, ground_height_m
 from offboard.app.plan import FlightPlan
 from offboard.app.preflight import (
@@ -54,7 +54,7 @@ from offboard.app.session import (
     open_session,
     publish_values,
 )
-from offboard.app.step import Command, ControlFault, ControlStep, StepLimits, check_setpoint
+from offboard.app.step import Command, ControlFault, check_setpoint
 from offboard.app.supervisor import Decision, Do, EngageStatus, FlightSupervisor, Outcome, Snapshot
 from offboard.app.takeover import prepare_takeover
 from offboard.app.timing import LoopStats, VehicleTicker, WallTicker
@@ -70,7 +70,7 @@ from offboard.autopilot.link import LinkMonitor
 from offboard.autopilot.setpoints import attitude_target, position_target_message
 from offboard.configuration import ConfigError
 from offboard.control import Controller
-from offboard.estimation import HoverThrustEstimator, TankFault, TankMassEstimator
+from offboard.estimation import TankFault, TankMassEstimator
 from offboard.frames import quat_from_euler
 from offboard.mavlink import MavlinkEndpoint
 from offboard.missions import ReferenceSample
@@ -227,25 +227,11 @@ class Flight:
         # validate what can be validated before touching the link
         self.mission = build_mission(profile)
         self.signing = load_signing(profile)
-        self.controller: Controller | None = None
-        if self.controller_kind != "autopilot_cascade":
-            gains_file = getattr(profile.control.gains, self.controller_kind)
-            self.controller = make_controller(self.controller_kind, gains_file)
+        self.controller: Controller | None = controller_for(profile, self.controller_kind)
         self.tank_estimator = TankMassEstimator(
             profile.tank.estimator_config(profile.vehicle.dry_mass_kg)
         )
-        limits = profile.limits
-        self.step = ControlStep(
-            self.controller,
-            HoverThrustEstimator(profile.vehicle.thrust_config()),
-            StepLimits(
-                max_tilt_rad=limits.max_tilt_rad,
-                min_thrust_norm=limits.min_thrust_norm,
-                max_thrust_norm=limits.max_thrust_norm,
-                max_attitude_rate_radps=math.radians(limits.max_attitude_rate_dps),
-            ),
-            learn_thrust=profile.vehicle.learn_thrust,
-        )
+        self.step = build_control_step(profile, self.controller)
 
     def compile_kernels(self) -> float:
         """Compile (or load from the numba cache) the control law's machine code; seconds.

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import socket
 import struct
 import time
@@ -27,7 +26,7 @@ from offboard.frames import quat_enu_flu_to_ned_frd
 
 from .airframe import FirmwareAirframe
 from .companion import CompanionGate
-from .pacing import Pacer, phase_speedup
+from .pacing import Pacer, RunPace, phase_speedup
 from .sensors import ned_from_enu
 
 logger = logging.getLogger(__name__)
@@ -87,10 +86,11 @@ class ArduPilotBridgeSettings:
         return 9002 + 10 * self.instance
 
 
-class ArduPilotJsonBridge:
+class ArduPilotJsonBridge(RunPace):
     """Serve one ArduCopter instance; ``run()`` blocks until ``stop()``."""
 
     def __init__(self, airframe: FirmwareAirframe, settings: ArduPilotBridgeSettings) -> None:
+        super().__init__()
         self.airframe = airframe
         self.settings = settings
         self._sock: socket.socket | None = None
@@ -101,12 +101,8 @@ class ArduPilotJsonBridge:
         self.lost_frames = 0
         self.armed = False
         self.armed_once = False
-        self.awaiting_companion = False
         # the companion's setpoints hold the plant back (vehicle_mock/firmware/companion.py)
         self.gate: CompanionGate | None = None
-        self.wall_started: float | None = None
-        # (sim s, wall s) where the run changed phase: "ready", "armed"
-        self.marks: dict[str, tuple[float, float]] = {}
         self.trace: list[list[float]] | None = None
         self.trace_every = 8
         self._last_count: int | None = None
@@ -131,20 +127,6 @@ class ArduPilotJsonBridge:
             with contextlib.suppress(OSError):
                 self._sock.close()
         self._sock = None
-
-    def real_time_factor(self, since: str | None = None) -> float:
-        """Sim seconds per wall second over the whole run, or from a phase mark on."""
-        if self.wall_started is None:
-            return math.nan
-        sim0, wall0 = (0.0, self.wall_started) if since is None else self.marks.get(since, (0, 0))
-        if since is not None and since not in self.marks:
-            return math.nan
-        wall = time.monotonic() - wall0
-        return (self.sim_time_s - sim0) / wall if wall > 0 else math.nan
-
-    def mark_ready(self) -> None:
-        self.awaiting_companion = True
-        self.marks.setdefault("ready", (self.sim_time_s, time.monotonic()))
 
     @property
     def actuator_timeouts(self) -> int:
@@ -200,7 +182,7 @@ class ArduPilotJsonBridge:
             self.armed = bool(np.any(pwm[:4] > 1000.0))
             if self.armed and not self.armed_once:
                 self.armed_once = True
-                self.marks["armed"] = (self.sim_time_s, time.monotonic())
+                self.mark("armed")
             self.airframe.armed = self.armed
             self.airframe.set_motor_outputs(outputs)
             channel = self.settings.pump_channel

@@ -2,7 +2,41 @@
 
 from __future__ import annotations
 
+import math
 import time
+
+
+class RunPace:
+    """How a bridged run keeps pace with the wall clock: when its first frame went out
+    and the (sim s, wall s) of each phase mark ("ready", "armed"). Both bridges are
+    one; their ``sim_time_s`` is the plant's clock."""
+
+    sim_time_s: float
+
+    def __init__(self) -> None:
+        self.wall_started: float | None = None
+        self.marks: dict[str, tuple[float, float]] = {}
+        # set once the firmware is ready to fly: from then until the first arming the
+        # plant runs at real time, so a companion's start-up (imports, parameter reads)
+        # does not cost it seconds of vehicle time
+        self.awaiting_companion = False
+
+    def mark(self, phase: str) -> None:
+        self.marks[phase] = (self.sim_time_s, time.monotonic())
+
+    def mark_ready(self) -> None:
+        self.awaiting_companion = True
+        self.marks.setdefault("ready", (self.sim_time_s, time.monotonic()))
+
+    def real_time_factor(self, since: str | None = None) -> float:
+        """Sim seconds per wall second over the whole run, or from a phase mark on."""
+        if self.wall_started is None:
+            return math.nan
+        sim0, wall0 = (0.0, self.wall_started) if since is None else self.marks.get(since, (0, 0))
+        if since is not None and since not in self.marks:
+            return math.nan
+        wall = time.monotonic() - wall0
+        return (self.sim_time_s - sim0) / wall if wall > 0 else math.nan
 
 
 class Pacer:

@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .airframe import FirmwareAirframe
 from .companion import CompanionGate
-from .pacing import Pacer, phase_speedup
+from .pacing import Pacer, RunPace, phase_speedup
 
 logger = logging.getLogger(__name__)
 
@@ -51,10 +51,11 @@ class Px4BridgeSettings:
         return 4560 + self.instance
 
 
-class Px4HilBridge:
+class Px4HilBridge(RunPace):
     """Serve one PX4 instance; ``run()`` blocks until ``stop()`` or PX4 hangs up."""
 
     def __init__(self, airframe: FirmwareAirframe, settings: Px4BridgeSettings) -> None:
+        super().__init__()
         self.airframe = airframe
         self.settings = settings
         self._mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=51)
@@ -66,13 +67,6 @@ class Px4HilBridge:
         self.actuator_timeouts = 0
         self.last_controls = np.zeros(16)
         self.armed = False
-        self.wall_started: float | None = None
-        # (sim s, wall s) where the run changed phase: "ready", "armed"
-        self.marks: dict[str, tuple[float, float]] = {}
-        # set once the firmware is ready to fly: from then until the first arming the
-        # plant runs at real time, so a companion's start-up (imports, parameter reads)
-        # does not cost it seconds of vehicle time
-        self.awaiting_companion = False
         # the companion's setpoints hold the plant back (vehicle_mock/firmware/companion.py)
         self.gate: CompanionGate | None = None
         self.armed_once = False
@@ -155,20 +149,6 @@ class Px4HilBridge:
                 self.trace.append(self.airframe.truth_row())
             pacer.set_speedup(phase_speedup(self.awaiting_companion, self.armed_once, s.speedup))
             pacer.pace(self.sim_time_s)
-
-    def real_time_factor(self, since: str | None = None) -> float:
-        """Sim seconds per wall second over the whole run, or from a phase mark on."""
-        if self.wall_started is None:
-            return math.nan
-        sim0, wall0 = (0.0, self.wall_started) if since is None else self.marks.get(since, (0, 0))
-        if since is not None and since not in self.marks:
-            return math.nan
-        wall = time.monotonic() - wall0
-        return (self.sim_time_s - sim0) / wall if wall > 0 else math.nan
-
-    def mark_ready(self) -> None:
-        self.awaiting_companion = True
-        self.marks.setdefault("ready", (self.sim_time_s, time.monotonic()))
 
     # --- wire -------------------------------------------------------------------------
     def _write(self, message) -> None:
@@ -266,7 +246,7 @@ class Px4HilBridge:
         self.armed = bool(message.mode & _ARMED_FLAG)
         if self.armed and not self.armed_once:
             self.armed_once = True
-            self.marks["armed"] = (self.sim_time_s, time.monotonic())
+            self.mark("armed")
         self.airframe.armed = self.armed
         self.airframe.set_motor_outputs(controls[:4] if self.armed else np.zeros(4))
         self.airframe.set_pump_fraction(controls[self.settings.pump_channel] if self.armed else 0.0)

@@ -37,10 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from offboard.app.controllers import make_controller
-from offboard.app.step import Command, ControlStep, StepLimits
+from offboard.app.controllers import build_control_step, controller_for
+from offboard.app.step import Command, ControlStep
 from offboard.autopilot.telemetry import VehicleState
-from offboard.estimation import HoverThrustEstimator, MassEstimate
+from offboard.estimation import MassEstimate
 from offboard.missions import ReferenceSample
 from offboard.missions.spray_quality import spray_quality, tilt_from_quaternions
 from offboard.profile import Profile, load_profile
@@ -102,23 +102,9 @@ class SetpointResult:
         return float(self.trace.t_s[-1]) if self.trace.t_s.size else 0.0
 
 
-def build_control_step(profile: Profile, controller: str) -> ControlStep:
+def build_study_step(profile: Profile, controller: str) -> ControlStep:
     """ControlStep exactly as ``offboard.app.flight.Flight`` builds it from a profile."""
-    law = None
-    if controller != "autopilot_cascade":
-        law = make_controller(controller, getattr(profile.control.gains, controller))
-    limits = profile.limits
-    return ControlStep(
-        law,
-        HoverThrustEstimator(profile.vehicle.thrust_config()),
-        StepLimits(
-            max_tilt_rad=limits.max_tilt_rad,
-            min_thrust_norm=limits.min_thrust_norm,
-            max_thrust_norm=limits.max_thrust_norm,
-            max_attitude_rate_radps=math.radians(limits.max_attitude_rate_dps),
-        ),
-        learn_thrust=profile.vehicle.learn_thrust,
-    )
+    return build_control_step(profile, controller_for(profile, controller))
 
 
 def build_autopilot(plant: Any, personality: str, seed: int) -> Any:
@@ -184,7 +170,7 @@ def simulate_setpoint(
 
     plant = make_plant(scenario)
     autopilot = build_autopilot(plant, personality, scenario.seed)
-    step = build_control_step(profile, controller)
+    step = build_study_step(profile, controller)
     step.reset(plant.state.q_body_to_enu)
     initial = plant.state
     estimator_cfg = scenario.tank_estimator or tank_estimator_config(

@@ -16,7 +16,7 @@ from vehicle_mock.study.scenario import InitialState, Scenario
 from vehicle_mock.study.setpoint_loop import (
     DEFAULT_PROFILE,
     SetpointTick,
-    build_control_step,
+    build_study_step,
     simulate_setpoint,
 )
 
@@ -92,7 +92,7 @@ def test_the_setpoint_is_control_steps_command(sprayer):
     result = simulate_setpoint(scenario, "aipi_smc", on_tick=ticks.append)
     assert type(result.control_step) is ControlStep
     assert len(ticks) == result.trace.t_s.size == 200
-    replay = build_control_step(load_profile(DEFAULT_PROFILE), "aipi_smc")
+    replay = build_study_step(load_profile(DEFAULT_PROFILE), "aipi_smc")
     replay.reset(ticks[0].state.q_body_to_enu)
     for tick in ticks:
         replay.learn(tick.dt_s, tick.state, tick.mass, airborne=True)
