@@ -39,6 +39,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--record-dir", type=Path, default=Path("records"))
     parser.add_argument("--quiet", action="store_true", help="no live status line")
     parser.add_argument(
+        "--port",
+        type=int,
+        default=GCS_PORT,
+        help="the UDP port the mock sends its one link to (default: SITL's 14550 and its others)",
+    )
+    parser.add_argument(
         "--profile",
         type=Path,
         default=None,
@@ -57,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
             "--wipe-params",
             "--quiet",
         ]
+        if args.port != GCS_PORT:
+            # one link to that port alone: two demos side by side share no port
+            mock_command += ["--no-default-links", "--link", f"udpout://127.0.0.1:{args.port}"]
         if not args.real_time:
             mock_command.append("--lockstep")
         offboard_command = [
@@ -64,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             "-m",
             "offboard.cli",
             "--connect",
-            f"udp:127.0.0.1:{GCS_PORT}",
+            f"udp:127.0.0.1:{args.port}",
             *(["--profile", str(args.profile)] if args.profile else []),
             "--clock",
             "wall" if args.real_time else "vehicle",

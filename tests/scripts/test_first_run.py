@@ -11,12 +11,15 @@ against happen before and just after take-off, not along the lines.
 
 from __future__ import annotations
 
+import concurrent.futures
 import os
 import re
 import subprocess
 from pathlib import Path
 
 import pytest
+
+from tests.offboard.mock_harness import free_udp_port
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -41,16 +44,19 @@ def short_pass_profile(autopilot: str, folder: Path) -> Path:
     return profile
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_scripts_fly_completes_three_times_from_an_empty_numba_cache(autopilot, tmp_path):
-    cache = tmp_path / "numba-cache"
-    cache.mkdir()
-    profile = short_pass_profile(autopilot, tmp_path)
+def fly_three_times(autopilot: str, folder: Path, port: int) -> list[str]:
+    """``scripts/fly`` three times in a row against one initially empty numba cache;
+    what went wrong, run by run (empty: all three completed)."""
+    cache = folder / "numba-cache"
+    cache.mkdir(parents=True)
+    profile = short_pass_profile(autopilot, folder)
     environment = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    problems = []
     for attempt in range(1, 4):
-        records = tmp_path / f"records-{attempt}"
+        records = folder / f"records-{attempt}"
         command = [str(REPO / "scripts" / "fly"), "--autopilot", autopilot, "--quiet"]
         command += ["--profile", str(profile), "--record-dir", str(records)]
+        command += ["--port", str(port)]
         if attempt == 1:
             # what a fresh clone's first run meets when nothing filled the cache
             environment["SPRAYER_SKIP_KERNEL_CACHE"] = "1"
@@ -60,6 +66,23 @@ def test_scripts_fly_completes_three_times_from_an_empty_numba_cache(autopilot, 
             command, cwd=REPO, env=environment, capture_output=True, text=True, timeout=600
         )
         output = run.stdout + run.stderr
-        assert run.returncode == 0, f"run {attempt} exited {run.returncode}:\n{output[-3000:]}"
-        assert "completed: landed and disarmed" in output, f"run {attempt}:\n{output[-3000:]}"
-        assert any(cache.rglob("*.nbi")), "numba wrote no cache into NUMBA_CACHE_DIR"
+        if run.returncode != 0 or "completed: landed and disarmed" not in output:
+            problems.append(f"{autopilot} run {attempt} exited {run.returncode}:\n{output[-3000:]}")
+        if not any(cache.rglob("*.nbi")):
+            problems.append(f"{autopilot} run {attempt}: numba wrote no cache into NUMBA_CACHE_DIR")
+    return problems
+
+
+def test_scripts_fly_completes_three_times_from_an_empty_numba_cache(tmp_path):
+    # both personalities at once, each on its own port and cache: the same flights in
+    # about half the time on two cores (lockstep keeps each deterministic)
+    ports = {"px4": free_udp_port(), "ardupilot": free_udp_port()}
+    while ports["ardupilot"] == ports["px4"]:
+        ports["ardupilot"] = free_udp_port()
+    with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {
+            autopilot: pool.submit(fly_three_times, autopilot, tmp_path / autopilot, port)
+            for autopilot, port in ports.items()
+        }
+        problems = [p for future in futures.values() for p in future.result()]
+    assert not problems, "\n\n".join(problems)

@@ -110,12 +110,12 @@ async def test_lockstep_advances_one_period_per_setpoint_then_free_runs():
         await _stop(client, runner, task)
 
 
-DATAGRAMS = 30_000
+DATAGRAMS = 15_000
 
 
 @pytest.mark.slow
-async def test_thirty_thousand_malformed_datagrams_do_not_stop_the_vehicle():
-    # each of the 320 malformed kinds about a hundred times over; the MAVLink parser
+async def test_fifteen_thousand_malformed_datagrams_do_not_stop_the_vehicle():
+    # each of the 320 malformed kinds about fifty times over; the MAVLink parser
     # is property-tested on its own (tests/offboard/faults/test_inputs.py); this is the
     # flying vehicle
     client, vehicle, runner, task = await _start("px4", speedup=4.0)

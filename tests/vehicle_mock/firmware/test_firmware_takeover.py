@@ -7,7 +7,7 @@ GUIDED take-off, then Loiter). ``offboard`` with ``arming = "pilot"``, ``takeoff
 "airborne"``, ``landing = "hold"`` engages (OFFBOARD / GUIDED_NOGPS), flies a short
 mission and hands back in Hold / Loiter. Judged on the flight record: height
 excursion over the first 5 s of our control and the largest thrust step between
-ticks. PX4 also flies a whole flight from the ground: arm, climb, hover, land.
+ticks. (A whole flight from the ground on PX4 is test_firmware_flights.py's.)
 
 The loop runs on the vehicle's clock (``clock = "vehicle"``): on a loaded machine the
 firmware may pause for half a second and catch up, and a reference on the wall clock
@@ -175,16 +175,6 @@ async def test_px4_pilot_takes_off_offboard_takes_over_bumplessly_and_hands_back
     # the pre-stream starts where PX4's own controller was
     assert math.isfinite(autopilot_thrust)
     assert abs(metrics.prestream_thrust - autopilot_thrust) <= MAX_THRUST_STEP, metrics
-
-
-async def test_px4_full_flight_lands_and_ends_completed(px4, tmp_path):
-    hover = HoverMission(position_enu_m=(0.0, 0.0, 2.0), duration_s=3.0)
-    profile = sim_profile("px4", **SIH, mission={"kind": "hover", "hover": hover})
-    result = await Flight(profile, vehicle_clock_options(tmp_path, PX4_ONBOARD_URL)).run()
-    assert result.outcome is Outcome.COMPLETED, result.reason
-    assert result.exit_code == 0 and result.reason == "landed and disarmed"
-    kinds = [e["kind"] for e in result.summary["events"]]
-    assert "touchdown" in kinds and "failsafe" not in kinds
 
 
 @pytest.mark.skipif(
