@@ -146,15 +146,20 @@ def simulate_setpoint(
     personality: str = "px4",
     rate_loop_hz: int = 500,
     on_tick: Callable[[SetpointTick], None] | None = None,
+    control_step: ControlStep | None = None,
+    configure_autopilot: Callable[[Any], None] | None = None,
 ) -> SetpointResult:
     """Fly ``scenario`` through ControlStep and the mock's inner loops.
 
     ``profile`` (default ``configs/sim-px4.toml``) gives the controller's gains, the
     limits, the thrust model and the control rate, as in the field. ``on_tick`` sees
-    every ControlStep call. A ControlStep fault or a non-finite state ends the run
-    early; ``diverged`` says why.
+    every ControlStep call. ``control_step`` replaces the one the profile would build
+    (gains under study; ``controller`` is then its label, and a step without a control
+    law flies the autopilot's cascade). ``configure_autopilot`` sees the autopilot
+    before the first tick (its gains, its parameters). A ControlStep fault or a
+    non-finite state ends the run early; ``diverged`` says why.
     """
-    if controller not in SETPOINT_CONTROLLERS:
+    if control_step is None and controller not in SETPOINT_CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {SETPOINT_CONTROLLERS}")
     if not isinstance(profile, Profile):
         profile = load_profile(profile or DEFAULT_PROFILE)
@@ -170,7 +175,9 @@ def simulate_setpoint(
 
     plant = make_plant(scenario)
     autopilot = build_autopilot(plant, personality, scenario.seed)
-    step = build_study_step(profile, controller)
+    if configure_autopilot is not None:
+        configure_autopilot(autopilot)
+    step = build_study_step(profile, controller) if control_step is None else control_step
     step.reset(plant.state.q_body_to_enu)
     initial = plant.state
     estimator_cfg = scenario.tank_estimator or tank_estimator_config(
