@@ -81,7 +81,7 @@ def run(
     try:
         if clock not in (None, "wall", "vehicle"):
             raise ConfigError(f"--clock: expected wall or vehicle, got {clock!r}")
-        if controller not in (None, "aipi_smc", "pid", "autopilot_cascade"):
+        if controller not in (None, "aipi_smc", "pid", "pid_dob", "autopilot_cascade"):
             raise ConfigError(f"--controller: unknown controller {controller!r}")
         if connect is not None:
             from offboard.mavlink import parse_connection_url

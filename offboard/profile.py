@@ -107,13 +107,14 @@ class GainFiles(StrictModel):
 
     aipi_smc: Path | None = None
     pid: Path | None = None
+    pid_dob: Path | None = None
 
 
 class ControlConfig(StrictModel):
     rate_hz: float = Field(100.0, ge=10.0, le=500.0)
     # autopilot_cascade: no control here, the autopilot's position controller flies the
     # reference (SET_POSITION_TARGET_LOCAL_NED) - the baseline a user has without us
-    controller: Literal["aipi_smc", "pid", "autopilot_cascade"] = "aipi_smc"
+    controller: Literal["aipi_smc", "pid", "pid_dob", "autopilot_cascade"] = "aipi_smc"
     gains: GainFiles = GainFiles()
     clock: Literal["wall", "vehicle"] = "wall"  # --clock overrides
     # SCHED_FIFO priority of the process (1..99; 0 = normal scheduling). On a companion

@@ -38,7 +38,7 @@ def controller_for(profile: Profile, kind: str) -> Controller | None:
 
 
 def make_controller(kind: str, gains_file: Path | None = None) -> Controller:
-    """``aipi_smc`` or ``pid`` on the translational channels (world force out)."""
+    """``aipi_smc``, ``pid`` or ``pid_dob`` on the translational channels (world force out)."""
     if kind == "aipi_smc":
         from offboard.control import AipiSmc, AipiSmcGains
 
@@ -49,6 +49,11 @@ def make_controller(kind: str, gains_file: Path | None = None) -> Controller:
 
         pid_gains = PidGains() if gains_file is None else _load_gains(PidGains, gains_file)
         return PidController(pid_gains, channels=Channels.TRANSLATIONAL)
+    if kind == "pid_dob":
+        from offboard.control import PidDobController, PidDobGains
+
+        dob_gains = PidDobGains() if gains_file is None else _load_gains(PidDobGains, gains_file)
+        return PidDobController(dob_gains, channels=Channels.TRANSLATIONAL)
     raise ConfigError(f"control.controller: unknown controller {kind!r}")
 
 

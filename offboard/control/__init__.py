@@ -1,4 +1,4 @@
-"""Controllers as a pure library: AIPI-SMC, its PID baseline, force -> attitude/thrust.
+"""Controllers as a pure library: AIPI-SMC, the PID and PID + DOB baselines, force -> thrust.
 
 Everything here is plain numpy over world ENU / body FLU (see ``common`` for the state
 layout); no I/O, no clocks. ``docs/control.md`` describes the control laws with the
@@ -24,6 +24,7 @@ from offboard.control.mapping import (
     force_to_attitude_thrust,
 )
 from offboard.control.pid import PidController, PidGains
+from offboard.control.pid_dob import PidDobController, PidDobGains
 
 __all__ = [
     "GRAVITY_MPS2",
@@ -37,6 +38,8 @@ __all__ = [
     "NonFiniteInputError",
     "NonFiniteOutputError",
     "PidController",
+    "PidDobController",
+    "PidDobGains",
     "PidGains",
     "TiltThrustLimits",
     "body_rates_to_euler_rates",

@@ -31,6 +31,7 @@ class ControllerName(StrEnum):
     aipi_smc = "aipi_smc"
     aipi_smc_paper = "aipi_smc_paper"
     pid = "pid"
+    pid_dob = "pid_dob"
     px4_cascade = "px4_cascade"
     reference = "reference"
     autopilot_cascade = "autopilot_cascade"

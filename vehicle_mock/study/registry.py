@@ -2,7 +2,8 @@
 
 Gains come from ``configs/study/tuned-<controller>-<vehicle>.toml`` (written by
 ``benchmarks/tune_controllers.py``) when that file exists, else the library's
-defaults. ``aipi_smc_paper`` is AIPI-SMC with the gain set printed in the paper.
+defaults. ``aipi_smc_paper`` is AIPI-SMC with the gain set printed in the paper;
+``pid_dob`` the PID with a disturbance observer (given the applied input, as AIPI-SMC).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from vehicle_mock.study.controllers import SixChannelAdapter
 
 TUNED_DIR = Path(__file__).resolve().parents[2] / "configs" / "study"
 CONTROLLERS = ("aipi_smc", "pid", "px4_cascade", "reference")
-EXTRA_CONTROLLERS = ("aipi_smc_paper",)
+EXTRA_CONTROLLERS = ("aipi_smc_paper", "pid_dob")
 
 AIPI_DIAGNOSTIC_KEYS = ("R_hat", "Theta_hat", "S", "D_hat")
 
@@ -88,6 +89,15 @@ def make_factory(name: str, gains: Any = None, directory: Path | None = None):
             chosen = _gains(PidGains, name, context, directory, gains) or PidGains()
             controller = PidController(chosen, channels=Channels.ALL)
             return SixChannelAdapter(name, controller, context.limits)
+        if name == "pid_dob":
+            from offboard.control.pid_dob import PidDobController, PidDobGains
+
+            chosen = _gains(PidDobGains, name, context, directory, gains) or PidDobGains()
+            controller = PidDobController(chosen, channels=Channels.ALL)
+            return SixChannelAdapter(
+                name, controller, context.limits, diagnostic_keys=("disturbance_estimate",),
+                report_applied_force=True,
+            )  # fmt: skip
         if name == "reference":
             from vehicle_mock.study.reference_controller import ReferenceController, ReferenceGains
 

@@ -52,7 +52,7 @@ from vehicle_mock.study.vehicle import tank_estimator_config
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_PROFILE = REPO / "configs" / "sim-px4.toml"
-SETPOINT_CONTROLLERS = ("aipi_smc", "pid", "autopilot_cascade")
+SETPOINT_CONTROLLERS = ("aipi_smc", "pid", "pid_dob", "autopilot_cascade")
 
 
 @dataclass(frozen=True)
