@@ -28,6 +28,7 @@ from offboard.configuration import (
     resolve_config_path,
 )
 from offboard.estimation import HoverThrustConfig, TankEstimatorConfig
+from offboard.estimation.slosh_mode import TankGeometry
 from offboard.frames import GRAVITY_MPS2
 from offboard.mavlink.urls import parse_connection_url
 from offboard.missions import SprayPassConfig
@@ -110,12 +111,35 @@ class GainFiles(StrictModel):
     pid_dob: Path | None = None
 
 
+class SloshShapingConfig(StrictModel):
+    """Tuning of the fill-scheduled slosh stage (offboard/control/shaping.py)."""
+
+    # damping of the notch's poles: its width (0.5 ~ one octave wide at -3 dB)
+    notch_width: float = Field(0.5, gt=0.0, le=2.0)
+    # damping of its zeros: the gain at the slosh frequency is notch_depth / notch_width
+    notch_depth: float = Field(0.02, ge=0.0, le=2.0)
+    # the mode's damping ratio the ZV shaper is designed for (baffled tank ~0.03)
+    slosh_damping_ratio: float = Field(0.03, ge=0.0, lt=1.0)
+    # below this fraction of the tank's capacity the stage passes everything through
+    min_fill_fraction: float = Field(0.03, ge=0.0, lt=1.0)
+
+    @model_validator(mode="after")
+    def _a_notch(self) -> SloshShapingConfig:
+        if self.notch_depth >= self.notch_width:
+            raise ValueError("notch_depth must be below notch_width (else it is no notch)")
+        return self
+
+
 class ControlConfig(StrictModel):
     rate_hz: float = Field(100.0, ge=10.0, le=500.0)
     # autopilot_cascade: no control here, the autopilot's position controller flies the
     # reference (SET_POSITION_TARGET_LOCAL_NED) - the baseline a user has without us
     controller: Literal["aipi_smc", "pid", "pid_dob", "autopilot_cascade"] = "aipi_smc"
     gains: GainFiles = GainFiles()
+    # fill-scheduled slosh stage for every controller: "notch" on the commanded force,
+    # "zv" (zero-vibration input shaper) on the reference; needs [tank.geometry]
+    shaper: Literal["off", "notch", "zv"] = "off"
+    shaping: SloshShapingConfig = SloshShapingConfig()
     clock: Literal["wall", "vehicle"] = "wall"  # --clock overrides
     # SCHED_FIFO priority of the process (1..99; 0 = normal scheduling). On a companion
     # computer shared with other work this is what keeps the period p99 near nominal.
@@ -212,6 +236,8 @@ class TankConfig(StrictModel):
     reading_timeout_s: float = Field(5.0, gt=0.0, le=120.0)  # first reading, before arming
     mqtt: MqttConfig | None = None
     estimator: TankEstimatorTuning = TankEstimatorTuning()
+    # the tank's floor shape, for the slosh model (control.shaper); None: not known
+    geometry: TankGeometry | None = None
 
     @model_validator(mode="after")
     def _mqtt_needs_broker(self) -> TankConfig:
@@ -368,6 +394,11 @@ class Profile(StrictModel):
     def _consistent(self) -> Profile:
         if self.failsafe.setpoint_watchdog_s * self.control.rate_hz < 2.0:
             raise ValueError("failsafe.setpoint_watchdog_s must cover at least two control periods")
+        if self.control.shaper != "off" and self.tank.geometry is None:
+            raise ValueError(
+                f"control.shaper = {self.control.shaper!r} needs the tank's shape: add a "
+                "[tank.geometry] table (shape, length_m and width_m, or radius_m)"
+            )
         return self
 
 

@@ -15,8 +15,20 @@ from offboard.profile import Profile
 
 def build_control_step(profile: Profile, controller: Controller | None) -> ControlStep:
     """The tick's control path: ``controller`` (None: the autopilot's own position
-    loop flies), the thrust map learned from the profile's sizing, the profile's limits."""
+    loop flies), the thrust map learned from the profile's sizing, the profile's limits
+    and its slosh stage (``control.shaper``)."""
     limits = profile.limits
+    shaper = None
+    if profile.control.shaper != "off":
+        from offboard.control.shaping import SloshShaper
+
+        shaping = profile.control.shaping
+        shaper = SloshShaper(
+            profile.control.shaper, profile.tank.geometry, profile.tank.capacity_l,
+            notch_width=shaping.notch_width, notch_depth=shaping.notch_depth,
+            slosh_damping_ratio=shaping.slosh_damping_ratio,
+            min_fill_fraction=shaping.min_fill_fraction,
+        )  # fmt: skip
     return ControlStep(
         controller,
         HoverThrustEstimator(profile.vehicle.thrust_config()),
@@ -27,6 +39,7 @@ def build_control_step(profile: Profile, controller: Controller | None) -> Contr
             max_attitude_rate_radps=math.radians(limits.max_attitude_rate_dps),
         ),
         learn_thrust=profile.vehicle.learn_thrust,
+        shaper=shaper,
     )
 
 

@@ -1,7 +1,8 @@
 """One control tick, pure: state + reference + mass -> attitude/thrust setpoint.
 
 ``estimate -> AIPI-SMC (translational, world force) -> force_to_attitude_thrust
--> learned thrust map -> normalised thrust``, then the attitude setpoint is
+-> learned thrust map -> normalised thrust`` (with the optional slosh stage of
+``offboard.control.shaping`` on the reference or the force), then the attitude setpoint is
 slew-limited and everything is checked once more by :func:`check_setpoint`
 before it may leave the process.
 """
@@ -22,6 +23,7 @@ from offboard.control import (
     force_to_attitude_thrust,
     state_vector,
 )
+from offboard.control.shaping import SloshShaper
 from offboard.estimation import GRAVITY_MPS2, HoverThrustEstimator, MassEstimate
 from offboard.frames import (
     quat_conjugate,
@@ -99,8 +101,10 @@ class ControlStep:
         thrust_model: HoverThrustEstimator,
         limits: StepLimits,
         learn_thrust: bool = True,
+        shaper: SloshShaper | None = None,
     ) -> None:
         self.controller = controller
+        self.shaper = shaper
         self.thrust_model = thrust_model
         self.limits = limits
         self.learn_thrust = learn_thrust
@@ -114,6 +118,8 @@ class ControlStep:
     def reset(self, q_body_to_enu: np.ndarray | None = None) -> None:
         if self.controller is not None:
             self.controller.reset()
+        if self.shaper is not None:
+            self.shaper.reset()
         self._q_prev = None if q_body_to_enu is None else np.asarray(q_body_to_enu, float)
         self._last_thrust_norm = None
         self._last_thrust_n = None
@@ -164,6 +170,7 @@ class ControlStep:
     ) -> Command:
         if self.controller is None:
             raise ControlFault("no control law: the autopilot's own position loop flies")
+        ref = self._shaped_reference(dt_s, ref, mass)
         # an observer (AIPI-SMC's) must integrate the force actually produced, not the
         # one asked for (the autopilot's attitude loop lags, our clamps bite):
         # docs/control.md
@@ -185,6 +192,7 @@ class ControlStep:
         force = np.asarray(force, dtype=float)
         if force.shape != (3,) or not np.all(np.isfinite(force)):
             raise ControlFault(f"controller returned a non-finite force {force!r}")
+        force = self._shaped_force(dt_s, force, ref, mass)
         k = self.thrust_model.thrust_scale_n
         limits = TiltThrustLimits(
             tilt_max_rad=self.limits.max_tilt_rad,
@@ -205,6 +213,22 @@ class ControlStep:
         self._last_thrust_norm = thrust_norm
         self._last_thrust_n = thrust_norm * k
         return Command(q, thrust_norm, setpoint.thrust_n, force, setpoint.saturated, slewed)
+
+    def _shaped_reference(
+        self, dt_s: float, ref: ReferenceSample, mass: MassEstimate
+    ) -> ReferenceSample:
+        """The slosh stage on the reference (``control.shaper = "zv"``), else ``ref``."""
+        if self.shaper is None:
+            return ref
+        return self.shaper.shape_reference(dt_s, ref, mass.liquid_volume_l)
+
+    def _shaped_force(
+        self, dt_s: float, force: np.ndarray, ref: ReferenceSample, mass: MassEstimate
+    ) -> np.ndarray:
+        """The slosh stage on the commanded force (``control.shaper = "notch"``)."""
+        if self.shaper is None:
+            return force
+        return self.shaper.shape_force(dt_s, force, ref.yaw_rad, mass.liquid_volume_l)
 
     def idle(self, q_body_to_enu: np.ndarray, thrust_norm: float = 0.0) -> Command:
         """A level-ish setpoint for the pre-stream and the ground (thrust as given)."""
