@@ -114,10 +114,11 @@ class GainFiles(StrictModel):
 class SloshShapingConfig(StrictModel):
     """Tuning of the fill-scheduled slosh stage (offboard/control/shaping.py)."""
 
-    # damping of the notch's poles: its width (0.5 ~ one octave wide at -3 dB)
-    notch_width: float = Field(0.5, gt=0.0, le=2.0)
+    # damping of the notch's poles: its width (-3 dB band about 2 notch_width w wide);
+    # narrow, since it sits inside the position loop (0.5 cost cross-track accuracy)
+    notch_width: float = Field(0.15, gt=0.0, le=2.0)
     # damping of its zeros: the gain at the slosh frequency is notch_depth / notch_width
-    notch_depth: float = Field(0.02, ge=0.0, le=2.0)
+    notch_depth: float = Field(0.01, ge=0.0, le=2.0)
     # the mode's damping ratio the ZV shaper is designed for (baffled tank ~0.03)
     slosh_damping_ratio: float = Field(0.03, ge=0.0, lt=1.0)
     # below this fraction of the tank's capacity the stage passes everything through

@@ -200,7 +200,7 @@ def test_the_notch_follows_the_fill_and_steps_aside_when_nearly_empty():
     low = slosh_frequency_radps(geometry, 1.6)[0]  # 10 % fill
 
     def amplitude(volume_l):
-        shaper = SloshShaper("notch", geometry, 16.0)
+        shaper = SloshShaper("notch", geometry, 16.0, notch_width=0.5, notch_depth=0.02)
         t = np.arange(round(20.0 / DT)) * DT
         out = np.array([shaper.shape_force(DT, np.array([math.sin(low * s), 0.0, 300.0]), 0.0,
                                            volume_l)[0] for s in t])  # fmt: skip
