@@ -42,8 +42,10 @@ from offboard.control.pid import PidController, PidGains
 class PidDobGains(PidGains):
     """The PID's gains plus the observer's, per channel ``[x, y, z, roll, pitch, yaw]``."""
 
-    # observer bandwidth L (1/s): time constant 1/L of the estimate; 0 switches it off
-    observer_gain: SixNonNegative = (3.0, 3.0, 3.0, 10.0, 10.0, 10.0)
+    # observer bandwidth L (1/s): time constant 1/L of the estimate; 0 switches it off.
+    # Yaw is off: fed back there it raised the yaw IAE sevenfold in the torque-level
+    # study (docs/control.md)
+    observer_gain: SixNonNegative = (3.0, 3.0, 3.0, 10.0, 10.0, 0.0)
     # clamp of the estimated disturbance acceleration (m/s^2, rad/s^2)
     disturbance_limit: SixPositive = (4.0, 4.0, 4.0, 20.0, 20.0, 20.0)
     # relative shortfall of the applied input beyond which the estimate freezes

@@ -136,7 +136,7 @@ def test_saturation_freezes_the_estimate():
 def test_rotational_channels_estimate_an_unknown_torque():
     inertia = np.array([0.5, 0.6, 0.9])
     torque = np.array([0.4, -0.3, 0.2])
-    dob = PidDobController(PidDobGains(), Channels.ALL)
+    dob = PidDobController(PidDobGains(observer_gain=(3.0,) * 3 + (10.0,) * 3), Channels.ALL)
     xi, u_prev = np.zeros(12), None
     for _ in range(200):
         u = dob.step(ControlInput(DT, xi, np.zeros(12), np.zeros(6), MASS, 0.0, inertia,
