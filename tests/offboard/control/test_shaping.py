@@ -209,3 +209,28 @@ def test_the_notch_follows_the_fill_and_steps_aside_when_nearly_empty():
     assert amplitude(1.6) < 0.05  # tuned to this fill: the mode's frequency is notched
     assert amplitude(16.0) > 0.5  # a full tank sloshes faster: the notch has moved up
     assert amplitude(0.2) == pytest.approx(1.0, abs=1e-3)  # below min_fill_fraction: off
+
+
+@pytest.mark.parametrize("mode", ["notch", "zv"])
+def test_the_stage_flies_scheduled_from_the_tank_estimate(mode):
+    """Through the field's step and the mock's loops on the draining, sloshing sprayer:
+    the stage follows the tank estimator's volume every tick and the flight holds."""
+    from vehicle_mock.study.scenario_catalogue import nominal_scenario
+    from vehicle_mock.study.setpoint_loop import simulate_setpoint
+
+    profile = apply_overrides(load_profile(PROFILE), [f'control.shaper="{mode}"'])
+    step = build_control_step(profile, make_controller("pid_dob"))
+    shaper = step.shaper
+    assert isinstance(shaper, SloshShaper)
+    scheduled = []
+
+    def check(tick):
+        expected = slosh_frequency_radps(profile.tank.geometry, tick.mass.liquid_volume_l)
+        scheduled.append(np.allclose(shaper.frequencies_radps, expected, rtol=1e-12))
+
+    result = simulate_setpoint(nominal_scenario("sprayer-30kg", duration_s=6.0), "pid_dob",
+                               profile=profile, control_step=step, on_tick=check)  # fmt: skip
+    assert result.diverged is None
+    assert scheduled and all(scheduled)
+    # zv: errors against the unshaped reference include the shaper's ~0.16 s delay
+    assert result.metrics["max_position_error_m"] < (0.6 if mode == "zv" else 0.25)
