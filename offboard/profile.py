@@ -119,6 +119,21 @@ class ControlConfig(StrictModel):
     # SCHED_FIFO priority of the process (1..99; 0 = normal scheduling). On a companion
     # computer shared with other work this is what keeps the period p99 near nominal.
     realtime_priority: int = Field(0, ge=0, le=99)
+    # the autopilot's attitude lag (docs/control.md "Through the attitude lag"): off
+    # sends the attitude as today; fixed leads it by attitude_time_constant_s +
+    # attitude_delay_s; identified fits both online (the values below are its prior)
+    attitude_lag: Literal["off", "fixed", "identified"] = "off"
+    attitude_time_constant_s: float = Field(0.15, ge=0.02, le=1.0)
+    attitude_delay_s: float = Field(0.0, ge=0.0, le=0.2)
+    # what the lead differentiates: the whole desired attitude (filtered derivative; it
+    # leads the feedback too) or only the reference (its jerk, feed-forward)
+    attitude_lead_source: Literal["command", "reference"] = "command"
+    attitude_lead_max_deg: float = Field(10.0, gt=0.0, le=30.0)
+    # first-order filter on that derivative (and on the jerk of the rate feed-forward)
+    attitude_lead_filter_s: float = Field(0.2, ge=0.01, le=1.0)
+    # body-rate feed-forward from the reference's jerk, sent in SET_ATTITUDE_TARGET
+    # (ArduPilot adds it to its attitude loop; PX4 uses only the yaw rate)
+    rate_feedforward: bool = False
 
 
 class VehicleConfig(StrictModel):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from offboard.app.step import ControlStep, StepLimits
+from offboard.app.step import ControlStep, LagCompensation, StepLimits
 from offboard.configuration import ConfigError, ModelT, load_config
 from offboard.control import Channels, Controller
 from offboard.estimation import HoverThrustEstimator
@@ -27,6 +27,21 @@ def build_control_step(profile: Profile, controller: Controller | None) -> Contr
             max_attitude_rate_radps=math.radians(limits.max_attitude_rate_dps),
         ),
         learn_thrust=profile.vehicle.learn_thrust,
+        lag=lag_compensation(profile),
+    )
+
+
+def lag_compensation(profile: Profile) -> LagCompensation:
+    """The profile's attitude-lag compensation and rate feed-forward (default: off)."""
+    control = profile.control
+    return LagCompensation(
+        mode=control.attitude_lag,
+        time_constant_s=control.attitude_time_constant_s,
+        delay_s=control.attitude_delay_s,
+        lead_source=control.attitude_lead_source,
+        max_lead_rad=math.radians(control.attitude_lead_max_deg),
+        rate_feedforward=control.rate_feedforward,
+        derivative_filter_s=control.attitude_lead_filter_s,
     )
 
 

@@ -396,6 +396,8 @@ class Flight:
             self.driver = driver = await connect_driver(
                 link, profile, self.url, self.controller is None, waiting.update_waiting
             )
+            # PX4 drops roll/pitch rate feed-forward: the attitude lead then covers the lag
+            self.step.rates_reach_attitude_loop = driver.uses_roll_pitch_rates
             recorder.event(0.0, "autopilot", f"{driver.name} system {link.target_system}")
             logger.info("autopilot: %s (system %s)", driver.name, link.target_system)
             recorder.summary["autopilot_identity"] = await record_identity(link, profile)
@@ -833,7 +835,12 @@ class Flight:
 
     def _send(self, command: Command, state: VehicleState) -> None:
         link, driver = self._connected()
-        target = attitude_target(command.q_body_to_enu, driver.thrust_to_wire(command.thrust_norm))
+        target = attitude_target(
+            command.q_body_to_enu,
+            driver.thrust_to_wire(command.thrust_norm),
+            command.body_rate_flu_radps,
+            driver.body_rate_ignore_mask,
+        )
         limits = self.profile.limits
         problem = check_setpoint(
             target.q_frd_to_ned, target.thrust, limits.max_tilt_rad, limits.max_thrust_norm

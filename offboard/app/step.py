@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -23,6 +24,11 @@ from offboard.control import (
     state_vector,
 )
 from offboard.estimation import GRAVITY_MPS2, HoverThrustEstimator, MassEstimate
+from offboard.estimation.attitude_response import (
+    AttitudeResponseConfig,
+    AttitudeResponseEstimator,
+    tilt_vector,
+)
 from offboard.frames import (
     quat_conjugate,
     quat_from_euler,
@@ -46,6 +52,20 @@ class StepLimits:
 
 
 @dataclass(frozen=True)
+class LagCompensation:
+    """How the tick leads the autopilot's attitude lag (docs/control.md, "Through the
+    attitude lag"). ``off`` with no rate feed-forward leaves the tick as it was."""
+
+    mode: Literal["off", "fixed", "identified"] = "off"
+    time_constant_s: float = 0.15  # fixed: the lag; identified: the prior
+    delay_s: float = 0.0
+    lead_source: Literal["command", "reference"] = "command"
+    max_lead_rad: float = math.radians(10.0)
+    rate_feedforward: bool = False
+    derivative_filter_s: float = 0.2  # first-order filter on the tilt-rate / jerk estimate
+
+
+@dataclass(frozen=True)
 class Command:
     q_body_to_enu: np.ndarray
     thrust_norm: float
@@ -53,6 +73,8 @@ class Command:
     force_world_n: np.ndarray
     saturated: bool
     slew_limited: bool
+    # body-rate feed-forward (FLU, rad/s) to send with the attitude; None: rates ignored
+    body_rate_flu_radps: np.ndarray | None = None
 
 
 def slew_limit(
@@ -99,11 +121,18 @@ class ControlStep:
         thrust_model: HoverThrustEstimator,
         limits: StepLimits,
         learn_thrust: bool = True,
+        lag: LagCompensation | None = None,
     ) -> None:
         self.controller = controller
         self.thrust_model = thrust_model
         self.limits = limits
         self.learn_thrust = learn_thrust
+        self.lag = lag or LagCompensation()
+        # the stack adds roll/pitch rate feed-forward to its attitude loop (ArduPilot);
+        # PX4 drops them when an attitude is given - the flight sets this per driver
+        self.rates_reach_attitude_loop = True
+        self.attitude_response: AttitudeResponseEstimator | None = None
+        self._reset_lag()
         self._q_prev: np.ndarray | None = None
         self._last_thrust_norm: float | None = None
         self._last_thrust_n: float | None = None
@@ -119,6 +148,96 @@ class ControlStep:
         self._last_thrust_n = None
         self._last_velocity = None
         self._ground_thrust = None
+        self._reset_lag()
+
+    def _reset_lag(self) -> None:
+        self._accel_ref_prev: np.ndarray | None = None
+        self._jerk_f = np.zeros(3)
+        self._z_des_prev: np.ndarray | None = None
+        self._tilt_rate_f = np.zeros(3)
+        if self.attitude_response is not None:
+            self.attitude_response.restart()
+
+    def lead_s(self) -> float:
+        """How far ahead the attitude is sent: the lag's time constant plus its delay
+        (identified, or the profile's), less the time constant when the stack's attitude
+        loop takes the rate feed-forward (which then cancels the first-order part)."""
+        lag = self.lag
+        if lag.mode == "off":
+            return 0.0
+        tau, delay = lag.time_constant_s, lag.delay_s
+        if lag.mode == "identified" and self.attitude_response is not None:
+            response = self.attitude_response.estimate()
+            tau, delay = response.tau_s, response.delay_s
+        if lag.rate_feedforward and self.rates_reach_attitude_loop:
+            return delay
+        return tau + delay
+
+    def compensate_lag(
+        self,
+        dt_s: float,
+        state: VehicleState,
+        ref: ReferenceSample,
+        q_des: np.ndarray,
+        force_world_n: np.ndarray,
+        mass_kg: float,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The attitude to send so that the autopilot's lagged response meets ``q_des``,
+        and the body-rate feed-forward (None unless asked for).
+
+        The thrust axis must turn at ``omega = z_b x jerk / |a|`` (``a`` the specific
+        thrust) to follow the reference; the attitude is sent rotated ahead by
+        ``lead_s * omega`` (bounded by ``max_lead_rad``; the slew and tilt limits apply
+        after this). With ``lead_source = "command"`` the rotation rate is the filtered
+        derivative of the desired thrust axis itself."""
+        lag = self.lag
+        if dt_s <= 0.0:
+            return q_des, None
+        if lag.mode == "identified":
+            if self.attitude_response is None:
+                self.attitude_response = AttitudeResponseEstimator(
+                    AttitudeResponseConfig(
+                        dt_s=dt_s, tau_prior_s=lag.time_constant_s, delay_prior_s=lag.delay_s
+                    )
+                )
+            if self._q_prev is not None:
+                self.attitude_response.update(
+                    tilt_vector(self._q_prev), tilt_vector(state.q_body_to_enu)
+                )
+        alpha = dt_s / (lag.derivative_filter_s + dt_s)
+        accel = ref.acceleration_enu_mps2
+        if self._accel_ref_prev is not None:
+            self._jerk_f += alpha * ((accel - self._accel_ref_prev) / dt_s - self._jerk_f)
+        self._accel_ref_prev = accel.copy()
+        z_des = quat_to_rotation_matrix(q_des)[:, 2]
+        specific = max(float(np.linalg.norm(force_world_n)) / mass_kg, 0.5 * GRAVITY_MPS2)
+        omega_ref = np.cross(z_des, self._jerk_f) / specific  # world, rad/s
+        if self._z_des_prev is not None:
+            turn = np.cross(self._z_des_prev, z_des) / dt_s
+            self._tilt_rate_f += alpha * (turn - self._tilt_rate_f)
+        self._z_des_prev = z_des
+        q_cmd = q_des
+        lead = self.lead_s()
+        if lead > 0.0:
+            omega = omega_ref if lag.lead_source == "reference" else self._tilt_rate_f
+            theta = lead * omega
+            angle = float(np.linalg.norm(theta))
+            if angle > lag.max_lead_rad:
+                theta *= lag.max_lead_rad / angle
+                angle = lag.max_lead_rad
+            if angle > 1e-12:
+                axis = theta / angle
+                turn_q = np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
+                q_cmd = quat_normalize(quat_multiply(turn_q, q_des))
+        if not lag.rate_feedforward:
+            return q_cmd, None
+        omega_world = omega_ref + np.array([0.0, 0.0, ref.yaw_rate_radps])
+        rates = quat_to_rotation_matrix(q_cmd).T @ omega_world
+        limit = self.limits.max_attitude_rate_radps
+        norm = float(np.linalg.norm(rates))
+        if norm > limit:
+            rates *= limit / norm
+        return q_cmd, rates
 
     def warm_up(self, mass: MassEstimate) -> None:
         """Run the control law once on a synthetic hover and reset it: the first call
@@ -193,6 +312,11 @@ class ControlStep:
         )
         setpoint = force_to_attitude_thrust(force, ref.yaw_rad, limits)
         q = setpoint.q_body_to_enu
+        rates: np.ndarray | None = None
+        if self.lag.mode != "off" or self.lag.rate_feedforward:
+            q, rates = self.compensate_lag(dt_s, state, ref, q, force, mass.total_mass_kg)
+            if rates is not None and not np.all(np.isfinite(rates)):
+                raise ControlFault(f"non-finite body-rate feed-forward {rates!r}")
         slewed = False
         if self._q_prev is not None:
             q, slewed = slew_limit(self._q_prev, q, self.limits.max_attitude_rate_radps * dt_s)
@@ -204,7 +328,7 @@ class ControlStep:
         )
         self._last_thrust_norm = thrust_norm
         self._last_thrust_n = thrust_norm * k
-        return Command(q, thrust_norm, setpoint.thrust_n, force, setpoint.saturated, slewed)
+        return Command(q, thrust_norm, setpoint.thrust_n, force, setpoint.saturated, slewed, rates)
 
     def idle(self, q_body_to_enu: np.ndarray, thrust_norm: float = 0.0) -> Command:
         """A level-ish setpoint for the pre-stream and the ground (thrust as given)."""

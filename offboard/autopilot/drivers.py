@@ -84,6 +84,11 @@ class AutopilotDriver:
         {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT}
     )
 
+    # SET_ATTITUDE_TARGET with body rates: the rate ignore bits this stack wants, and
+    # whether its attitude loop adds roll/pitch rates as feed-forward
+    body_rate_ignore_mask = 0
+    uses_roll_pitch_rates = True
+
     def __init__(self, link: VehicleLink, telemetry_rate_hz: float) -> None:
         self.link = link
         self.telemetry_rate_hz = telemetry_rate_hz
@@ -153,6 +158,13 @@ class AutopilotDriver:
 class Px4Driver(AutopilotDriver):
     name = "px4"
     autopilot_id = MAV_AUTOPILOT_PX4
+    # mavlink_receiver: with an attitude, roll and pitch rates are dropped; the yaw
+    # rate is the setpoint's yaw feed-forward. Send only what it uses.
+    body_rate_ignore_mask = (
+        mav.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+        | mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    )
+    uses_roll_pitch_rates = False
 
     def __init__(
         self,
@@ -223,6 +235,9 @@ class Px4Driver(AutopilotDriver):
 class ArduPilotDriver(AutopilotDriver):
     name = "ardupilot"
     autopilot_id = MAV_AUTOPILOT_ARDUPILOTMEGA
+    # GCS_Mavlink: body rates all three or none (a partial set re-initialises guided);
+    # AC_AttitudeControl::input_quaternion adds them as feed-forward
+    body_rate_ignore_mask = 0
     # ArduCopter answers FAILED to a mode it cannot enter yet (not ready, EKF settling)
     transient_engage_refusals = frozenset(
         {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT, CommandResult.FAILED}

@@ -100,6 +100,12 @@ class AttitudeResponseEstimator:
         self._weight = 0.0
         self.exciting_samples = 0
 
+    def restart(self) -> None:
+        """A gap in the samples (a new flight): the models start again from the next
+        measurement, what was learned stays."""
+        self._model = None
+        self._history = None
+
     def update(self, u_prev: np.ndarray, y: np.ndarray) -> None:
         """One period: ``u_prev`` the tilt commanded last period, ``y`` the tilt now."""
         u_prev = np.asarray(u_prev, float)

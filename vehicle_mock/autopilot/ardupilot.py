@@ -391,11 +391,22 @@ class ArduPilotAutopilot(Autopilot):
                 return False
         else:
             q_body_to_enu = self.estimate.q_body_to_enu.copy()
-        if rates_flu_radps is not None and not (
-            np.all(np.isfinite(rates_flu_radps)) and np.all(np.abs(rates_flu_radps) < 50.0)
-        ):
-            self.counters.count("attitude_target_bad_rates")
-            return False
+        if rates_flu_radps is not None:
+            rates_flu_radps = np.asarray(rates_flu_radps, dtype=float)
+            if np.all(np.isnan(rates_flu_radps)):
+                rates_flu_radps = None
+            elif np.any(np.isnan(rates_flu_radps)):
+                # GCS_Mavlink: body rates are all three or none; a partial set is
+                # ill-defined and re-initialises guided (back to position hold)
+                self.counters.count("attitude_target_rates_ill_defined")
+                self.hold_position_enu_m = self.estimate.position_enu_m.copy()
+                self.setpoint = ExternalSetpoint(received_t_s=self.t_s)
+                return False
+            elif not (
+                np.all(np.isfinite(rates_flu_radps)) and np.all(np.abs(rates_flu_radps) < 50.0)
+            ):
+                self.counters.count("attitude_target_bad_rates")
+                return False
         q_body_to_enu, _ = clamp_lean(q_body_to_enu, math.radians(self.params["ANGLE_MAX"] / 100))
         thrust = min(1.0, max(-1.0, thrust))
         sp = ExternalSetpoint(

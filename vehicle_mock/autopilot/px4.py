@@ -322,11 +322,23 @@ class Px4Autopilot(Autopilot):
                 self.counters.count("attitude_target_bad_quaternion")
                 return False
             q_body_to_enu = q_body_to_enu / norm
-        if rates_flu_radps is not None and not (
-            np.all(np.isfinite(rates_flu_radps)) and np.all(np.abs(rates_flu_radps) < 50.0)
-        ):
-            self.counters.count("attitude_target_bad_rates")
-            return False
+        if rates_flu_radps is not None:
+            rates_flu_radps = np.asarray(rates_flu_radps, dtype=float)
+            given = rates_flu_radps[~np.isnan(rates_flu_radps)]
+            if not (np.all(np.isfinite(given)) and np.all(np.abs(given) < 50.0)):
+                self.counters.count("attitude_target_bad_rates")
+                return False
+            if q_body_to_enu is not None:
+                # mavlink_receiver: with an attitude, roll and pitch rates are dropped and
+                # the yaw rate becomes the attitude setpoint's yaw_sp_move_rate (a yaw
+                # feed-forward about world up); NaN when its ignore bit is set
+                rates_flu_radps = np.array([math.nan, math.nan, rates_flu_radps[2]])
+            elif np.isnan(rates_flu_radps[0]) or np.isnan(rates_flu_radps[1]):
+                # a rates setpoint needs both roll and pitch rates
+                self.counters.count("attitude_target_rates_ill_defined")
+                return False
+            else:
+                rates_flu_radps = np.nan_to_num(rates_flu_radps, nan=0.0)
         if q_body_to_enu is None and rates_flu_radps is None:
             self.counters.count("attitude_target_nothing_set")
             return False
@@ -382,10 +394,10 @@ class Px4Autopilot(Autopilot):
         if sp.kind is SetpointKind.RATES:
             return estimate.q_body_to_enu, thrust, np.asarray(sp.rates_flu_radps), 0.0
         q_sp = sp.q_body_to_enu
-        if sp.rates_flu_radps is not None:
-            rate_sp = self.attitude_ctrl.update(estimate.q_body_to_enu, q_sp, 0.0)
-            return q_sp, thrust, rate_sp + sp.rates_flu_radps, 0.0
-        return q_sp, thrust, None, 0.0
+        yaw_rate_ff = 0.0
+        if sp.rates_flu_radps is not None and math.isfinite(sp.rates_flu_radps[2]):
+            yaw_rate_ff = float(sp.rates_flu_radps[2])  # AttitudeControl: yawspeed feed-forward
+        return q_sp, thrust, None, yaw_rate_ff
 
     def on_takeoff_complete(self) -> None:
         self.set_mode(HOLD)

@@ -60,11 +60,13 @@ class SetpointService:
             q_enu = quat_ned_frd_to_enu_flu(q_wire) if np.all(np.isfinite(q_wire)) else q_wire
         rates_flu = None
         if (mask & RATES_IGNORE) != RATES_IGNORE:
+            # an ignored rate is NaN: each personality reads a partial set its way
+            nan = float("nan")
             rates_frd = np.array(
                 [
-                    0.0 if mask & ROLL_RATE_IGNORE else msg.body_roll_rate,
-                    0.0 if mask & PITCH_RATE_IGNORE else msg.body_pitch_rate,
-                    0.0 if mask & YAW_RATE_IGNORE else msg.body_yaw_rate,
+                    nan if mask & ROLL_RATE_IGNORE else msg.body_roll_rate,
+                    nan if mask & PITCH_RATE_IGNORE else msg.body_pitch_rate,
+                    nan if mask & YAW_RATE_IGNORE else msg.body_yaw_rate,
                 ]
             )
             rates_flu = frd_to_flu(rates_frd)

@@ -179,6 +179,7 @@ def simulate_setpoint(
         configure_autopilot(autopilot)
     step = build_study_step(profile, controller) if control_step is None else control_step
     step.reset(plant.state.q_body_to_enu)
+    step.rates_reach_attitude_loop = personality != "px4"  # PX4 drops roll/pitch rates
     initial = plant.state
     estimator_cfg = scenario.tank_estimator or tank_estimator_config(
         scenario.vehicle, scenario.level_sensor, initial_liquid_kg=float(initial.liquid_mass_kg)
@@ -216,7 +217,9 @@ def simulate_setpoint(
                 except Exception as exc:  # ControlFault: the field hands back here
                     diverged = f"{type(exc).__name__} at t = {t:.3f} s: {exc}"
                     break
-                autopilot.set_attitude_target(command.q_body_to_enu, None, command.thrust_norm)
+                autopilot.set_attitude_target(
+                    command.q_body_to_enu, command.body_rate_flu_radps, command.thrust_norm
+                )
                 saturated = command.saturated
             if on_tick is not None:
                 on_tick(SetpointTick(t, dt_control, observed, ref, mass, command))
