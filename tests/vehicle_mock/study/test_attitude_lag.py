@@ -39,12 +39,21 @@ def _turn_windows(scenario, t_s: np.ndarray) -> np.ndarray:
     return inside
 
 
-def _fly(scenario, *assignments: str):
+def _ardupilot_guided_nogps(autopilot) -> None:
+    """ArduCopter flown as the field flies it: GUIDED_NOGPS, GUID_OPTIONS bit 3 (thrust
+    is thrust), then the halved attitude gain."""
+    autopilot.params.set("GUID_OPTIONS", 8.0, persist=False)
+    assert autopilot.set_mode(20)
+    _halve_attitude_gain(autopilot)
+
+
+def _fly(scenario, *assignments: str, personality: str = "px4"):
     profile = apply_overrides(load_profile(DEFAULT_PROFILE), list(assignments))
     step = build_control_step(profile, controller_for(profile, CONTROLLER))
+    hook = _halve_attitude_gain if personality == "px4" else _ardupilot_guided_nogps
     result = simulate_setpoint(
         scenario, CONTROLLER, profile=profile, control_step=step,
-        configure_autopilot=_halve_attitude_gain,
+        configure_autopilot=hook, personality=personality,
     )  # fmt: skip
     assert result.diverged is None
     trace = result.trace
@@ -83,3 +92,12 @@ def test_identified_lead_cuts_the_turn_error(lag_off, lag_identified):
     # measured 0.097 -> 0.055 m RMS (-44 %), peak 0.196 -> 0.123 m
     assert turn_rms < 0.75 * lag_off[1]
     assert turn_max < 0.85 * lag_off[2]
+
+
+@pytest.mark.slow
+def test_rate_feed_forward_cuts_the_turn_error_where_the_stack_uses_it(scenario):
+    # ArduCopter adds the body rates to its attitude loop (PX4 drops roll/pitch rates)
+    _off, off_rms, _off_max = _fly(scenario, personality="ardupilot")
+    _on, on_rms, _on_max = _fly(scenario, "control.rate_feedforward=true", personality="ardupilot")
+    # measured 0.152 -> 0.107 m RMS (-29 %)
+    assert on_rms < 0.8 * off_rms
