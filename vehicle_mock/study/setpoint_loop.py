@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -148,6 +149,10 @@ def simulate_setpoint(
     on_tick: Callable[[SetpointTick], None] | None = None,
     control_step: ControlStep | None = None,
     configure_autopilot: Callable[[Any], None] | None = None,
+    observation_delay_s: float = 0.0,
+    command_delay_s: float = 0.0,
+    mass_estimate_scale: float = 1.0,
+    liquid_dumps: Sequence[tuple[float, float]] = (),
 ) -> SetpointResult:
     """Fly ``scenario`` through ControlStep and the mock's inner loops.
 
@@ -158,6 +163,16 @@ def simulate_setpoint(
     law flies the autopilot's cascade). ``configure_autopilot`` sees the autopilot
     before the first tick (its gains, its parameters). A ControlStep fault or a
     non-finite state ends the run early; ``diverged`` says why.
+
+    Perturbations (the robustness campaign; the defaults fly the loop unperturbed):
+    ``observation_delay_s`` hands ControlStep the plant state from that long ago and
+    ``command_delay_s`` holds each attitude setpoint that long before the autopilot
+    takes it (the telemetry and command legs of the link; both rounded to rate-loop
+    ticks; the autopilot's own cascade closes on board and sees neither).
+    ``mass_estimate_scale`` scales the total mass the controller is told (a biased
+    mass estimate; the plant is untouched). ``liquid_dumps`` are ``(t_s, fraction)``:
+    at ``t_s`` that fraction of the liquid then in the tank leaves at once (a scripted
+    dump: a mass step the level sensor sees).
     """
     if control_step is None and controller not in SETPOINT_CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {SETPOINT_CONTROLLERS}")
@@ -172,6 +187,16 @@ def simulate_setpoint(
         raise ValueError(f"physics_hz {scenario.physics_hz} is no multiple of {rate_loop_hz}")
     dt_rate = 1.0 / rate_loop_hz
     dt_control = per_control * dt_rate
+    obs_ticks = _delay_ticks("observation_delay_s", observation_delay_s, dt_rate)
+    cmd_ticks = _delay_ticks("command_delay_s", command_delay_s, dt_rate)
+    if not (math.isfinite(mass_estimate_scale) and mass_estimate_scale > 0.0):
+        raise ValueError(f"mass_estimate_scale must be positive, got {mass_estimate_scale!r}")
+    dumps = sorted((float(t), float(f)) for t, f in liquid_dumps)
+    if any(not 0.0 <= f <= 1.0 for _, f in dumps):
+        raise ValueError(f"liquid_dumps fractions must be within [0, 1], got {dumps!r}")
+    # the observations of the last obs_ticks + 1 rate ticks; (due rate tick, command)
+    observed_history: deque[VehicleState] = deque(maxlen=obs_ticks + 1)
+    pending: deque[tuple[int, Command]] = deque()
 
     plant = make_plant(scenario)
     autopilot = build_autopilot(plant, personality, scenario.seed)
@@ -192,7 +217,12 @@ def simulate_setpoint(
     wall_start = time.perf_counter()
     for k in range(n_ticks * per_control):
         t = k * dt_rate
+        while dumps and dumps[0][0] <= t + 1e-9:
+            _, fraction = dumps.pop(0)
+            plant.set_liquid_mass_kg(float(plant.state.liquid_mass_kg) * (1.0 - fraction))
         state = plant.state
+        if obs_ticks:
+            observed_history.append(_vehicle_state(state, t))
         if k % per_control == 0:  # the offboard tick
             position = state.position_enu_m
             if not (np.all(np.isfinite(position)) and np.max(np.abs(position)) < 1e5):
@@ -202,7 +232,15 @@ def simulate_setpoint(
             pump_cmd = scenario.pump_flow_lpm if ref.pump_on else 0.0
             plant.set_pump_flow_cmd_lpm(pump_cmd)
             mass = sensing.step(t, dt_control, pump_cmd, float(state.liquid_volume_l))
-            observed = _vehicle_state(state, t)
+            if mass_estimate_scale != 1.0:
+                mass = replace(mass, total_mass_kg=mass.total_mass_kg * mass_estimate_scale)
+            # the oldest kept observation: obs_ticks rate ticks ago (fewer at the start),
+            # stamped with the vehicle's time then and received now
+            observed = (
+                replace(observed_history[0], received_s=t)
+                if obs_ticks
+                else _vehicle_state(state, t)
+            )
             command = None
             step.learn(dt_control, observed, mass, airborne=True)
             if step.controller is None:
@@ -216,10 +254,16 @@ def simulate_setpoint(
                 except Exception as exc:  # ControlFault: the field hands back here
                     diverged = f"{type(exc).__name__} at t = {t:.3f} s: {exc}"
                     break
-                autopilot.set_attitude_target(command.q_body_to_enu, None, command.thrust_norm)
+                if cmd_ticks:
+                    pending.append((k + cmd_ticks, command))
+                else:
+                    autopilot.set_attitude_target(command.q_body_to_enu, None, command.thrust_norm)
                 saturated = command.saturated
             if on_tick is not None:
                 on_tick(SetpointTick(t, dt_control, observed, ref, mass, command))
+        while pending and pending[0][0] <= k:  # the command leg of the link delivers
+            delivered = pending.popleft()[1]
+            autopilot.set_attitude_target(delivered.q_body_to_enu, None, delivered.thrust_norm)
         # the autopilot's rate-loop tick, as the mock's personality flies its setpoint
         estimate = _estimate(state, t)
         q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.navigator.external(dt_rate, estimate)
@@ -258,6 +302,12 @@ def simulate_setpoint(
     result.metrics = setpoint_metrics(trace, scenario)
     result.metrics["diverged"] = diverged
     return result
+
+
+def _delay_ticks(name: str, delay_s: float, dt_rate_s: float) -> int:
+    if not (math.isfinite(delay_s) and delay_s >= 0.0):
+        raise ValueError(f"{name} must be >= 0, got {delay_s!r}")
+    return round(delay_s / dt_rate_s)
 
 
 def setpoint_metrics(trace: SetpointTrace, scenario: Scenario) -> dict[str, Any]:
