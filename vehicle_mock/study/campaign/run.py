@@ -1,0 +1,224 @@
+"""One campaign run: ``(controller, cell, seed)`` -> a flat row of metrics.
+
+The controller is built from the profile (``configs/sim-px4.toml``) or, when a gains
+directory is given, from its ``tuned-<controller>.toml``; the PX4-style cascade's
+tuned file holds :class:`~vehicle_mock.autopilot.cascade.CascadeGains` fields,
+applied to the autopilot before the first tick. Everything a run does follows from
+its arguments and its seed: the same row whichever process computes it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vehicle_mock.study.campaign.grid import Cell, RunSpec
+from vehicle_mock.study.campaign.mission import DUMP_FRACTION, EVENT_WINDOW_S, campaign_scenario
+
+REPO = Path(__file__).resolve().parents[3]
+DEFAULT_PROFILE = REPO / "configs" / "sim-px4.toml"
+# campaign name -> the setpoint loop's controller name
+SETPOINT_NAME = {
+    "aipi_smc": "aipi_smc",
+    "pid": "pid",
+    "pid_dob": "pid_dob",
+    "px4_cascade": "autopilot_cascade",
+}
+CONTROLLERS = tuple(SETPOINT_NAME)
+EVENT_TYPES = ("pump", "mass", "gust")
+# bump when the mission, the perturbations or the metrics change: old rows are redone
+CODE_VERSION = "campaign/1"
+
+METRIC_COLUMNS = (
+    "xte_rms_m",
+    "xte_p95_m",
+    "xte_fraction_over_limit",
+    "height_err_p95_m",
+    "speed_err_p95_rel",
+    *(f"recovery_{e}_peak_m" for e in EVENT_TYPES),
+    *(f"recovery_{e}_s" for e in EVENT_TYPES),
+    "tilt_rate_rms_radps",
+    "thrust_std_n",
+    "saturated_fraction",
+    "diverged",
+)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What every run of one campaign shares (picklable: it goes to the workers)."""
+
+    profile: Path = DEFAULT_PROFILE
+    gains_dir: Path | None = None
+    duration_s: float | None = None  # None: the whole mission
+
+    def gains_file(self, controller: str) -> Path | None:
+        if self.gains_dir is None:
+            return None
+        for name in {controller, SETPOINT_NAME[controller]}:
+            path = Path(self.gains_dir) / f"tuned-{name}.toml"
+            if path.is_file():
+                return path
+        return None
+
+    def gains_hash(self, controller: str) -> str:
+        """Hash of what sets this controller's gains (the tuned file or the profile's)."""
+        digest = hashlib.sha256(CODE_VERSION.encode())
+        digest.update(f"{self.duration_s!r}".encode())
+        path = self.gains_file(controller)
+        if path is not None:
+            digest.update(path.read_bytes())
+        else:
+            digest.update(Path(self.profile).read_bytes())
+            own = _profile_gains_path(Path(self.profile), controller)
+            if own is not None and own.is_file():
+                digest.update(own.read_bytes())
+        return digest.hexdigest()[:12]
+
+
+def _profile_gains_path(profile_path: Path, controller: str) -> Path | None:
+    from offboard.profile import load_profile
+
+    gains = load_profile(profile_path).control.gains
+    value = getattr(gains, SETPOINT_NAME[controller], None)
+    return Path(value) if value is not None else None
+
+
+def controller_available(controller: str, config: RunConfig | None = None) -> str | None:
+    """None if the controller can be built here, else why not (e.g. not on this branch)."""
+    try:
+        _control_step(controller, config or RunConfig())
+    except Exception as exc:  # an unknown kind is a ConfigError or an AttributeError
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def _control_step(controller: str, config: RunConfig) -> Any:
+    from offboard.app.controllers import build_control_step, controller_for, make_controller
+    from offboard.profile import load_profile
+
+    profile = load_profile(config.profile)
+    kind = SETPOINT_NAME[controller]
+    if kind == "autopilot_cascade":
+        return build_control_step(profile, None)
+    path = config.gains_file(controller)
+    law = make_controller(kind, path) if path is not None else controller_for(profile, kind)
+    return build_control_step(profile, law)
+
+
+def configure_autopilot(
+    attitude_gain: float, cascade_gains_file: Path | None = None
+) -> Callable[[Any], None]:
+    """The hook that scales the autopilot's attitude P gains (and, for the cascade
+    baseline, applies tuned CascadeGains fields) before the first tick."""
+
+    def configure(autopilot: Any) -> None:
+        from vehicle_mock.autopilot.cascade import AttitudeControl, PositionCascade
+
+        gains = autopilot.gains
+        if cascade_gains_file is not None:
+            from offboard.configuration import read_toml
+
+            data = read_toml(cascade_gains_file)
+            table = data["gains"] if isinstance(data.get("gains"), dict) else data
+            gains = type(gains).model_validate({**gains.model_dump(), **table})
+            autopilot.position_ctrl = PositionCascade(gains)
+        gains = gains.model_copy(
+            update={
+                "roll_p": gains.roll_p * attitude_gain,
+                "pitch_p": gains.pitch_p * attitude_gain,
+                "yaw_p": gains.yaw_p * attitude_gain,
+            }
+        )
+        autopilot.gains = gains
+        autopilot.attitude_ctrl = AttitudeControl(gains)
+
+    return configure
+
+
+def simulate_run(spec: RunSpec, config: RunConfig, **overrides: Any) -> tuple[Any, Any]:
+    """Fly one run; returns the :class:`SetpointResult` (trace and metrics) and the
+    mission's :class:`~.mission.CampaignEvents`."""
+    from vehicle_mock.study.setpoint_loop import simulate_setpoint
+
+    cell = spec.cell
+    scenario = campaign_scenario(cell, spec.seed, config.duration_s)
+    events = scenario.metadata["events"]
+    cascade_file = config.gains_file(spec.controller) if spec.controller == "px4_cascade" else None
+    kwargs: dict[str, Any] = dict(
+        profile=config.profile,
+        control_step=_control_step(spec.controller, config),
+        configure_autopilot=configure_autopilot(cell.attitude_gain, cascade_file),
+        observation_delay_s=cell.latency_s,
+        command_delay_s=cell.latency_s,
+        mass_estimate_scale=1.0 + cell.mass_bias,
+        liquid_dumps=((events.mass_s, DUMP_FRACTION),),
+    )
+    kwargs.update(overrides)
+    return simulate_setpoint(scenario, SETPOINT_NAME[spec.controller], **kwargs), events
+
+
+def run_row(spec: RunSpec, config: RunConfig) -> dict[str, Any]:
+    """The run's flat row: its key columns, the metrics, the wall time."""
+    cpu_start = time.process_time()
+    result, events = simulate_run(spec, config)
+    row: dict[str, Any] = {
+        "controller": spec.controller,
+        "cell": spec.cell.key,
+        "seed": spec.seed,
+        "code_version": CODE_VERSION,
+        "gains_hash": config.gains_hash(spec.controller),
+        **spec.cell.as_dict(),
+    }
+    row.update(flat_metrics(result, events))
+    # not part of the result: how long it took here (sizing the grid)
+    row["wall_time_s"] = round(result.wall_time_s, 3)
+    row["cpu_time_s"] = round(time.process_time() - cpu_start, 3)
+    return row
+
+
+def flat_metrics(result: Any, events: Any) -> dict[str, Any]:
+    """The spray metrics of one SetpointResult as one flat dict (NaN where undefined)."""
+    quality = result.metrics.get("spray_quality", {})
+    nan = float("nan")
+
+    def number(value: Any) -> float:
+        return nan if value is None else float(value)
+
+    out: dict[str, Any] = {
+        "xte_rms_m": number(quality.get("xte_rms_m")),
+        "xte_p95_m": number(quality.get("xte_p95_m")),
+        "xte_fraction_over_limit": number(quality.get("xte_fraction_over_limit")),
+        "height_err_p95_m": number(quality.get("height_error_p95_m")),
+        "speed_err_p95_rel": number(quality.get("speed_error_p95_rel")),
+    }
+    recoveries = quality.get("recovery", [])
+    for kind, times in events.by_type().items():
+        found = [r for r in recoveries if any(abs(r["event_s"] - t) < 1e-6 for t in times)]
+        peaks = [r["peak_error_m"] for r in found]
+        # never back within 5 cm inside the window: counted as the whole window
+        settle = [
+            EVENT_WINDOW_S
+            if r["time_to_within_tolerance_s"] is None
+            else r["time_to_within_tolerance_s"]
+            for r in found
+        ]
+        out[f"recovery_{kind}_peak_m"] = max(peaks) if peaks else nan
+        out[f"recovery_{kind}_s"] = max(settle) if settle else nan
+    out["tilt_rate_rms_radps"] = number(quality.get("tilt_rate_rms_radps"))
+    out["thrust_std_n"] = number(quality.get("thrust_std"))
+    saturated = quality.get("saturated_time_s")
+    sim = result.sim_time_s
+    out["saturated_fraction"] = nan if saturated is None or sim <= 0 else saturated / sim
+    out["diverged"] = result.diverged is not None
+    return {
+        k: (round(v, 6) if isinstance(v, float) and math.isfinite(v) else v) for k, v in out.items()
+    }
+
+
+__all__ = ["CONTROLLERS", "METRIC_COLUMNS", "Cell", "RunConfig", "run_row", "simulate_run"]
