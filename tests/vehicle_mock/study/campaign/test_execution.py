@@ -103,3 +103,25 @@ def test_the_same_row_from_this_process_and_from_a_process_pool(tmp_path, tiny):
     # and another seed is another flight (the seed drives the gusts)
     other = run_row(RunSpec("aipi_smc", specs[0].cell, 5), tiny)
     assert other["tilt_rate_rms_radps"] != serial["aipi_smc"]["tilt_rate_rms_radps"]
+
+
+def test_the_cluster_executor_says_what_to_install_without_dask(tmp_path, tiny, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_dask(name, *args, **kwargs):
+        if name.startswith("dask"):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    specs = [RunSpec("pid", Cell(), 0)]
+    with pytest.raises(SystemExit, match=r"sprayer-offboard\[cluster\]"):
+        execute(
+            specs,
+            tiny,
+            ResultsTable(tmp_path / "t.csv"),
+            executor="dask",
+            scheduler="tcp://127.0.0.1:1",
+        )
