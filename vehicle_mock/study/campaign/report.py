@@ -93,7 +93,11 @@ def summarise(
         mine = [r for r in rows if r["controller"] == name]
         entry["runs"] = len(mine)
         entry["diverged_runs"] = sum(bool(r["diverged"]) for r in mine)
+        cpu = [float(r["cpu_time_s"]) for r in mine if "cpu_time_s" in r]
+        entry["cpu_time_s_median"] = _clean(float(np.median(cpu))) if cpu else None
         report["controllers"][name] = entry
+    cpu = [float(r["cpu_time_s"]) for r in rows if "cpu_time_s" in r]
+    report["cpu_time_s_total"] = round(sum(cpu), 1)
     report["paired"] = _paired(data, cells, present, resamples)
     report["goal"] = _goal(data, cells, present, report["paired"])
     return report
