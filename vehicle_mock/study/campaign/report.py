@@ -221,12 +221,13 @@ def write_figure(rows: Sequence[Mapping[str, Any]], controllers: Sequence[str], 
         image = ax.imshow(grid, cmap="viridis_r", vmin=0.0, vmax=top, aspect="auto")
         ax.set_title(name)
         ax.set_xticks(range(len(winds)), [f"{w:g}" for w in winds])
-        ax.set_yticks(range(len(fills)), [f"{f:.0%}" for f in fills])
+        first = ax is axes[0][0]
+        ax.set_yticks(range(len(fills)), [f"{f:.0%}" for f in fills] if first else [])
         ax.set_xlabel("steady wind (m/s, gusty)")
         for i in range(grid.shape[0]):
             for j in range(grid.shape[1]):
                 if np.isfinite(grid[i, j]):
-                    colour = "white" if grid[i, j] < 0.5 * top else "black"
+                    colour = "black" if grid[i, j] < 0.5 * top else "white"  # light: small
                     ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", color=colour)
     axes[0][0].set_ylabel("tank fill")
     fig.colorbar(image, ax=axes[0].tolist(), label="worst-case XTE p95 (m)")
