@@ -90,6 +90,17 @@ def clamp_tilt(q_body_to_enu: np.ndarray, max_tilt_rad: float) -> tuple[np.ndarr
     return quat_normalize(quat_multiply(correction, q)), True
 
 
+def fill_level(mass: MassEstimate) -> float | None:
+    """The tank's fill level for the controller (0..1): the estimate's own fill
+    fraction where it has one, else the liquid's share of the total mass."""
+    fill = getattr(mass, "fill_fraction", None)
+    if fill is not None:
+        return float(fill)
+    if not (mass.total_mass_kg > 0.0 and math.isfinite(mass.liquid_mass_kg)):
+        return None
+    return min(max(mass.liquid_mass_kg / mass.total_mass_kg, 0.0), 1.0)
+
+
 class ControlStep:
     """Controller + thrust model + limits; :meth:`compute` once per tick."""
 
@@ -175,6 +186,7 @@ class ControlStep:
             mass_kg=mass.total_mass_kg,
             mass_rate_kgps=mass.liquid_mass_rate_kgps,
             applied_input_prev=self.applied_force_n(state),
+            fill_fraction=fill_level(mass),
         )
         try:
             force = self.controller.step(inp)

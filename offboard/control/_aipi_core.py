@@ -8,16 +8,23 @@ Layout (n = 2p state rows, p channels, h hidden units):
 ``realised_thrust``: this call integrates the last force as realised along the
              measured thrust axis (eq. 14) rather than as commanded
 ``theta_cap``: (p, p) bound on |Theta_hat| entries
-``phys``   : [M, Mdot, Ix, Iy, Iz, Ixdot, Iydot, Izdot]
-``pvec``   : (4, p) rows iota, k_s, Gamma_p, integral zone (0: always integrate)
+``phys``   : [M, Mdot, Ix, Iy, Iz, Ixdot, Iydot, Izdot, fill] (fill: liquid fraction
+             0..1 for the normalised NN inputs, NaN when unknown)
+``pvec``   : (8, p) rows iota, k_s, Gamma_p, integral zone (0: always integrate), and
+             the scales of the normalised NN inputs (position error, rate error, rate)
+             and of e_z in the Theta law
+``v_in``   : (h, n) on the paper's state xi, or (h, 3p + 2) on the normalised inputs
+             [z_pos / scale, z_rate / scale, rate / scale, 2 fill - 1, 1], each clipped
+             to [-1, 1]
 ``vstate`` : (9, n) rows zeta, s_int, z0, z_int, d_zeta_rest, d_s_int, z_prev,
               saturated (first p entries, 1.0 where the output was clamped or the
               applied input fell short of it), filtered switching term (first p)
 ``w``      : (2, h, p) W_hat and its derivative
 ``theta``  : (2, p, p) Theta_hat and its derivative
 ``rhat``   : (2, p) R_hat (entry 0 only when not per channel) and its derivative
-``diag``   : (8, n) rows D_hat, S, and (first p entries) W^T phi, Xi2 D_hat, u_s, u_o,
-              Xi1^T S, e_z
+``diag``   : (10, max(n, 3p + 2)) rows D_hat, S, and (first p entries) W^T phi, Xi2 D_hat, u_s, u_o,
+              the adaptation drive (Xi1^T S, or S_rate with physical units), e_z and the
+              switching term (N / N m); row 9 the NN's input vector
 Returns 0 on success, 1 for a non-finite input, 2 for a non-finite result.
 """
 
@@ -45,6 +52,15 @@ KERNEL_PARAMETERS = np.dtype(
         ("switching_per_channel", np.bool_),
         ("structured_sliding_damping", np.bool_),
         ("pi_adaptation_per_channel", np.bool_),
+        # NN on the normalised, bounded inputs (else on the paper's state xi)
+        ("nn_normalised", np.bool_),
+        # adaptation driven by S_rate (m/s, rad/s) and the NN / switching outputs in
+        # acceleration units times g^-1 (else by Xi1^T S, outputs in N / N m)
+        ("physical_adaptation", np.bool_),
+        # ablation: each adaptive part on or off (off: output 0, its state frozen)
+        ("use_nn", np.bool_),
+        ("use_switching", np.bool_),
+        ("adaptive_pi", np.bool_),
         # output limits: force through the tilt/thrust envelope, torque per axis
         ("force_limited", np.bool_),
         ("thrust_min_n", np.float64),
@@ -95,7 +111,7 @@ def aipi_smc_step(
     for i in range(p):
         if not math.isfinite(accel_ref[i]):
             return 1
-    for i in range(phys.shape[0]):
+    for i in range(8):
         if not math.isfinite(phys[i]):
             return 1
     if not (math.isfinite(dt) and dt > 0.0):
@@ -116,6 +132,11 @@ def aipi_smc_step(
     realised_thrust = realised_thrust and p == 6
     adaptation_per_channel = par.pi_adaptation_per_channel
     switching_filter_s = par.switching_filter_s
+    nn_normalised = par.nn_normalised
+    physical = par.physical_adaptation
+    use_nn = par.use_nn
+    use_switching = par.use_switching
+    adaptive_pi = par.adaptive_pi
 
     mass = phys[0]
     mass_rate = phys[1]
@@ -219,19 +240,34 @@ def aipi_smc_step(
     d_hat = diag[0]
     for i in range(n):
         d_hat[i] = lam[i] * (z[i] - zeta[i])
-    # NN identifier (eq. 20): phi_j = 2 / (1 + exp(-V_j xi)) - 1 = tanh(V_j xi / 2)
+    # NN identifier (eq. 20): phi_j = 2 / (1 + exp(-V_j x)) - 1 = tanh(V_j x / 2), x the
+    # paper's state xi or the normalised inputs (errors, rates, fill; no positions)
+    m = v_in.shape[1]
+    if nn_normalised:
+        x_nn = np.empty(m)
+        for i in range(p):
+            x_nn[i] = min(max(z[2 * i] / pvec[4, i], -1.0), 1.0)
+            x_nn[p + i] = min(max(z[2 * i + 1] / pvec[5, i], -1.0), 1.0)
+            x_nn[2 * p + i] = min(max(xi[2 * i + 1] / pvec[6, i], -1.0), 1.0)
+        fill = phys[8]
+        x_nn[3 * p] = min(max(2.0 * fill - 1.0, -1.0), 1.0) if math.isfinite(fill) else 0.0
+        x_nn[3 * p + 1] = 1.0
+    else:
+        x_nn = xi
     phi = np.empty(h)
     for j in range(h):
         acc = 0.0
-        for i in range(n):
-            acc += v_in[j, i] * xi[i]
+        for i in range(m):
+            acc += v_in[j, i] * x_nn[i]
         phi[j] = math.tanh(0.5 * acc)
-    nn = np.empty(p)
-    for i in range(p):
-        acc = 0.0
-        for j in range(h):
-            acc += w[0, j, i] * phi[j]
-        nn[i] = acc
+    nn = np.zeros(p)
+    if use_nn:
+        for i in range(p):
+            acc = 0.0
+            for j in range(h):
+                acc += w[0, j, i] * phi[j]
+            # physical units: W^T phi is an acceleration, g^-1 makes it a force
+            nn[i] = acc * ginv[i] if physical else acc
     # Integral sliding surface (eq. 25, Pi = H = I)
     surface = diag[1]
     for i in range(n):
@@ -241,7 +277,8 @@ def aipi_smc_step(
     dist_force = np.empty(p)
     s_abs_sum = 0.0
     for i in range(p):
-        s_proj[i] = surface[2 * i + 1] / ginv[i]
+        # the adaptation drive: Xi1^T S as printed, or S_rate itself (physical units)
+        s_proj[i] = surface[2 * i + 1] if physical else surface[2 * i + 1] / ginv[i]
         dist_force[i] = d_hat[2 * i + 1] * ginv[i]
         s_abs_sum += abs(s_proj[i])
     # Sliding-mode part (eq. 26) with the boundary layer of Remark 4.3
@@ -251,6 +288,10 @@ def aipi_smc_step(
     for i in range(p):
         sgn = (2.0 / math.pi) * math.atan(s_proj[i] / pvec[0, i])
         r = rhat[0, i] if per_channel else rhat[0, 0]
+        if physical:
+            r *= ginv[i]  # R_hat is an acceleration: the force it stands for
+        if not use_switching:
+            r = 0.0
         # Remark 4.3: optional first-order low-pass on the switching term, so that it
         # does not ask for more bandwidth than the actuators have
         switching_filtered[i] += blend * (r * sgn - switching_filtered[i])
@@ -263,13 +304,11 @@ def aipi_smc_step(
         u_s[i] = -nn[i] - switching_filtered[i] - dist_force[i] - damping
     # Adaptive PI nominal (eq. 35-39): u_o = -s0 Theta e_z (+ known dynamics)
     e_z = np.empty(p)
-    e_norm_sq = 0.0
     for i in range(p):
         acc = 0.0
         for k in range(n):
             acc += r1[i, k] * z[k] + r2[i, k] * z_int[k]
         e_z[i] = acc
-        e_norm_sq += acc * acc
     u_o = np.empty(p)
     for i in range(p):
         acc = 0.0
@@ -323,18 +362,30 @@ def aipi_smc_step(
         z_prev[i] = z[i]
     for j in range(h):
         for i in range(p):
-            w[1, j, i] = gamma_n[j] * (phi[j] * s_proj[i] - n1 * w[0, j, i])
+            w[1, j, i] = gamma_n[j] * (phi[j] * s_proj[i] - n1 * w[0, j, i]) if use_nn else 0.0
+    # e_z in the Theta law relative to its scale (1: as printed)
+    e_scaled_sq = 0.0
     for i in range(p):
-        if per_channel:
+        e_scaled = e_z[i] / pvec[7, i]
+        e_scaled_sq += e_scaled * e_scaled
+    for i in range(p):
+        if not use_switching:
+            rhat[1, i] = 0.0
+        elif per_channel:
             rhat[1, i] = alpha_o * (abs(s_proj[i]) - lambda_b * rhat[0, i])
         else:
             rhat[1, i] = alpha_o * (s_abs_sum - lambda_b * rhat[0, 0]) if i == 0 else 0.0
         # no gain growth on a clamped channel (it cannot use more gain)
-        growth = 0.0 if saturated[i] > 0.5 else s0 * e_norm_sq
+        growth = 0.0 if saturated[i] > 0.5 else s0 * e_scaled_sq
         if adaptation_per_channel and saturated[i] < 0.5:
-            growth = s0 * e_z[i] * e_z[i]
+            e_scaled = e_z[i] / pvec[7, i]
+            growth = s0 * e_scaled * e_scaled
         for k in range(p):
-            theta[1, i, k] = pvec[2, i] * (growth * k1[i, k] - s1 * (theta[0, i, k] - theta0[i, k]))
+            if adaptive_pi:
+                leak = s1 * (theta[0, i, k] - theta0[i, k])
+                theta[1, i, k] = pvec[2, i] * (growth * k1[i, k] - leak)
+            else:
+                theta[1, i, k] = 0.0
 
     for i in range(p):
         diag[2, i] = nn[i]
@@ -343,4 +394,7 @@ def aipi_smc_step(
         diag[5, i] = u_o[i]
         diag[6, i] = s_proj[i]
         diag[7, i] = e_z[i]
+        diag[8, i] = switching_filtered[i]
+    for i in range(m):
+        diag[9, i] = x_nn[i]
     return 0

@@ -53,6 +53,9 @@ Matrix = list[list[float]]
 
 STATE_SIZE = 12
 CHANNELS = 6
+# normalised NN inputs of the six channels: position errors, rate errors, rates, the
+# fill feature and a constant (AipiSmcGains.nn_inputs = "normalised")
+NORMALISED_INPUTS = 3 * CHANNELS + 2
 
 # Scale factors of the printed random matrices (section 5.1).
 PAPER_R1_SCALE = 20.0
@@ -91,7 +94,24 @@ class AipiSmcGains(StrictModel):
     nn_initial_weight_range: tuple[float, float] = (0.0, 0.0)
     nn_learning_rate: float = Field(default=0.5, ge=0.0)  # Gamma_n (times identity)
     nn_leakage: float = Field(default=0.5, gt=0.0)  # n1
-    nn_input_weights_matrix: Matrix | None = None  # V, hidden x 12
+    nn_input_weights_matrix: Matrix | None = None  # V, hidden x 12 (normalised: x 20)
+    # what the NN sees: "paper_state" = xi as printed (absolute positions included),
+    # "normalised" = per channel the position error, rate error and rate, each divided
+    # by its scale and clipped to [-1, 1], the fill level (2 f - 1) and a constant
+    nn_inputs: Literal["paper_state", "normalised"] = "paper_state"
+    nn_position_error_scale: SixPositive = (1.0, 1.0, 1.0, 0.2, 0.2, 0.2)  # m, rad
+    nn_rate_error_scale: SixPositive = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)  # m/s, rad/s
+    nn_rate_scale: SixPositive = (5.0, 5.0, 5.0, 2.0, 2.0, 2.0)  # m/s, rad/s
+    # units of the adaptation laws (eq. 29-30): "paper" = driven by Xi1^T S = g S_rate
+    # (1e-3 on a 30 kg vehicle), R_hat and W_hat^T phi in N / N m; "physical" = driven
+    # by S_rate (m/s, rad/s), R_hat and W_hat^T phi accelerations, times g^-1 in u_s
+    # (the boundary layer is then in m/s, rad/s)
+    adaptation_units: Literal["paper", "physical"] = "paper"
+    # ablation: each adaptive part of u can be switched off (its state stays at its
+    # initial value and its diagnostic at zero); all off = PI + disturbance observer
+    use_nn: bool = True
+    use_switching: bool = True
+    adaptive_pi: bool = True
     nn_initial_weights_matrix: Matrix | None = None  # W_hat(0), hidden x 6
 
     # Disturbance observer (eq. 22): Lambda per channel (position and rate rows)
@@ -124,6 +144,8 @@ class AipiSmcGains(StrictModel):
     pi_theta_max_ratio: float = Field(default=2.0, ge=0.0)
     # adapt each channel's Theta from its own e_z,i^2 instead of |e_z|^2 (eq. 39)
     pi_adaptation_per_channel: bool = True
+    # e_z in the Theta law is taken relative to this scale (m/s, rad/s; 1 = as printed)
+    pi_adaptation_error_scale: SixPositive = (1.0,) * 6
     pi_r1_matrix: Matrix | None = None
     pi_r2_matrix: Matrix | None = None
     pi_k1_matrix: Matrix | None = None
@@ -159,7 +181,8 @@ class AipiSmcGains(StrictModel):
     @model_validator(mode="after")
     def _matrix_shapes(self) -> AipiSmcGains:
         h = self.hidden_units
-        _shape_checked(self.nn_input_weights_matrix, (h, STATE_SIZE), "nn_input_weights_matrix")
+        inputs = NORMALISED_INPUTS if self.nn_inputs == "normalised" else STATE_SIZE
+        _shape_checked(self.nn_input_weights_matrix, (h, inputs), "nn_input_weights_matrix")
         _shape_checked(self.nn_initial_weights_matrix, (h, CHANNELS), "nn_initial_weights_matrix")
         _shape_checked(
             self.sliding_damping_matrix, (CHANNELS, STATE_SIZE), "sliding_damping_matrix"
@@ -203,6 +226,8 @@ class AipiSmcGains(StrictModel):
             pi_adaptation_per_channel=False,
             feedforward_known_dynamics=True,
             nominal_mass_scaled=False,
+            nn_inputs="paper_state",
+            adaptation_units="paper",
         )
 
     def matrices(self) -> dict[str, np.ndarray]:
@@ -239,6 +264,11 @@ class AipiSmcGains(StrictModel):
         for key, value in explicit.items():
             if value is not None:
                 built[key] = np.asarray(value, dtype=float)
+        if self.nn_inputs == "normalised" and self.nn_input_weights_matrix is None:
+            # its own stream: the other matrices are the same whatever the NN sees
+            low, high = self.nn_input_weight_range
+            stream = np.random.default_rng([self.seed, NORMALISED_INPUTS])
+            built["v_in"] = stream.uniform(low, high, size=(h, NORMALISED_INPUTS))
         built["theta0"] = np.diag(self.pi_theta_initial)
         return built
 
@@ -283,6 +313,11 @@ class AipiSmc:
         record["switching_per_channel"] = g.switching_per_channel
         record["structured_sliding_damping"] = g.structured_sliding_damping
         record["pi_adaptation_per_channel"] = g.pi_adaptation_per_channel
+        record["nn_normalised"] = g.nn_inputs == "normalised"
+        record["physical_adaptation"] = g.adaptation_units == "physical"
+        record["use_nn"] = g.use_nn
+        record["use_switching"] = g.use_switching
+        record["adaptive_pi"] = g.adaptive_pi
         # What the vehicle can produce. The output is clamped to it and the observer,
         # the surface integral, int z and Theta see the clamped value (anti-windup).
         if limits is not None:
@@ -301,7 +336,13 @@ class AipiSmc:
         p = channels.count
         n = channels.state_size
         full = g.matrices()
-        self._v_in = np.ascontiguousarray(full["v_in"][:, :n])
+        if g.nn_inputs == "normalised":
+            # columns of the p channels' errors, rate errors and rates, fill, constant
+            columns = [block * CHANNELS + i for block in range(3) for i in range(p)]
+            columns += [3 * CHANNELS, 3 * CHANNELS + 1]
+            self._v_in = np.ascontiguousarray(full["v_in"][:, columns])
+        else:
+            self._v_in = np.ascontiguousarray(full["v_in"][:, :n])
         self._w0 = np.ascontiguousarray(full["w0"][:, :p])
         self._ks = np.ascontiguousarray(full["ks"][:p, :n])
         self._r1 = np.ascontiguousarray(full["r1"][:p, :n])
@@ -310,21 +351,26 @@ class AipiSmc:
         self._theta0 = np.ascontiguousarray(full["theta0"][:p, :p])
         self._lam = np.repeat(np.asarray(g.observer_gain[:p], dtype=float), 2)
         self._gamma_n = np.full(g.hidden_units, g.nn_learning_rate)
-        self._pvec = np.zeros((4, p))
+        self._pvec = np.zeros((8, p))
         self._pvec[0] = g.boundary_layer[:p]
         self._pvec[1] = g.sliding_damping[:p]
         self._pvec[2] = g.pi_adaptation_rate[:p]
         self._pvec[3] = g.integral_zone[:p]
+        self._pvec[4] = g.nn_position_error_scale[:p]
+        self._pvec[5] = g.nn_rate_error_scale[:p]
+        self._pvec[6] = g.nn_rate_scale[:p]
+        self._pvec[7] = g.pi_adaptation_error_scale[:p]
         cap = np.full((p, p), g.pi_theta_max)
         if g.pi_theta_max_ratio > 0.0:
             for i in range(p):
                 if self._theta0[i, i] > 0.0:
                     cap[i, i] = min(cap[i, i], g.pi_theta_max_ratio * self._theta0[i, i])
         self._theta_cap = cap
-        self._phys = np.zeros(8)
+        self._phys = np.zeros(9)
         self._ginv_prev = np.ones(6)
         self._u = np.zeros(p)
-        self._diag = np.zeros((8, n))
+        self._diag = np.zeros((10, max(n, 3 * p + 2)))
+        self._nn_input_count = self._v_in.shape[1]
         self.reset()
 
     def reset(self) -> None:
@@ -352,6 +398,7 @@ class AipiSmc:
         inertia_diag_kgm2: np.ndarray | None = None,
         inertia_rate_diag_kgm2ps: np.ndarray | None = None,
         applied_input_prev: np.ndarray | None = None,
+        fill_fraction: float | None = None,
     ) -> np.ndarray:
         """:meth:`step` with the :class:`ControlInput` fields as arguments."""
         return self.step(
@@ -365,6 +412,7 @@ class AipiSmc:
                 inertia_diag_kgm2,
                 inertia_rate_diag_kgm2ps,
                 applied_input_prev,
+                fill_fraction,
             )
         )
 
@@ -395,6 +443,8 @@ class AipiSmc:
         phys = self._phys
         phys[0] = mass_kg
         phys[1] = mass_rate_kgps
+        # the fill level for the normalised NN inputs (NaN: unknown, its input is 0)
+        phys[8] = math.nan if inp.fill_fraction is None else inp.fill_fraction
         if channels is Channels.ALL:
             inertia = (
                 inertia_diag_kgm2
@@ -410,7 +460,7 @@ class AipiSmc:
         non_positive = not (phys[0] > 0.0) or (
             channels is Channels.ALL and not np.all(phys[2:5] > 0.0)
         )
-        if non_positive and np.all(np.isfinite(phys)):
+        if non_positive and np.all(np.isfinite(phys[:8])):
             raise ValueError(f"mass and inertia must be positive, got {phys[:5]!r}")
         realised_thrust = False
         if applied_input_prev is not None and not self._first:
@@ -538,18 +588,24 @@ class AipiSmc:
         ``D_hat`` (12 or 6, observer, acceleration units per state row),
         ``disturbance_force_estimate`` (= ``Xi2 D_hat``, N / N m per channel),
         ``slosh_estimate`` (= ``W_hat^T phi``, N / N m), ``R_hat``, ``Theta_hat``,
-        ``S`` (sliding surface), ``u_s``, ``u_o``, ``e_z``, ``u``."""
-        p = self.channels.count
+        ``S`` (sliding surface), ``u_s``, ``u_o``, ``e_z``, ``u``, ``switching_term``
+        (``R_hat sgn_iota``, N / N m), ``adaptation_drive`` (what drives eq. 29-30:
+        ``Xi1^T S``, or ``S_rate`` with ``adaptation_units = "physical"``, also under
+        its old name ``Xi1T_S``) and ``nn_inputs`` (what the NN saw)."""
+        p, n = self.channels.count, self.channels.state_size
         d = self._diag
         r_hat = self._rhat[0].copy() if self.gains.switching_per_channel else self._rhat[0, :1]
         return {
-            "D_hat": d[0].copy(),
-            "S": d[1].copy(),
+            "D_hat": d[0, :n].copy(),
+            "S": d[1, :n].copy(),
             "slosh_estimate": d[2, :p].copy(),
             "disturbance_force_estimate": d[3, :p].copy(),
             "u_s": d[4, :p].copy(),
             "u_o": d[5, :p].copy(),
             "Xi1T_S": d[6, :p].copy(),
+            "adaptation_drive": d[6, :p].copy(),
+            "switching_term": d[8, :p].copy(),
+            "nn_inputs": d[9, : self._nn_input_count].copy(),
             "e_z": d[7, :p].copy(),
             "R_hat": r_hat.copy(),
             "Theta_hat": self._theta[0].copy(),

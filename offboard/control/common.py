@@ -84,7 +84,9 @@ class ControlInput:
     the last interval (3 force entries, or one per channel), for a controller whose
     observer integrates the input: the commanded force is realised through an
     attitude loop that lags and through clamps. A controller without such an
-    observer ignores it.
+    observer ignores it. ``fill_fraction`` is the tank's liquid fraction (0 empty,
+    1 full), for a controller whose NN takes the fill level as an input; None when
+    unknown.
     """
 
     dt_s: float
@@ -96,6 +98,7 @@ class ControlInput:
     inertia_diag_kgm2: np.ndarray | None = None
     inertia_rate_diag_kgm2ps: np.ndarray | None = None
     applied_input_prev: np.ndarray | None = None
+    fill_fraction: float | None = None
 
 
 @runtime_checkable

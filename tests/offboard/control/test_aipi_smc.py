@@ -287,7 +287,22 @@ def test_paper_printed_gain_set():
 
 
 def test_configs_load_and_default_config_is_the_default():
-    assert load_config(AipiSmcGains, "configs/control/aipi-smc-default.toml") == AipiSmcGains()
+    """The field default is AipiSmcGains() (the tuned structure the study's gain files
+    extend) with the adaptive parts in physical units on normalised NN inputs."""
+    loaded = load_config(AipiSmcGains, "configs/control/aipi-smc-default.toml")
+    field = {
+        "nn_inputs",
+        "adaptation_units",
+        "nn_input_weight_range",
+        "nn_learning_rate",
+        "boundary_layer",
+        "pi_adaptation_rate",
+        "pi_adaptation_error_scale",
+        "pi_theta_max_ratio",
+    }
+    assert loaded.model_dump(exclude=field) == AipiSmcGains().model_dump(exclude=field)
+    assert loaded.nn_inputs == "normalised" and loaded.adaptation_units == "physical"
+    assert AipiSmcGains().nn_inputs == "paper_state" and AipiSmcGains().adaptation_units == "paper"
 
 
 @pytest.mark.parametrize(
