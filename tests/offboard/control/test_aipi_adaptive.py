@@ -21,10 +21,11 @@ SLOSH_HZ = 1.5
 WIND_N = np.array([-8.0, 20.0, 0.0])  # step at ON_S
 DEFAULT = "configs/control/aipi-smc-default.toml"
 ABLATION = "configs/control/aipi-smc-ablation-{}.toml"
+SCALED_PI = "configs/control/aipi-smc-scaled-pi.toml"
 
 
-def field_gains(**updates) -> AipiSmcGains:
-    gains = load_config(AipiSmcGains, DEFAULT)
+def field_gains(path: str = DEFAULT, **updates) -> AipiSmcGains:
+    gains = load_config(AipiSmcGains, path)
     return gains.model_copy(update=updates) if updates else gains
 
 
@@ -74,7 +75,8 @@ def window(log, start, stop, key):
 
 
 def test_adaptive_parts_move_under_slosh_and_wind_and_settle_after():
-    gains = field_gains()
+    """The scaled-PI gain set: the field default (R_hat, NN) plus a Theta law that moves."""
+    gains = field_gains(SCALED_PI)
     log = fly(gains)
     paper_units = fly(gains.model_copy(update={"adaptation_units": "paper"}))
     theta0 = np.asarray(gains.pi_theta_initial[:3])
@@ -87,11 +89,11 @@ def test_adaptive_parts_move_under_slosh_and_wind_and_settle_after():
     assert window(log, *during, "switching").max() > 2.0  # N
     assert nn_peak > 0.1 * np.linalg.norm(SLOSH_N)  # a fraction of the slosh force
     assert nn_peak > 10.0 * window(paper_units, *during, "nn").max()
-    printed_pi = fly(
-        gains.model_copy(
-            update={"pi_adaptation_error_scale": (1.0,) * 6, "pi_adaptation_rate": (0.01,) * 6}
+    printed_pi = fly(field_gains())  # the default: Theta law as printed
+    for key in ("R_hat", "nn"):  # the default's NN and switching are the same
+        np.testing.assert_allclose(
+            window(printed_pi, 0.0, ON_S, key), window(log, 0.0, ON_S, key), atol=1e-12
         )
-    )
     printed_excess = (window(printed_pi, *during, "theta") - theta0).max()
     assert theta_excess > 0.03 * theta0.max()
     assert theta_excess > 4.0 * printed_excess
@@ -168,6 +170,10 @@ def test_each_ablation_switch_removes_its_part(switch, quiet):
 
 def test_ablation_gain_files():
     default = field_gains()
+    scaled = field_gains(SCALED_PI)
+    pi_law = {"pi_adaptation_rate", "pi_adaptation_error_scale", "pi_theta_max_ratio"}
+    assert scaled.model_dump(exclude=pi_law) == default.model_dump(exclude=pi_law)
+    assert scaled.pi_adaptation_error_scale[:3] < default.pi_adaptation_error_scale[:3]
     variants = {
         name: load_config(AipiSmcGains, ABLATION.format(name))
         for name in ("observer", "nn", "switching", "full")

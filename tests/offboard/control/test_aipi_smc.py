@@ -296,9 +296,6 @@ def test_configs_load_and_default_config_is_the_default():
         "nn_input_weight_range",
         "nn_learning_rate",
         "boundary_layer",
-        "pi_adaptation_rate",
-        "pi_adaptation_error_scale",
-        "pi_theta_max_ratio",
     }
     assert loaded.model_dump(exclude=field) == AipiSmcGains().model_dump(exclude=field)
     assert loaded.nn_inputs == "normalised" and loaded.adaptation_units == "physical"
