@@ -23,7 +23,12 @@ The departures from the printed text (known dynamics fed forward, mass-scaled no
 gains, structured ``K_s``, leakage towards ``Theta0``, the integral zone of ``int z``,
 the optional low-pass on the switching term and anti-windup from the applied input) are
 switches in
-:class:`AipiSmcGains` and are listed with their reasons in ``docs/control.md``.
+:class:`AipiSmcGains` and are listed with their reasons in ``docs/control.md``. So are
+the field default's ``nn_inputs = "normalised"`` (the NN on bounded tracking errors,
+rates and the fill level instead of the absolute state), ``adaptation_units =
+"physical"`` (eq. 29-30 driven by ``S_rate`` rather than ``Xi1^T S = S_rate / M``,
+``R_hat`` and ``W^T phi`` accelerations) and the ablation switches ``use_nn``,
+``use_switching``, ``adaptive_pi``.
 """
 
 from __future__ import annotations
