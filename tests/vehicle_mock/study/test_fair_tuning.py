@@ -1,0 +1,206 @@
+"""The fair tuning protocol: one seeded search and budget for all, missions apart from
+the evaluation, tuned files that fly."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offboard.app.controllers import controller_for
+from offboard.profile import load_profile
+from vehicle_mock.autopilot.cascade import CascadeGains
+from vehicle_mock.study import fair_tuning as ft
+from vehicle_mock.study.scenario_catalogue import spray_scenario
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def _recording(space, cost):
+    seen: list[np.ndarray] = []
+
+    def evaluate(batch):
+        seen.extend(batch)
+        return [cost(x) for x in batch]
+
+    return evaluate, seen
+
+
+def test_same_seed_same_candidates_and_budget_for_every_controller():
+    design_unit = {}
+    for name, space in ft.search_spaces().items():
+        evaluate, seen = _recording(space, lambda x: float(np.sum(x**2)))
+        result = ft.search(space, evaluate, budget=12, seed=3)
+        assert result.evaluations == 12 == len(seen)
+        # the design stage: defaults first, then the same unit-cube points for all
+        n_design = round(ft.LHS_FRACTION * 12)
+        np.testing.assert_array_equal(seen[0], np.zeros(space.dims))
+        design_unit[name] = space.to_unit(np.array(seen[1:n_design]))
+    reference = ft.unit_design(3, round(ft.LHS_FRACTION * 12) - 1)
+    for name, unit in design_unit.items():
+        np.testing.assert_allclose(unit, reference[:, : unit.shape[1]], atol=1e-9, err_msg=name)
+    # a different seed draws other candidates
+    assert not np.allclose(ft.unit_design(4, 5), ft.unit_design(3, 5))
+    # and the whole search repeats exactly for a seed
+    space = ft.search_spaces()["aipi_smc"]
+    runs = [ft.search(space, _recording(space, lambda x: float(np.sum(np.abs(x - 0.3))))[0],
+                      budget=20, seed=5) for _ in range(2)]  # fmt: skip
+    np.testing.assert_array_equal(np.array(runs[0].candidates), np.array(runs[1].candidates))
+
+
+def test_latin_hypercube_fills_every_stratum():
+    design = ft.unit_design(0, 7)
+    assert design.shape == (7, ft.MAX_DIMS)
+    for column in design.T:
+        assert sorted(np.floor(column * 7).astype(int)) == list(range(7))
+
+
+def test_search_finds_the_minimum_of_a_synthetic_cost():
+    space = ft.search_spaces()["pid"]
+    target = np.log([2.0, 0.5, 1.5])  # factors inside the 1/4..4 bounds
+
+    def cost(x):
+        return float(np.sum((x - target) ** 2))
+
+    result = ft.search(space, _recording(space, cost)[0], budget=60, seed=0)
+    assert result.default_cost == pytest.approx(cost(np.zeros(3)))
+    found = np.exp(result.best_log_factors)
+    np.testing.assert_allclose(found, np.exp(target), rtol=0.1)
+    assert result.best_cost < 1e-2 * result.default_cost
+    # the design alone is far coarser: the refinement did the work
+    n_design = round(ft.LHS_FRACTION * 60)
+    assert result.best_cost < 0.2 * min(result.costs[:n_design])
+
+
+def test_factors_scale_the_translational_gains_only():
+    space = ft.search_spaces()["pid"]
+    profile = load_profile(ft.DEFAULT_PROFILE)
+    base = ft.default_gains("pid", profile)
+    tuned = space.apply(base, {"kp": 2.0, "ki": 1.0, "kd": 0.5})
+    assert tuned.kp[:3] == pytest.approx(tuple(2.0 * v for v in base.kp[:3]))
+    assert tuned.kp[3:] == base.kp[3:] and tuned.ki == base.ki
+    assert tuned.kd[:3] == pytest.approx(tuple(0.5 * v for v in base.kd[:3]))
+    cascade = ft.search_spaces()[ft.CASCADE]
+    for knob in cascade.knobs:  # never past a PX4 parameter range
+        assert knob.high * getattr(CascadeGains(), knob.fields[0]) <= 15.0 + 1e-9
+
+
+def test_mission_cost_terms():
+    quality = {
+        "xte_p95_m": 0.15, "height_error_p95_m": 0.10, "saturated_time_s": 0.0,
+        "recovery": [{"peak_error_m": 0.25, "time_to_within_tolerance_s": None}],
+    }  # fmt: skip
+    cost = ft.mission_cost({"spray_quality": quality}, flown_s=20.0, duration_s=20.0,
+                           event_window_s=2.0, diverged=None)  # fmt: skip
+    assert cost == pytest.approx(1.0 + 1.0 + 0.5 * (0.5 + 0.5))
+    diverged = ft.mission_cost({"spray_quality": quality}, flown_s=5.0, duration_s=20.0,
+                               event_window_s=2.0, diverged="ControlFault")  # fmt: skip
+    assert diverged == pytest.approx(100.0 * 1.75)
+
+
+def _info(controller, gains_cost=1.0):
+    return {
+        "controller": controller, "cost": gains_cost, "default_cost": 2.0, "budget": 4,
+        "evaluations": 4, "seed": 0, "quick": True, "missions": list(ft.TUNING_MISSIONS),
+        "command": "python benchmarks/tune_campaign.py --budget 4", "factors": {"kp": 2.0},
+    }  # fmt: skip
+
+
+def test_tuned_file_round_trips_and_flies_through_the_profile(tmp_path):
+    profile = load_profile(ft.DEFAULT_PROFILE)
+    space = ft.search_spaces()["aipi_smc"]
+    gains = space.apply(ft.default_gains("aipi_smc", profile), {n: 1.5 for n in space.names})
+    path = ft.write_tuned(tmp_path, "aipi_smc", gains, _info("aipi_smc"))
+    assert path.name == "tuned-aipi_smc.toml"
+    controller, loaded = ft.load_tuned(path)
+    assert controller == "aipi_smc" and loaded == gains
+    # a profile naming the file as its gain file flies exactly these gains
+    text = (REPO / "configs" / "sim-px4.toml").read_text()
+    gains_line = next(line for line in text.splitlines() if line.startswith("gains = {"))
+    text = text.replace(gains_line, f'gains = {{ aipi_smc = "{path}" }}')
+    profile_path = tmp_path / "tuned-profile.toml"
+    profile_path.write_text(text)
+    tuned_profile = load_profile(profile_path)
+    assert controller_for(tuned_profile, "aipi_smc").gains == gains  # type: ignore[union-attr]
+    assert "Command: python benchmarks/tune_campaign.py" in path.read_text()
+
+
+def test_cascade_file_round_trips_into_cascade_gains_and_sets_the_parameters(tmp_path):
+    space = ft.search_spaces()[ft.CASCADE]
+    gains = space.apply(CascadeGains(), {n: 0.8 for n in space.names})
+    path = ft.write_tuned(tmp_path, ft.CASCADE, gains, _info(ft.CASCADE))
+    controller, loaded = ft.load_tuned(path)
+    assert controller == ft.CASCADE and isinstance(loaded, CascadeGains) and loaded == gains
+    from offboard.configuration import read_toml
+
+    assert read_toml(path)["tuning"]["px4_params"]["MPC_XY_P"] == pytest.approx(0.8 * 0.95)
+    # the hook sets them on the mock's PX4 personality before the first tick
+    from vehicle_mock.study.runner import make_plant
+    from vehicle_mock.study.setpoint_loop import build_autopilot
+
+    scenario = ft.tuning_mission("tune_spray", quick=True)
+    autopilot = build_autopilot(make_plant(scenario), "px4", scenario.seed)
+    ft.cascade_configurer(loaded)(autopilot)
+    assert autopilot.position_ctrl.gains.xy_vel_p == pytest.approx(0.8 * 1.8)
+    assert autopilot.position_ctrl.gains.z_vel_i == pytest.approx(0.8 * 2.0)
+
+
+def _line_segments(scenario, dt=0.05):
+    from offboard.missions.spray_quality import spray_lines
+
+    t = np.arange(0.0, scenario.reference.duration_s, dt)
+    samples = [scenario.reference.sample(float(s)) for s in t]
+    ref = np.array([s.position_enu_m for s in samples])
+    pump = np.array([s.pump_on for s in samples])
+    return ref, [(ref[line.start, :2], ref[line.stop - 1, :2]) for line in spray_lines(ref, pump)]
+
+
+def _segment_distance(a, b, p):
+    ab = b - a
+    s = float(np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0))
+    return float(np.linalg.norm(a + s * ab - p))
+
+
+def test_tuning_missions_share_no_reference_with_the_evaluation():
+    evaluation = {"spray": spray_scenario()}
+    try:
+        from vehicle_mock.study.campaign.mission import field_config
+
+        from offboard.missions import SprayPass
+
+        evaluation["campaign"] = type("M", (), {"reference": SprayPass(field_config())})()
+    except ImportError:
+        pass
+    _, eval_lines = zip(*[_line_segments(s) for s in evaluation.values()], strict=True)
+    eval_segments = [seg for lines in eval_lines for seg in lines]
+    names = set()
+    for quick in (False, True):
+        for mission in ft.tuning_missions(quick):
+            names.add(mission.name)
+            assert mission.seed != evaluation["spray"].seed
+            ref, lines = _line_segments(mission)
+            assert len(lines) == 2
+            assert mission.reference.config != evaluation["spray"].reference.config
+            # no tuning spray line comes within 2 m of an evaluation spray line
+            for a, b in lines:
+                for c, d in eval_segments:
+                    gap = min(_segment_distance(c, d, a), _segment_distance(c, d, b),
+                              _segment_distance(a, b, c), _segment_distance(a, b, d))  # fmt: skip
+                    assert gap > 2.0
+            spray_ref = np.array(
+                [evaluation["spray"].reference.sample(float(t)).position_enu_m
+                 for t in np.arange(0.0, 30.0, 0.5)]
+            )  # fmt: skip
+            assert np.min(np.linalg.norm(ref[::10, None, :] - spray_ref[None], axis=2)) > 1.0
+    assert names == set(ft.TUNING_MISSIONS)
+
+
+def test_an_evaluation_is_deterministic_and_scored_by_spray_metrics():
+    factors = {n: 1.0 for n in ft.search_spaces()["pid"].names}
+    first = ft.evaluation_task(("pid", factors, "tune_spray_low_fill", True, None))
+    again = ft.evaluation_task(("pid", factors, "tune_spray_low_fill", True, None))
+    assert first == again
+    assert first.diverged is None and 0.0 < first.metrics["xte_p95_m"] < 0.25
+    assert math.isfinite(first.cost) and first.cost < 10.0
