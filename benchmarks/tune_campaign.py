@@ -92,6 +92,19 @@ def _runs_table(runs: dict[str, ft.MissionRun]) -> dict[str, Any]:
     }
 
 
+def _merged(path: Path, summary: dict[str, Any]) -> dict[str, Any]:
+    """A run of some controllers keeps the others' entries of an earlier run under the
+    same protocol (budget, seed, missions, quick); a different protocol replaces it."""
+    if not path.is_file():
+        return summary
+    previous = json.loads(path.read_text())
+    same = all(previous.get(k) == summary[k] for k in ("budget", "seed", "quick", "missions"))
+    if not same:
+        return summary
+    controllers = {**previous.get("controllers", {}), **summary["controllers"]}
+    return {**summary, "controllers": controllers}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     available = ft.available_controllers()
@@ -150,6 +163,7 @@ def main(argv: list[str] | None = None) -> int:
                 path = ft.write_tuned(args.out, controller, gains, info)
                 summary["controllers"][controller] = {
                     **{k: info[k] for k in ("default_cost", "cost", "evaluations", "factors")},
+                    "command": command.strip(),
                     "default_runs": info["default_runs"],
                     "tuned_runs": info["tuned_runs"],
                     "history": [
@@ -163,12 +177,14 @@ def main(argv: list[str] | None = None) -> int:
         if executor is not None:
             executor.shutdown()
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2) + "\n")
+    summary_path = args.out / "summary.json"
+    summary = _merged(summary_path, summary)
+    summary_path.write_text(json.dumps(json_safe(summary), indent=2) + "\n")
     print(f"\n{'controller':18s} {'knobs':>5s} {'evals':>5s} {'default':>9s} {'tuned':>9s}  change")
     for name, entry in summary["controllers"].items():
         change = 100.0 * (entry["cost"] / entry["default_cost"] - 1.0)
         print(
-            f"{name:18s} {spaces[name].dims:5d} {entry['evaluations']:5d} "
+            f"{name:18s} {len(entry['factors']):5d} {entry['evaluations']:5d} "
             f"{entry['default_cost']:9.4g} {entry['cost']:9.4g}  {change:+.1f} %"
         )
     return 0

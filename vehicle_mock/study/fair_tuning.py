@@ -471,18 +471,27 @@ class MissionRun:
 
 
 def fly_mission(
-    controller: str, gains: Any, mission: str, *, quick: bool = False, profile: Path | None = None
+    controller: str,
+    gains: Any,
+    mission: str,
+    *,
+    quick: bool = False,
+    profile: Path | None = None,
+    duration_s: float | None = None,
 ) -> MissionRun:
-    """One tuning mission flown with ``gains``: its cost and spray metrics."""
+    """One tuning mission flown with ``gains`` (its first ``duration_s`` only, if
+    given): its cost and spray metrics."""
     from vehicle_mock.study.setpoint_loop import simulate_setpoint
 
     loaded = load_profile(profile or DEFAULT_PROFILE)
     scenario = tuning_mission(mission, quick)
+    duration = scenario.duration_s if duration_s is None else duration_s
     result = simulate_setpoint(
-        scenario, controller, profile=loaded, **setpoint_kwargs(controller, gains, loaded)
-    )
+        scenario, controller, profile=loaded, duration_s=duration,
+        **setpoint_kwargs(controller, gains, loaded),
+    )  # fmt: skip
     cost = mission_cost(
-        result.metrics, flown_s=result.sim_time_s, duration_s=scenario.duration_s,
+        result.metrics, flown_s=result.sim_time_s, duration_s=duration,
         event_window_s=scenario.event_window_s, diverged=result.diverged,
     )  # fmt: skip
     quality = result.metrics.get("spray_quality") or {}

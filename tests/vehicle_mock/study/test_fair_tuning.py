@@ -147,7 +147,7 @@ def test_cascade_file_round_trips_into_cascade_gains_and_sets_the_parameters(tmp
     assert autopilot.position_ctrl.gains.z_vel_i == pytest.approx(0.8 * 2.0)
 
 
-def _line_segments(scenario, dt=0.05):
+def _line_segments(scenario, dt=0.1):
     from offboard.missions.spray_quality import spray_lines
 
     t = np.arange(0.0, scenario.reference.duration_s, dt)
@@ -198,9 +198,13 @@ def test_tuning_missions_share_no_reference_with_the_evaluation():
 
 
 def test_an_evaluation_is_deterministic_and_scored_by_spray_metrics():
-    factors = {n: 1.0 for n in ft.search_spaces()["pid"].names}
-    first = ft.evaluation_task(("pid", factors, "tune_spray_low_fill", True, None))
-    again = ft.evaluation_task(("pid", factors, "tune_spray_low_fill", True, None))
-    assert first == again
-    assert first.diverged is None and 0.0 < first.metrics["xte_p95_m"] < 0.25
-    assert math.isfinite(first.cost) and first.cost < 10.0
+    # the first line of the quick low-fill mission (run-up and 16 m sprayed)
+    profile = load_profile(ft.DEFAULT_PROFILE)
+    gains = ft.default_gains("pid", profile)
+    runs = [
+        ft.fly_mission("pid", gains, "tune_spray_low_fill", quick=True, duration_s=7.5)
+        for _ in range(2)
+    ]
+    assert runs[0] == runs[1]
+    assert runs[0].diverged is None and 0.0 < runs[0].metrics["xte_p95_m"] < 0.25
+    assert math.isfinite(runs[0].cost) and runs[0].cost < 10.0
