@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from offboard.app.step import ControlStep, StepLimits
+from offboard.app.step import ControlStep, LagCompensation, StepLimits
 from offboard.configuration import ConfigError, ModelT, load_config
 from offboard.control import Channels, Controller
 from offboard.estimation import HoverThrustEstimator
@@ -15,8 +15,20 @@ from offboard.profile import Profile
 
 def build_control_step(profile: Profile, controller: Controller | None) -> ControlStep:
     """The tick's control path: ``controller`` (None: the autopilot's own position
-    loop flies), the thrust map learned from the profile's sizing, the profile's limits."""
+    loop flies), the thrust map learned from the profile's sizing, the profile's limits
+    and its slosh stage (``control.shaper``)."""
     limits = profile.limits
+    shaper = None
+    if profile.control.shaper != "off":
+        from offboard.control.shaping import SloshShaper
+
+        shaping = profile.control.shaping
+        shaper = SloshShaper(
+            profile.control.shaper, profile.tank.geometry, profile.tank.capacity_l,
+            notch_width=shaping.notch_width, notch_depth=shaping.notch_depth,
+            slosh_damping_ratio=shaping.slosh_damping_ratio,
+            min_fill_fraction=shaping.min_fill_fraction,
+        )  # fmt: skip
     return ControlStep(
         controller,
         HoverThrustEstimator(profile.vehicle.thrust_config()),
@@ -27,6 +39,22 @@ def build_control_step(profile: Profile, controller: Controller | None) -> Contr
             max_attitude_rate_radps=math.radians(limits.max_attitude_rate_dps),
         ),
         learn_thrust=profile.vehicle.learn_thrust,
+        shaper=shaper,
+        lag=lag_compensation(profile),
+    )
+
+
+def lag_compensation(profile: Profile) -> LagCompensation:
+    """The profile's attitude-lag compensation and rate feed-forward (default: off)."""
+    control = profile.control
+    return LagCompensation(
+        mode=control.attitude_lag,
+        time_constant_s=control.attitude_time_constant_s,
+        delay_s=control.attitude_delay_s,
+        lead_source=control.attitude_lead_source,
+        max_lead_rad=math.radians(control.attitude_lead_max_deg),
+        rate_feedforward=control.rate_feedforward,
+        derivative_filter_s=control.attitude_lead_filter_s,
     )
 
 
@@ -38,7 +66,7 @@ def controller_for(profile: Profile, kind: str) -> Controller | None:
 
 
 def make_controller(kind: str, gains_file: Path | None = None) -> Controller:
-    """``aipi_smc`` or ``pid`` on the translational channels (world force out)."""
+    """``aipi_smc``, ``pid`` or ``pid_dob`` on the translational channels (world force out)."""
     if kind == "aipi_smc":
         from offboard.control import AipiSmc, AipiSmcGains
 
@@ -49,6 +77,11 @@ def make_controller(kind: str, gains_file: Path | None = None) -> Controller:
 
         pid_gains = PidGains() if gains_file is None else _load_gains(PidGains, gains_file)
         return PidController(pid_gains, channels=Channels.TRANSLATIONAL)
+    if kind == "pid_dob":
+        from offboard.control import PidDobController, PidDobGains
+
+        dob_gains = PidDobGains() if gains_file is None else _load_gains(PidDobGains, gains_file)
+        return PidDobController(dob_gains, channels=Channels.TRANSLATIONAL)
     raise ConfigError(f"control.controller: unknown controller {kind!r}")
 
 
