@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from offboard.app.controllers import controller_for
+from offboard.missions import SprayPass
 from offboard.profile import load_profile
 from vehicle_mock.autopilot.cascade import CascadeGains
 from vehicle_mock.study import fair_tuning as ft
+from vehicle_mock.study.campaign.mission import field_config
 from vehicle_mock.study.scenario_catalogue import spray_scenario
 
 REPO = Path(__file__).resolve().parents[3]
@@ -165,14 +167,7 @@ def _segment_distance(a, b, p):
 
 def test_tuning_missions_share_no_reference_with_the_evaluation():
     evaluation = {"spray": spray_scenario()}
-    try:
-        from vehicle_mock.study.campaign.mission import field_config
-
-        from offboard.missions import SprayPass
-
-        evaluation["campaign"] = type("M", (), {"reference": SprayPass(field_config())})()
-    except ImportError:
-        pass
+    evaluation["campaign"] = type("M", (), {"reference": SprayPass(field_config())})()
     _, eval_lines = zip(*[_line_segments(s) for s in evaluation.values()], strict=True)
     eval_segments = [seg for lines in eval_lines for seg in lines]
     names = set()
