@@ -2,8 +2,8 @@
 
 The controller is built from the profile (``configs/sim-px4.toml``) or, when a gains
 directory is given, from its ``tuned-<controller>.toml``; the PX4-style cascade's
-tuned file holds :class:`~vehicle_mock.autopilot.cascade.CascadeGains` fields,
-applied to the autopilot before the first tick. Everything a run does follows from
+tuned file (:mod:`vehicle_mock.study.fair_tuning`) is set as the autopilot's PX4
+parameters before the first tick, as the tuner flew it. Everything a run does follows from
 its arguments and its seed: the same row whichever process computes it.
 """
 
@@ -115,19 +115,20 @@ def configure_autopilot(
     attitude_gain: float, cascade_gains_file: Path | None = None
 ) -> Callable[[Any], None]:
     """The hook that scales the autopilot's attitude P gains (and, for the cascade
-    baseline, applies tuned CascadeGains fields) before the first tick."""
+    baseline, sets its tuned gains as PX4 parameters, as the tuner flew them) before
+    the first tick."""
+    set_cascade_gains: Callable[[Any], None] | None = None
+    if cascade_gains_file is not None:
+        from vehicle_mock.study.fair_tuning import cascade_configurer, load_tuned
+
+        set_cascade_gains = cascade_configurer(load_tuned(cascade_gains_file)[1])
 
     def configure(autopilot: Any) -> None:
-        from vehicle_mock.autopilot.cascade import AttitudeControl, PositionCascade
+        from vehicle_mock.autopilot.cascade import AttitudeControl
 
+        if set_cascade_gains is not None:
+            set_cascade_gains(autopilot)  # parameters rebuild the autopilot's loops
         gains = autopilot.gains
-        if cascade_gains_file is not None:
-            from offboard.configuration import read_toml
-
-            data = read_toml(cascade_gains_file)
-            table = data["gains"] if isinstance(data.get("gains"), dict) else data
-            gains = type(gains).model_validate({**gains.model_dump(), **table})
-            autopilot.position_ctrl = PositionCascade(gains)
         gains = gains.model_copy(
             update={
                 "roll_p": gains.roll_p * attitude_gain,

@@ -6,6 +6,7 @@ autopilot, and a steady wind tilts a hovering vehicle by atan(drag / weight)."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from vehicle_mock.study.scenario import InitialState, Scenario
 from vehicle_mock.study.setpoint_loop import simulate_setpoint
 
 HOVER = (0.0, 0.0, 3.0)
+REPO = Path(__file__).resolve().parents[4]
 
 
 def _hover(vehicle, duration_s: float, liquid_kg: float | None = None) -> Scenario:
@@ -124,6 +126,24 @@ def test_attitude_gain_scales_the_autopilot_attitude_p(sprayer):
     for gain in (1.0, 0.5):
         simulate_setpoint(_hover(sprayer, 0.02), "pid", configure_autopilot=capture(gain))
     assert seen[0.5] == pytest.approx(0.5 * seen[1.0])
+
+
+def test_the_tuned_cascade_flies_its_file_under_the_scaled_attitude_gain(sprayer):
+    from vehicle_mock.study.fair_tuning import load_tuned
+
+    tuned_file = REPO / "configs" / "campaign" / "tuned-autopilot_cascade.toml"
+    _, tuned = load_tuned(tuned_file)
+    seen = {}
+
+    def capture(autopilot):
+        configure_autopilot(0.5, tuned_file)(autopilot)
+        seen["position"] = autopilot.position_ctrl.gains
+        seen["attitude"] = autopilot.attitude_ctrl.gains
+
+    simulate_setpoint(_hover(sprayer, 0.02), "autopilot_cascade", configure_autopilot=capture)
+    assert seen["position"].xy_p == pytest.approx(tuned.xy_p, rel=1e-6)  # float32 parameter
+    assert seen["position"].z_vel_p == pytest.approx(tuned.z_vel_p, rel=1e-6)
+    assert seen["attitude"].roll_p == pytest.approx(0.5 * tuned.roll_p, rel=1e-6)
 
 
 def test_a_steady_wind_tilts_the_hover_by_atan_drag_over_weight():
