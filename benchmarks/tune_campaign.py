@@ -60,9 +60,15 @@ class PoolEvaluator:
         self.runs: list[dict[str, ft.MissionRun]] = []
 
     def __call__(self, batch: list[np.ndarray]) -> list[float]:
-        jobs = [
-            (self.controller, self.space.factors(x), mission, self.quick, self.profile)
-            for x in batch
+        return self.evaluate([(self.space.factors(x), None) for x in batch])
+
+    def evaluate(
+        self, candidates: list[tuple[dict[str, float], dict[str, str] | None]]
+    ) -> list[float]:
+        """(factors, stages) candidates -> summed mission costs."""
+        jobs: list[ft.EvaluationTask] = [
+            (self.controller, factors, mission, self.quick, self.profile, stages)
+            for factors, stages in candidates
             for mission in self.missions
         ]
         if self.executor is None:
@@ -78,11 +84,31 @@ class PoolEvaluator:
                 self.progress.advance(self.task, 1.0 / len(self.missions))
         costs = []
         n = len(self.missions)
-        for i in range(len(batch)):
+        for i in range(len(candidates)):
             runs = dict(zip(self.missions, results[i * n : (i + 1) * n], strict=True))
             self.runs.append(runs)
             costs.append(sum(run.cost for run in runs.values()))
         return costs
+
+
+def choose_stages(
+    controller: str, factors: dict[str, float], evaluator: PoolEvaluator, progress: Any
+) -> tuple[dict[str, str], dict[str, float]]:
+    """The control step's stages for the tuned gains: every combination of
+    ``ft.STAGE_CHOICES`` flown on the tuning missions, the cheapest kept (the same
+    choices for every offboard controller; none for the cascade)."""
+    if controller == ft.CASCADE:
+        return {}, {}
+    task = progress.add_task(f"{controller} stages", total=len(ft.STAGE_CHOICES))
+    evaluator.task = task
+    costs = evaluator.evaluate([(factors, dict(stages)) for stages in ft.STAGE_CHOICES])
+    evaluator.runs = evaluator.runs[: -len(costs)]  # the search's history stays its own
+    best = int(np.argmin(costs))
+    table = {
+        f"{stages['attitude_lag']}-{stages['shaper']}": cost  # attitude_lag-shaper
+        for stages, cost in zip(ft.STAGE_CHOICES, costs, strict=True)
+    }
+    return dict(ft.STAGE_CHOICES[best]), table
 
 
 def _runs_table(runs: dict[str, ft.MissionRun]) -> dict[str, Any]:
@@ -144,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                 elapsed = time.perf_counter() - start
                 best = int(np.argmin(result.costs))
                 factors = space.factors(result.best_log_factors)
+                stages, stage_costs = choose_stages(controller, factors, evaluator, progress)
                 loaded = load_profile(args.profile or ft.DEFAULT_PROFILE)
                 gains = space.apply(ft.default_gains(controller, loaded), factors)
                 info = {
@@ -157,12 +184,17 @@ def main(argv: list[str] | None = None) -> int:
                     "missions": missions,
                     "command": command.strip(),
                     "factors": factors,
+                    "stages": stages,
+                    "stage_costs": stage_costs,
                     "default_runs": _runs_table(evaluator.runs[0]),
                     "tuned_runs": _runs_table(evaluator.runs[best]),
                 }
                 path = ft.write_tuned(args.out, controller, gains, info)
                 summary["controllers"][controller] = {
-                    **{k: info[k] for k in ("default_cost", "cost", "evaluations", "factors")},
+                    **{
+                        k: info[k]
+                        for k in ("default_cost", "cost", "evaluations", "factors", "stages")
+                    },
                     "command": command.strip(),
                     "default_runs": info["default_runs"],
                     "tuned_runs": info["tuned_runs"],

@@ -406,6 +406,25 @@ def tuning_missions(quick: bool = False) -> list[Scenario]:
 
 DEFAULT_PROFILE = Path(__file__).resolve().parents[2] / "configs" / "sim-px4.toml"
 
+# The control step's optional stages (offboard/app/step.py), chosen per controller
+# after its gains: each offboard controller flies its tuned gains through every
+# combination on the tuning missions and keeps the cheapest. The cascade closes on
+# board and has none.
+STAGE_CHOICES: tuple[dict[str, str], ...] = tuple(
+    {"attitude_lag": lag, "shaper": shaper}
+    for lag in ("off", "identified")
+    for shaper in ("off", "notch", "zv")
+)
+
+
+def staged_profile(profile: Profile, stages: dict[str, str] | None) -> Profile:
+    """``profile`` with the control step's stages set (validated as a profile is)."""
+    if not stages:
+        return profile
+    control = type(profile.control).model_validate({**profile.control.model_dump(), **stages})
+    staged = profile.model_copy(update={"control": control})
+    return type(profile).model_validate(staged.model_dump())
+
 
 def default_gains(controller: str, profile: Profile) -> Any:
     """The gains the field flies by default: the profile's gain file (library
@@ -478,12 +497,13 @@ def fly_mission(
     quick: bool = False,
     profile: Path | None = None,
     duration_s: float | None = None,
+    stages: dict[str, str] | None = None,
 ) -> MissionRun:
     """One tuning mission flown with ``gains`` (its first ``duration_s`` only, if
-    given): its cost and spray metrics."""
+    given) through the control step's ``stages``: its cost and spray metrics."""
     from vehicle_mock.study.setpoint_loop import simulate_setpoint
 
-    loaded = load_profile(profile or DEFAULT_PROFILE)
+    loaded = staged_profile(load_profile(profile or DEFAULT_PROFILE), stages)
     scenario = tuning_mission(mission, quick)
     duration = scenario.duration_s if duration_s is None else duration_s
     result = simulate_setpoint(
@@ -502,16 +522,20 @@ def fly_mission(
     return MissionRun(cost, result.diverged, summary)
 
 
-def evaluation_task(args: tuple[str, dict[str, float], str, bool, str | None]) -> MissionRun:
-    """Pool entry point: ``(controller, factors, mission, quick, profile)`` -> run.
-    Everything is rebuilt from names in the worker (nothing unpicklable crosses)."""
-    controller, factors, mission, quick, profile = args
+EvaluationTask = tuple[str, dict[str, float], str, bool, str | None, dict[str, str] | None]
+
+
+def evaluation_task(args: EvaluationTask) -> MissionRun:
+    """Pool entry point: ``(controller, factors, mission, quick, profile, stages)`` ->
+    run. Everything is rebuilt from names in the worker (nothing unpicklable crosses)."""
+    controller, factors, mission, quick, profile, stages = args
     loaded = load_profile(profile or DEFAULT_PROFILE)
     space = search_spaces()[controller]
     gains = space.apply(default_gains(controller, loaded), factors)
     return fly_mission(
-        controller, gains, mission, quick=quick, profile=Path(profile) if profile else None
-    )
+        controller, gains, mission, quick=quick, profile=Path(profile) if profile else None,
+        stages=stages,
+    )  # fmt: skip
 
 
 # --- tuned gain files ----------------------------------------------------------------
@@ -545,6 +569,14 @@ def write_tuned(out: Path, controller: str, gains: Any, info: dict[str, Any]) ->
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(tomlio.dumps(json_safe(data), header=header))
     return path
+
+
+def load_stages(path: Path) -> dict[str, str]:
+    """The control-step stages a tuned file chose (none for the cascade or older files)."""
+    from offboard.configuration import read_toml
+
+    stages = read_toml(path).get("tuning", {}).get("stages") or {}
+    return {str(k): str(v) for k, v in stages.items()}
 
 
 def load_tuned(path: Path) -> tuple[str, Any]:

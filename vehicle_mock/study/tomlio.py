@@ -4,6 +4,7 @@ booleans, strings and (nested) lists of numbers."""
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 
@@ -27,11 +28,19 @@ def _value(value: Any) -> str:
     raise TypeError(f"cannot write {type(value).__name__} to TOML")
 
 
+_BARE = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _key(key: str) -> str:
+    """A bare key when TOML allows one, else a quoted key."""
+    return key if _BARE.fullmatch(key) else _value(str(key))
+
+
 def dumps(data: dict[str, Any], header: str = "") -> str:
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     plain = {k: v for k, v in data.items() if not isinstance(v, dict) and v is not None}
     tables = {k: v for k, v in data.items() if isinstance(v, dict)}
-    lines += [f"{key} = {_value(value)}" for key, value in plain.items()]
+    lines += [f"{_key(key)} = {_value(value)}" for key, value in plain.items()]
 
     def emit(prefix: str, table: dict[str, Any]) -> None:
         lines.append("")
@@ -43,10 +52,10 @@ def dumps(data: dict[str, Any], header: str = "") -> str:
             if isinstance(value, dict):
                 subtables[key] = value
             else:
-                lines.append(f"{key} = {_value(value)}")
+                lines.append(f"{_key(key)} = {_value(value)}")
         for key, value in subtables.items():
-            emit(f"{prefix}.{key}", value)
+            emit(f"{prefix}.{_key(key)}", value)
 
     for key, table in tables.items():
-        emit(key, table)
+        emit(_key(key), table)
     return "\n".join(lines) + "\n"

@@ -129,6 +129,22 @@ def test_tuned_file_round_trips_and_flies_through_the_profile(tmp_path):
     assert "Command: python benchmarks/tune_campaign.py" in path.read_text()
 
 
+def test_the_chosen_stages_reach_the_campaign_control_step(tmp_path):
+    from vehicle_mock.study.campaign.run import RunConfig, _control_step
+
+    profile = load_profile(ft.DEFAULT_PROFILE)
+    gains = ft.default_gains("pid", profile)
+    stages = {"attitude_lag": "identified", "shaper": "notch"}
+    assert stages in ft.STAGE_CHOICES
+    ft.write_tuned(tmp_path, "pid", gains, {**_info("pid"), "stages": stages})
+    assert ft.load_stages(ft.tuned_path(tmp_path, "pid")) == stages
+    step = _control_step("pid", RunConfig(gains_dir=tmp_path))
+    assert step.lag.mode == "identified" and step.shaper is not None
+    untuned = _control_step("pid", RunConfig())
+    assert untuned.lag.mode == profile.control.attitude_lag
+    assert (untuned.shaper is None) == (profile.control.shaper == "off")
+
+
 def test_cascade_file_round_trips_into_cascade_gains_and_sets_the_parameters(tmp_path):
     space = ft.search_spaces()[ft.CASCADE]
     gains = space.apply(CascadeGains(), {n: 0.8 for n in space.names})

@@ -146,6 +146,13 @@ def test_toml_writer_round_trips_a_gain_model():
     assert loaded == gains
 
 
+def test_toml_writer_quotes_keys_toml_cannot_hold_bare():
+    import tomllib
+
+    data = {"a b": 1, "t": {"x=y z": 2.0, "ok": "s", "sub": {"q.r": [1, 2]}}}
+    assert tomllib.loads(tomlio.dumps(data)) == data
+
+
 def test_the_run_report_carries_the_spray_quality():
     """A run along x at 2 m/s, 0.1 m to the left of its line, pump on: XTE 0.1 m."""
     n = 1001

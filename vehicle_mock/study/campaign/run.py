@@ -107,7 +107,13 @@ def _control_step(controller: str, config: RunConfig) -> Any:
     if kind == "autopilot_cascade":
         return build_control_step(profile, None)
     path = config.gains_file(controller)
-    law = make_controller(kind, path) if path is not None else controller_for(profile, kind)
+    if path is None:
+        return build_control_step(profile, controller_for(profile, kind))
+    from vehicle_mock.study.fair_tuning import load_stages, staged_profile
+
+    # the tuned file's gains through the stages the tuner chose for them
+    profile = staged_profile(profile, load_stages(path))
+    law = make_controller(kind, path)
     return build_control_step(profile, law)
 
 
