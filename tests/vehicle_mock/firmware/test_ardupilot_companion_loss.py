@@ -10,7 +10,10 @@ must be in Brake within 2 s, stop within 10 m and stay within 2 m for 30 s;
 without it, offboard's pre-flight check refuses to fly.
 
 Times are the firmware's (``time_boot_ms``), so ``--speedup`` does not change
-what is asserted. Skipped when the firmware is absent or when this process is
+what is asserted. The firmware runs at x2 while ``offboard`` flies (it ticks on
+the vehicle clock and must keep pace), and as fast as it can (``SIM_SPEEDUP``)
+while nothing of ours runs: from boot until its pre-arm checks pass, and over the
+45 s watched after the kill. Skipped when the firmware is absent or when this process is
 not inside a private network namespace (SITL binds 0.0.0.0).
 """
 
@@ -37,6 +40,7 @@ ENV_VAR = "SPRAYER_ARDUPILOT_SITL"
 BUILD = "arducopter-4.7-dev"
 INSTANCE = 21
 SPEEDUP = 2  # firmware time runs twice as fast; offboard ticks on the vehicle clock
+FAST_SPEEDUP = 10  # nothing of ours runs (boot, the watch after the kill): all it can
 HOME = "-35.363261,149.165230,584,0"
 OFFBOARD_PORT = 14550  # SERIAL0: offboard
 OBSERVER_PORT = 14560  # SERIAL1: the test's observer
@@ -88,13 +92,15 @@ class Observer:
     t_s: float = 0.0
     mode: int | None = None
     armed: bool = False
+    prearm_ok: bool = False
     track: list[Sample] = field(default_factory=list)
     modes: list[tuple[float, int, bool]] = field(default_factory=list)
     texts: list[tuple[float, str]] = field(default_factory=list)
     params: dict[str, float] = field(default_factory=dict)
 
     def request_streams(self) -> None:
-        for message_id, hz in ((32, 20.0), (0, 10.0)):  # LOCAL_POSITION_NED, HEARTBEAT
+        # LOCAL_POSITION_NED, HEARTBEAT, SYS_STATUS
+        for message_id, hz in ((32, 20.0), (0, 10.0), (1, 2.0)):
             self.conn.mav.command_long_send(1, 1, 511, 0, message_id, 1e6 / hz, 0, 0, 0, 0, 0)
 
     def pump(self, timeout_s: float = 0.1) -> None:
@@ -115,6 +121,9 @@ class Observer:
             self.mode, self.armed = mode, armed
         elif kind == "STATUSTEXT":
             self.texts.append((self.t_s, str(msg.text)))
+        elif kind == "SYS_STATUS":
+            prearm = mavutil.mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            self.prearm_ok = bool(msg.onboard_control_sensors_health & prearm)
         elif kind == "PARAM_VALUE":
             self.params[str(msg.param_id).rstrip("\x00")] = float(msg.param_value)
 
@@ -168,7 +177,7 @@ def sitl(tmp_path_factory):
         "--model",
         "quad",
         "--speedup",
-        str(SPEEDUP),
+        str(FAST_SPEEDUP),
         "--defaults",
         str(build / "defaults" / "copter.parm"),
         f"-I{INSTANCE}",
@@ -191,6 +200,14 @@ def sitl(tmp_path_factory):
         if conn.wait_heartbeat(timeout=30) is None:
             pytest.fail(f"no HEARTBEAT from SITL; see {workdir / 'arducopter.log'}")
         observer.request_streams()
+        # boot, EKF and GPS settling at full speed; offboard meets at x2 a vehicle with
+        # what its pre-flight waits for: a local position and pre-arm checks passing
+        observer.wait(
+            lambda: observer.prearm_ok and bool(observer.track),
+            120.0,
+            "a local position and the pre-arm checks to pass",
+        )
+        observer.set_param("SIM_SPEEDUP", SPEEDUP)
         yield Sitl(process, observer, workdir)
     finally:
         conn.close()
@@ -283,11 +300,15 @@ def test_killed_offboard_ends_in_brake_held_by_the_autopilot(sitl, tmp_path):
         offboard.wait()
     died = observer.track[-1]
     t_kill = died.t_s
+    observer.set_param("SIM_SPEEDUP", FAST_SPEEDUP)  # only the firmware from here on
 
     def held_for_30_s_after_stopping() -> bool:
         return observer.t_s >= t_kill + 45.0
 
-    observer.wait(held_for_30_s_after_stopping, 60.0 / SPEEDUP + 30.0, "45 s after the kill")
+    try:
+        observer.wait(held_for_30_s_after_stopping, 60.0 / SPEEDUP + 30.0, "45 s after the kill")
+    finally:
+        observer.set_param("SIM_SPEEDUP", SPEEDUP)
 
     hold = next(
         ((t, mode) for t, mode, armed in observer.modes if t >= t_kill and mode in HOLD_MODES),

@@ -22,6 +22,8 @@ loaded machine change no figure; waits are on events with generous wall limits.
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import math
 import os
 import socket
@@ -523,35 +525,71 @@ def start_arducopter_quad(port: int, work: Path) -> FirmwareProcess:
     return FirmwareProcess(argv, dict(os.environ), work, "arducopter.log")
 
 
-def fly(stack: Stack, target: str) -> Record:
-    """One session against ``target`` ("mock" or "firmware")."""
-    work = Path(tempfile.mkdtemp(prefix=f"differential-{stack.name}-{target}-"))
-    on_px4 = target == "firmware" and stack.name == "px4"
-    port = PX4_ONBOARD_PORT if on_px4 else free_udp_port()
-    session = Session(stack, port, f"{stack.name} {target}")
-    if target == "mock":
-        process: Any = start_mock(stack, port, work)
-    elif stack.name == "px4":
-        process = start_px4_sih(port, work)
-    else:
-        process = start_arducopter_quad(port, work)
-    try:
-        return session.run()
-    except SessionError as exc:
-        log = next(iter(work.glob("*.log")), None)
-        tail = log.read_text(errors="replace")[-2000:] if log else ""
-        raise SessionError(f"{exc}\n--- {log}:\n{tail}") from None
-    finally:
-        session.close()
-        if isinstance(process, FirmwareProcess):
-            process.stop()
-        else:
-            process.terminate()
+class Flight:
+    """One session against ``target`` ("mock" or "firmware"): its socket is bound and
+    its vehicle started at construction, :meth:`run` flies the script."""
+
+    def __init__(self, stack: Stack, target: str):
+        self.work = Path(tempfile.mkdtemp(prefix=f"differential-{stack.name}-{target}-"))
+        on_px4 = target == "firmware" and stack.name == "px4"
+        port = PX4_ONBOARD_PORT if on_px4 else free_udp_port()
+        self.session = Session(stack, port, f"{stack.name} {target}")
+        self.process: Any = None
+        try:
+            if target == "mock":
+                self.process = start_mock(stack, port, self.work)
+            elif stack.name == "px4":
+                self.process = start_px4_sih(port, self.work)
+            else:
+                self.process = start_arducopter_quad(port, self.work)
+        except BaseException:
+            self.close()
+            raise
+
+    def run(self) -> Record:
+        try:
+            return self.session.run()
+        except SessionError as exc:
+            log = next(iter(self.work.glob("*.log")), None)
+            tail = log.read_text(errors="replace")[-2000:] if log else ""
+            raise SessionError(f"{exc}\n--- {log}:\n{tail}") from None
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        self.session.close()
+        if isinstance(self.process, FirmwareProcess):
+            self.process.stop()
+        elif self.process is not None and self.process.poll() is None:
+            self.process.terminate()
             try:
-                process.wait(10.0)
+                self.process.wait(10.0)
             except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+                self.process.kill()
+                self.process.wait()
+
+
+def fly_both(stack: Stack) -> tuple[Record, Record]:
+    """The same session against the firmware and against the mock, side by side: each
+    has its own socket and vehicle, and every figure compared is vehicle time, so
+    flying them at once changes none (each vehicle keeps its own pace)."""
+    firmware = Flight(stack, "firmware")
+    try:
+        # created one after the other: the mock's free port cannot be the firmware's
+        mock = Flight(stack, "mock")
+    except BaseException:
+        firmware.close()
+        raise
+    with concurrent.futures.ThreadPoolExecutor(max_workers=1) as pool:
+        mock_run = pool.submit(mock.run)
+        try:
+            firmware_record = firmware.run()
+        except BaseException:
+            mock.session.deadline = 0.0  # the mock's session gives up at its next tick
+            with contextlib.suppress(SessionError):
+                mock_run.result()
+            raise
+        return firmware_record, mock_run.result()
 
 
 # --- the differential
@@ -679,8 +717,7 @@ def _name(msgid: int) -> str:
 def test_mock_matches_the_firmware(autopilot, request):
     request.getfixturevalue(f"{autopilot}_available")
     stack = STACKS[autopilot]
-    firmware = fly(stack, "firmware")
-    mock = fly(stack, "mock")
+    firmware, mock = fly_both(stack)
     for record in (firmware, mock):
         print(f"\n{record.summary()}")
         print(f"  failsafe delay {record.failsafe_delay_s}")
