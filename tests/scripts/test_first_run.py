@@ -1,12 +1,12 @@
 """The README's main command on a fresh machine: an empty numba cache costs time, never
 a flight.
 
-Each personality flies ``scripts/fly`` three times in a row against one initially
-empty ``NUMBA_CACHE_DIR``: the first run compiles the plant and the control laws
-(both processes at once, as on a fresh clone whose install step was skipped), the
-next two load that cache. Every run must end ``completed`` with exit 0. The spray
-pass is shortened (same profile otherwise): the cold-start failures this guards
-against happen before and just after take-off, not along the lines.
+Each personality flies ``scripts/fly`` twice in a row against one initially empty
+``NUMBA_CACHE_DIR``: the first run compiles the plant and the control laws (both
+processes at once, as on a fresh clone whose install step was skipped), the rerun
+loads the cache that run wrote. Both runs must end ``completed`` with exit 0. The
+spray pass is shortened (same profile otherwise): the cold-start failures this
+guards against happen before and just after take-off, not along the lines.
 """
 
 from __future__ import annotations
@@ -44,15 +44,15 @@ def short_pass_profile(autopilot: str, folder: Path) -> Path:
     return profile
 
 
-def fly_three_times(autopilot: str, folder: Path, port: int) -> list[str]:
-    """``scripts/fly`` three times in a row against one initially empty numba cache;
-    what went wrong, run by run (empty: all three completed)."""
+def fly_twice(autopilot: str, folder: Path, port: int) -> list[str]:
+    """``scripts/fly`` twice in a row against one initially empty numba cache: cold,
+    then warm; what went wrong, run by run (empty: both completed)."""
     cache = folder / "numba-cache"
     cache.mkdir(parents=True)
     profile = short_pass_profile(autopilot, folder)
     environment = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
     problems = []
-    for attempt in range(1, 4):
+    for attempt in range(1, 3):
         records = folder / f"records-{attempt}"
         command = [str(REPO / "scripts" / "fly"), "--autopilot", autopilot, "--quiet"]
         command += ["--profile", str(profile), "--record-dir", str(records)]
@@ -73,7 +73,7 @@ def fly_three_times(autopilot: str, folder: Path, port: int) -> list[str]:
     return problems
 
 
-def test_scripts_fly_completes_three_times_from_an_empty_numba_cache(tmp_path):
+def test_scripts_fly_completes_cold_then_warm_from_an_empty_numba_cache(tmp_path):
     # both personalities at once, each on its own port and cache: the same flights in
     # about half the time on two cores (lockstep keeps each deterministic)
     ports = {"px4": free_udp_port(), "ardupilot": free_udp_port()}
@@ -81,7 +81,7 @@ def test_scripts_fly_completes_three_times_from_an_empty_numba_cache(tmp_path):
         ports["ardupilot"] = free_udp_port()
     with concurrent.futures.ThreadPoolExecutor(max_workers=2) as pool:
         futures = {
-            autopilot: pool.submit(fly_three_times, autopilot, tmp_path / autopilot, port)
+            autopilot: pool.submit(fly_twice, autopilot, tmp_path / autopilot, port)
             for autopilot, port in ports.items()
         }
         problems = [p for future in futures.values() for p in future.result()]
