@@ -10,11 +10,12 @@ must be in Brake within 2 s, stop within 10 m and stay within 2 m for 30 s;
 without it, offboard's pre-flight check refuses to fly.
 
 Times are the firmware's (``time_boot_ms``), so ``--speedup`` does not change
-what is asserted. The firmware runs at x2 while ``offboard`` flies (it ticks on
+what is asserted. The firmware runs at x2 while ``offboard`` runs (it ticks on
 the vehicle clock and must keep pace), and as fast as it can (``SIM_SPEEDUP``)
-while nothing of ours runs: from boot until its pre-arm checks pass, and over the
-45 s watched after the kill. Skipped when the firmware is absent or when this process is
-not inside a private network namespace (SITL binds 0.0.0.0).
+while nothing of ours does: from boot until it has a local position and passes
+its pre-arm checks, and over the 45 s watched after the kill. Skipped when the
+firmware is absent or when this process is not inside a private network
+namespace (SITL binds 0.0.0.0).
 """
 
 from __future__ import annotations
