@@ -15,7 +15,7 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 from urllib.parse import urlparse
 
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
@@ -160,6 +160,15 @@ class ControlConfig(StrictModel):
     # body-rate feed-forward from the reference's jerk, sent in SET_ATTITUDE_TARGET
     # (ArduPilot adds it to its attitude loop; PX4 uses only the yaw rate)
     rate_feedforward: bool = False
+    # the link's round trip (telemetry + command leg, s) the tick accounts for
+    # (docs/control.md "Through the link's delay"): 0 flies as without it; "measured"
+    # takes the TIMESYNC round trip the flight measures. link_delay_mode "align" only
+    # hands the observers the command that produced the state received; "predict" also
+    # propagates that state over the commands still in flight (Smith predictor)
+    link_delay_s: Annotated[float, Field(ge=0.0, le=0.5)] | Literal["measured"] = 0.0
+    link_delay_mode: Literal["align", "predict"] = "predict"
+    # first-order filter on the predictor's residual acceleration (0: none)
+    link_delay_residual_filter_s: float = Field(0.5, ge=0.0, le=10.0)
 
 
 class VehicleConfig(StrictModel):

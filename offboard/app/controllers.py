@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from offboard.app.step import ControlStep, LagCompensation, StepLimits
+from offboard.app.step import ControlStep, LagCompensation, LinkDelay, StepLimits
 from offboard.configuration import ConfigError, ModelT, load_config
 from offboard.control import Channels, Controller
 from offboard.estimation import HoverThrustEstimator
@@ -41,6 +41,21 @@ def build_control_step(profile: Profile, controller: Controller | None) -> Contr
         learn_thrust=profile.vehicle.learn_thrust,
         shaper=shaper,
         lag=lag_compensation(profile),
+        link=link_delay(profile),
+    )
+
+
+def link_delay(profile: Profile) -> LinkDelay:
+    """The profile's link-delay handling (default: none, the tick as without it)."""
+    from offboard.estimation.delay import PredictorConfig
+
+    control = profile.control
+    measured = control.link_delay_s == "measured"
+    return LinkDelay(
+        delay_s=0.0 if measured else float(control.link_delay_s),
+        measured=measured,
+        mode=control.link_delay_mode,
+        predictor=PredictorConfig(residual_filter_s=control.link_delay_residual_filter_s),
     )
 
 

@@ -768,6 +768,8 @@ class Flight:
         link.sample_quality()
         self._link_loss = link.quality.loss_fraction
         self._link_round_trip_s = link.quality.round_trip_s(link.clock())
+        # control.link_delay_s = "measured": the tick accounts for the last round trip
+        self.step.set_link_delay(link.quality.last_round_trip_s)
         problem = self._link_monitor.check(wall, self._link_loss, self._link_round_trip_s)
         if problem is not None and self._link_warned is None:
             self._link_warned = problem

@@ -10,7 +10,7 @@ before it may leave the process.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -30,6 +30,12 @@ from offboard.estimation.attitude_response import (
     AttitudeResponseConfig,
     AttitudeResponseEstimator,
     tilt_vector,
+)
+from offboard.estimation.delay import (
+    CommandHistory,
+    PredictorConfig,
+    SentCommand,
+    StatePredictor,
 )
 from offboard.frames import (
     quat_conjugate,
@@ -65,6 +71,21 @@ class LagCompensation:
     max_lead_rad: float = math.radians(10.0)
     rate_feedforward: bool = False
     derivative_filter_s: float = 0.2  # first-order filter on the tilt-rate / jerk estimate
+
+
+@dataclass(frozen=True)
+class LinkDelay:
+    """How the tick accounts for the link's round trip (docs/control.md, "Through the
+    link's delay"). ``delay_s = 0`` leaves the tick as it was; ``measured`` lets the
+    flight set the delay from the TIMESYNC round trip (:meth:`ControlStep.set_link_delay`).
+    ``align`` only hands the observers the command that produced the state received;
+    ``predict`` also propagates that state over the commands still in flight."""
+
+    delay_s: float = 0.0
+    measured: bool = False
+    mode: Literal["align", "predict"] = "predict"
+    max_delay_s: float = 0.5
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
 
 
 @dataclass(frozen=True)
@@ -125,6 +146,7 @@ class ControlStep:
         learn_thrust: bool = True,
         shaper: SloshShaper | None = None,
         lag: LagCompensation | None = None,
+        link: LinkDelay | None = None,
     ) -> None:
         self.controller = controller
         self.shaper = shaper
@@ -137,6 +159,11 @@ class ControlStep:
         self.rates_reach_attitude_loop = True
         self.attitude_response: AttitudeResponseEstimator | None = None
         self._reset_lag()
+        self.link = link or LinkDelay()
+        self.link_delay_s = min(max(self.link.delay_s, 0.0), self.link.max_delay_s)
+        self.predictor = StatePredictor(self.link.predictor)
+        self._sent = CommandHistory(256)
+        self._reset_link()
         self._q_prev: np.ndarray | None = None
         self._last_thrust_norm: float | None = None
         self._last_thrust_n: float | None = None
@@ -155,6 +182,7 @@ class ControlStep:
         self._last_velocity = None
         self._ground_thrust = None
         self._reset_lag()
+        self._reset_link()
 
     def _reset_lag(self) -> None:
         self._accel_ref_prev: np.ndarray | None = None
@@ -163,6 +191,79 @@ class ControlStep:
         self._tilt_rate_f = np.zeros(3)
         if self.attitude_response is not None:
             self.attitude_response.restart()
+
+    def _reset_link(self) -> None:
+        self._sent.clear()
+        self.predictor.reset()
+        self._offset_prev: np.ndarray | None = None
+        self._mass_prev: float | None = None
+
+    def set_link_delay(self, round_trip_s: float) -> None:
+        """The round trip measured on the link (``control.link_delay_s = "measured"``);
+        ignored unless the profile asks for it or if not finite; bounded."""
+        if not self.link.measured or not math.isfinite(round_trip_s):
+            return
+        self.link_delay_s = min(max(float(round_trip_s), 0.0), self.link.max_delay_s)
+
+    def delay_ticks(self, dt_s: float) -> int:
+        """The round trip in control ticks (0: no delay handling, today's tick)."""
+        if dt_s <= 0.0 or self.link_delay_s <= 0.0:
+            return 0
+        return min(round(self.link_delay_s / dt_s), self._sent.capacity - 1)
+
+    def aligned_command(self, ticks: int) -> SentCommand | None:
+        """The command whose interval ended when the state now received was measured:
+        sent ``ticks + 1`` ticks ago (the last one when there is no delay)."""
+        return self._sent.ago(ticks)
+
+    def aligned_applied_force_n(self, state: VehicleState, ticks: int) -> np.ndarray | None:
+        """:meth:`applied_force_n` with the thrust sent one round trip (``ticks``)
+        earlier than the last: the measured thrust axis (of the state received) times
+        the thrust that was then acting."""
+        sent = self.aligned_command(ticks)
+        if sent is None or sent.thrust_n is None:
+            return None
+        body_z = quat_to_rotation_matrix(state.q_body_to_enu)[:, 2]
+        force: np.ndarray = body_z * sent.thrust_n
+        return force
+
+    def predicted_input(
+        self,
+        dt_s: float,
+        state: VehicleState,
+        ticks: int,
+        applied: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Position, velocity and the observers' applied input for a law acting on the
+        state at the time its command lands (Smith predictor).
+
+        The received state is propagated over the ``ticks`` commands in flight. The
+        applied input is shifted by the change of the prediction's velocity offset
+        (times the mass the law was told last tick), so that an observer fed the
+        predicted velocity sees, to the bit, the residual it would see on the measured
+        one with the aligned input: the prediction is never taken for a disturbance."""
+        position, velocity = state.position_enu_m, state.velocity_enu_mps
+        aligned = self.aligned_command(ticks)
+        self.predictor.observe(
+            dt_s, velocity, applied, aligned.mass_kg if aligned is not None else math.nan
+        )
+        try:
+            p_pred, v_pred = self.predictor.predict(position, velocity, self._sent.newest(ticks))
+        except ValueError as exc:
+            raise ControlFault(f"state predictor: {exc}") from exc
+        offset = v_pred - velocity
+        offset_prev, self._offset_prev = self._offset_prev, offset
+        if applied is not None and offset_prev is not None and self._mass_prev is not None:
+            applied = applied + self._mass_prev * (offset - offset_prev) / dt_s
+        elif applied is not None and offset_prev is None:
+            applied = None  # first predicted tick: nothing consistent to hand over
+        return p_pred, v_pred, applied
+
+    def _record_sent(
+        self, dt_s: float, q_axis: np.ndarray, thrust_norm: float, thrust_n: float, mass_kg: float
+    ) -> None:
+        force = quat_to_rotation_matrix(q_axis)[:, 2] * thrust_n
+        self._sent.push(SentCommand(force, thrust_n, thrust_norm, mass_kg, dt_s))
 
     def lead_s(self) -> float:
         """How far ahead the attitude is sent: the lag's time constant plus its delay
@@ -275,12 +376,17 @@ class ControlStep:
     def learn(self, dt_s: float, state: VehicleState, mass: MassEstimate, airborne: bool) -> None:
         """Thrust-map learning from the thrust we sent last tick and the acceleration seen."""
         velocity = state.velocity_enu_mps
-        if self._last_velocity is not None and self._last_thrust_norm is not None and dt_s > 0:
+        thrust_norm = self._last_thrust_norm
+        ticks = self.delay_ticks(dt_s)
+        if ticks:  # the thrust that produced the velocity received, one round trip back
+            aligned = self.aligned_command(ticks)
+            thrust_norm = None if aligned is None else aligned.thrust_norm
+        if self._last_velocity is not None and thrust_norm is not None and dt_s > 0:
             accel_up = (velocity[2] - self._last_velocity[2]) / dt_s
             tilt_cos = float(quat_to_rotation_matrix(state.q_body_to_enu)[2, 2])
             if self.learn_thrust:
                 self.thrust_model.update(
-                    dt_s, self._last_thrust_norm, tilt_cos, accel_up, mass.total_mass_kg, airborne
+                    dt_s, thrust_norm, tilt_cos, accel_up, mass.total_mass_kg, airborne
                 )
         self._last_velocity = velocity.copy()
 
@@ -293,14 +399,22 @@ class ControlStep:
         # an observer (AIPI-SMC's) must integrate the force actually produced, not the
         # one asked for (the autopilot's attitude loop lags, our clamps bite):
         # docs/control.md
+        position, velocity = state.position_enu_m, state.velocity_enu_mps
+        ticks = self.delay_ticks(dt_s)
+        if ticks == 0:
+            applied = self.applied_force_n(state)
+        else:  # the link's round trip (docs/control.md, "Through the link's delay")
+            applied = self.aligned_applied_force_n(state, ticks)
+            if self.link.mode == "predict":
+                position, velocity, applied = self.predicted_input(dt_s, state, ticks, applied)
         inp = ControlInput(
             dt_s=dt_s,
-            xi=state_vector(state.position_enu_m, state.velocity_enu_mps),
+            xi=state_vector(position, velocity),
             xi_ref=state_vector(ref.position_enu_m, ref.velocity_enu_mps),
             accel_ref=ref.acceleration_enu_mps2,
             mass_kg=mass.total_mass_kg,
             mass_rate_kgps=mass.liquid_mass_rate_kgps,
-            applied_input_prev=self.applied_force_n(state),
+            applied_input_prev=applied,
         )
         try:
             force = self.controller.step(inp)
@@ -336,6 +450,10 @@ class ControlStep:
         )
         self._last_thrust_norm = thrust_norm
         self._last_thrust_n = thrust_norm * k
+        self._mass_prev = mass.total_mass_kg
+        # the attitude the vehicle is to hold: the one sent, or the lead's target
+        q_axis = q if self.lag.mode == "off" else setpoint.q_body_to_enu
+        self._record_sent(dt_s, q_axis, thrust_norm, thrust_norm * k, mass.total_mass_kg)
         return Command(q, thrust_norm, setpoint.thrust_n, force, setpoint.saturated, slewed, rates)
 
     def _shaped_reference(
@@ -358,6 +476,7 @@ class ControlStep:
         """A level-ish setpoint for the pre-stream and the ground (thrust as given)."""
         self._last_thrust_norm = thrust_norm
         self._last_thrust_n = None
+        self._reset_link()  # the law's history restarts with its first tick
         return Command(
             np.asarray(q_body_to_enu, float),
             thrust_norm,
@@ -384,6 +503,7 @@ class ControlStep:
         thrust = min(self._ground_thrust, self.limits.max_thrust_norm)
         self._last_thrust_norm = thrust
         self._last_thrust_n = None
+        self._reset_link()
         return Command(
             q, thrust, thrust * self.thrust_model.thrust_scale_n, np.zeros(3), False, False
         )

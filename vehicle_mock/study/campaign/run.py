@@ -32,7 +32,7 @@ SETPOINT_NAME = {
 CONTROLLERS = tuple(SETPOINT_NAME)
 EVENT_TYPES = ("pump", "mass", "gust")
 # bump when the mission, the perturbations or the metrics change: old rows are redone
-CODE_VERSION = "campaign/1"
+CODE_VERSION = "campaign/2"  # 2: the offboard tick knows its link's round trip
 
 METRIC_COLUMNS = (
     "xte_rms_m",
@@ -56,6 +56,9 @@ class RunConfig:
     profile: Path = DEFAULT_PROFILE
     gains_dir: Path | None = None
     duration_s: float | None = None  # None: the whole mission
+    # the offboard controllers know their link's round trip (control.link_delay_s set to
+    # the cell's, as the field measures it); False: they fly as if there were none
+    link_delay_known: bool = True
 
     def gains_file(self, controller: str) -> Path | None:
         if self.gains_dir is None:
@@ -69,7 +72,7 @@ class RunConfig:
     def gains_hash(self, controller: str) -> str:
         """Hash of what sets this controller's gains (the tuned file or the profile's)."""
         digest = hashlib.sha256(CODE_VERSION.encode())
-        digest.update(f"{self.duration_s!r}".encode())
+        digest.update(f"{self.duration_s!r}|{self.link_delay_known!r}".encode())
         path = self.gains_file(controller)
         if path is not None:
             digest.update(path.read_bytes())
@@ -98,14 +101,17 @@ def controller_available(controller: str, config: RunConfig | None = None) -> st
     return None
 
 
-def _control_step(controller: str, config: RunConfig) -> Any:
+def _control_step(controller: str, config: RunConfig, round_trip_s: float = 0.0) -> Any:
     from offboard.app.controllers import build_control_step, controller_for, make_controller
     from offboard.profile import load_profile
 
     profile = load_profile(config.profile)
     kind = SETPOINT_NAME[controller]
-    if kind == "autopilot_cascade":
+    if kind == "autopilot_cascade":  # closes on board: no link inside its loop
         return build_control_step(profile, None)
+    if config.link_delay_known and round_trip_s > 0.0:
+        control = profile.control.model_copy(update={"link_delay_s": round_trip_s})
+        profile = profile.model_copy(update={"control": control})
     path = config.gains_file(controller)
     law = make_controller(kind, path) if path is not None else controller_for(profile, kind)
     return build_control_step(profile, law)
@@ -152,7 +158,7 @@ def simulate_run(spec: RunSpec, config: RunConfig, **overrides: Any) -> tuple[An
     cascade_file = config.gains_file(spec.controller) if spec.controller == "px4_cascade" else None
     kwargs: dict[str, Any] = dict(
         profile=config.profile,
-        control_step=_control_step(spec.controller, config),
+        control_step=_control_step(spec.controller, config, 2.0 * cell.latency_s),
         configure_autopilot=configure_autopilot(cell.attitude_gain, cascade_file),
         observation_delay_s=cell.latency_s,
         command_delay_s=cell.latency_s,

@@ -1,0 +1,41 @@
+"""AIPI-SMC through a 50 ms link (each way) with and without knowing its round trip:
+the campaign's still-air cell at fill 100 %, in lockstep."""
+
+import numpy as np
+
+from vehicle_mock.study.campaign.grid import Cell, RunSpec
+from vehicle_mock.study.campaign.run import RunConfig, flat_metrics, simulate_run
+
+DURATION_S = 20.0
+
+
+def _run(cell, known):
+    result, events = simulate_run(
+        RunSpec("aipi_smc", cell, 0), RunConfig(duration_s=DURATION_S, link_delay_known=known)
+    )
+    assert result.diverged is None
+    return result, events
+
+
+def _metrics(cell, known):
+    return flat_metrics(*_run(cell, known))
+
+
+def test_knowing_the_round_trip_ends_aipi_smcs_limit_cycle_under_latency():
+    cell = Cell(fill=1.0, latency_s=0.05, wind_mps=0.0)
+    blind, aware = _metrics(cell, False), _metrics(cell, True)
+    # measured: XTE p95 0.79 -> 0.06 m, height p95 0.46 -> 0.06 m, saturated 71 % -> 0
+    assert blind["xte_p95_m"] > 0.4  # the limit cycle this guards against
+    assert aware["xte_p95_m"] < 0.25 * blind["xte_p95_m"]
+    assert aware["xte_p95_m"] < 0.12
+    assert aware["height_err_p95_m"] < 0.4 * blind["height_err_p95_m"]
+    assert aware["height_err_p95_m"] < 0.12
+    assert aware["saturated_fraction"] < 0.05
+
+
+def test_without_latency_the_tick_flies_as_before():
+    cell = Cell(fill=1.0, latency_s=0.0, wind_mps=0.0)
+    (aware, _), (blind, _) = _run(cell, True), _run(cell, False)
+    np.testing.assert_array_equal(aware.trace.position_enu_m, blind.trace.position_enu_m)
+    np.testing.assert_array_equal(aware.trace.q_sp_body_to_enu, blind.trace.q_sp_body_to_enu)
+    np.testing.assert_array_equal(aware.trace.thrust_sp_n, blind.trace.thrust_sp_n)
