@@ -24,7 +24,8 @@ def _metrics(cell, known):
 def test_knowing_the_round_trip_ends_aipi_smcs_limit_cycle_under_latency():
     cell = Cell(fill=1.0, latency_s=0.05, wind_mps=0.0)
     blind, aware = _metrics(cell, False), _metrics(cell, True)
-    # measured: XTE p95 0.79 -> 0.06 m, height p95 0.46 -> 0.06 m, saturated 71 % -> 0
+    # measured (seeds 0-2): XTE p95 0.50-0.72 -> 0.075 m, height p95 0.58-0.69 -> 0.05 m,
+    # saturated up to 84 % -> 1 %
     assert blind["xte_p95_m"] > 0.4  # the limit cycle this guards against
     assert aware["xte_p95_m"] < 0.25 * blind["xte_p95_m"]
     assert aware["xte_p95_m"] < 0.12
