@@ -34,8 +34,10 @@ evaluation:
 * **Missions** (:func:`tuning_missions`): spray passes on the sprayer over their
   own field (two 24 m lines along +y west of the start, 4.5 m/s, 3 m up, its own
   wind and seeds), full tank, nearly empty tank (3 L) and a windy one (5 m/s
-  steady + gusts); no geometry, wind or seed shared with ``spray`` nor with the
-  campaign's field. ``quick``: 16 m lines. (The ``nominal_spray`` waypoint
+  steady + gusts), each with a 20 ms link delay each way (the offboard
+  controllers know the round trip) and an 18 N force step across the second line;
+  no geometry, wind, event or seed shared with ``spray`` nor with the campaign's
+  field. ``quick``: 16 m lines. (The ``nominal_spray`` waypoint
   missions spray round a corner, so the straight-line XTE of the metrics is
   meaningless on them; they stay for the torque-level tuner.)
 
@@ -375,8 +377,18 @@ def _with_wind(scenario: Scenario, steady: Vector3, gust: Vector3, tau: float) -
     )
 
 
+# What every tuning mission also holds, of the kinds the evaluation holds but with
+# other values: a link delay each way (the offboard controllers know its round trip,
+# as the field measures it) and a force step across the second line.
+TUNING_LATENCY_S = 0.02
+TUNING_FORCE_STEP_N = 18.0
+TUNING_FORCE_STEP_INTO_LINE_S = 1.5
+TUNING_FORCE_STEP_HOLD_S = 3.0
+
+
 def tuning_mission(name: str, quick: bool = False) -> Scenario:
     """One tuning mission by name (:data:`TUNING_MISSIONS`)."""
+    from vehicle_mock.study.campaign.mission import ForceStep
     from vehicle_mock.study.scenario_catalogue import spray_pass_scenario
 
     config = tuning_field(quick)
@@ -394,6 +406,15 @@ def tuning_mission(name: str, quick: bool = False) -> Scenario:
         scenario = _with_wind(scenario, (-1.0, 1.5, 0.0), (1.0, 1.0, 0.3), 3.0)
     if name == "tune_spray_low_fill":
         scenario = replace(scenario, initial_state=replace(start, liquid_mass_kg=3.0))
+    # the force step pushes across the second line (its pump-on switch is the third)
+    step_s = scenario.mass_event_times_s[2] + TUNING_FORCE_STEP_INTO_LINE_S
+    across = (-math.sin(config.heading_rad), math.cos(config.heading_rad), 0.0)
+    force = tuple(TUNING_FORCE_STEP_N * c for c in across)
+    scenario = replace(
+        scenario,
+        loads=ForceStep(step_s, TUNING_FORCE_STEP_HOLD_S, force),  # type: ignore[arg-type]
+        mass_event_times_s=tuple(sorted((*scenario.mass_event_times_s, step_s))),
+    )
     description = f"Tuning mission {name} (kept apart from the evaluation): {scenario.description}"
     return replace(scenario, description=description)
 
@@ -504,10 +525,14 @@ def fly_mission(
     from vehicle_mock.study.setpoint_loop import simulate_setpoint
 
     loaded = staged_profile(load_profile(profile or DEFAULT_PROFILE), stages)
+    if controller != CASCADE:  # the cascade closes on board: no link inside its loop
+        control = loaded.control.model_copy(update={"link_delay_s": 2 * TUNING_LATENCY_S})
+        loaded = loaded.model_copy(update={"control": control})
     scenario = tuning_mission(mission, quick)
     duration = scenario.duration_s if duration_s is None else duration_s
     result = simulate_setpoint(
         scenario, controller, profile=loaded, duration_s=duration,
+        observation_delay_s=TUNING_LATENCY_S, command_delay_s=TUNING_LATENCY_S,
         **setpoint_kwargs(controller, gains, loaded),
     )  # fmt: skip
     cost = mission_cost(

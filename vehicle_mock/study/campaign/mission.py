@@ -108,7 +108,7 @@ def mission_events(reference: SprayPass) -> CampaignEvents:
     )
 
 
-class _GustStep:
+class ForceStep:
     """World force ``force`` from ``t0`` for ``hold_s`` (a picklable load source)."""
 
     def __init__(self, t0_s: float, hold_s: float, force_world_n: tuple[float, float, float]):
@@ -171,7 +171,7 @@ def campaign_scenario(cell: Cell, seed: int, duration_s: float | None = None) ->
             euler_rad=(0.0, 0.0, HEADING_RAD),
             liquid_mass_kg=liquid0,
         ),
-        loads=_GustStep(events.gust_s, GUST_HOLD_S, events.gust_force_world_n),
+        loads=ForceStep(events.gust_s, GUST_HOLD_S, events.gust_force_world_n),
         pump_flow_lpm=params.discharge.pump_max_flow_lpm,
         level_sensor=sensor,
         # the dump is a real level jump: believe three agreeing readings
