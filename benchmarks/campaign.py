@@ -33,6 +33,7 @@ from vehicle_mock.study.campaign.grid import (  # noqa: E402
 )
 from vehicle_mock.study.campaign.report import format_table, summarise, write_figure  # noqa: E402
 from vehicle_mock.study.campaign.run import (  # noqa: E402
+    ALL_CONTROLLERS,
     CONTROLLERS,
     DEFAULT_PROFILE,
     RunConfig,
@@ -46,7 +47,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--json", type=Path, required=True, help="report JSON to write")
     parser.add_argument("--quick", action="store_true", help="the reduced grid (< 10 min)")
     parser.add_argument("--seeds", type=int, default=None, help="seeds per cell")
-    parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    parser.add_argument(
+        "--controllers",
+        nargs="+",
+        default=list(CONTROLLERS),
+        choices=ALL_CONTROLLERS,
+        help="default: the four; aipi_smc_observer / _nn / _switching give the ablation",
+    )
     parser.add_argument("--profile", type=Path, default=DEFAULT_PROFILE)
     parser.add_argument(
         "--gains-dir",

@@ -30,6 +30,15 @@ SETPOINT_NAME = {
     "px4_cascade": "autopilot_cascade",
 }
 CONTROLLERS = tuple(SETPOINT_NAME)
+# The ablation: AIPI-SMC on the same gains with its parts switched off, cumulatively
+# (observer only, + NN, + switching; ``aipi_smc`` is the whole law with the adaptive PI)
+ABLATIONS: dict[str, dict[str, bool]] = {
+    "aipi_smc_observer": {"use_nn": False, "use_switching": False, "adaptive_pi": False},
+    "aipi_smc_nn": {"use_nn": True, "use_switching": False, "adaptive_pi": False},
+    "aipi_smc_switching": {"use_nn": True, "use_switching": True, "adaptive_pi": False},
+}
+SETPOINT_NAME.update({name: "aipi_smc" for name in ABLATIONS})
+ALL_CONTROLLERS = tuple(SETPOINT_NAME)
 EVENT_TYPES = ("pump", "mass", "gust")
 # bump when the mission, the perturbations or the metrics change: old rows are redone
 CODE_VERSION = "campaign/2"  # 2: the offboard tick knows its link's round trip
@@ -114,12 +123,19 @@ def _control_step(controller: str, config: RunConfig, round_trip_s: float = 0.0)
         profile = profile.model_copy(update={"control": control})
     path = config.gains_file(controller)
     if path is None:
-        return build_control_step(profile, controller_for(profile, kind))
-    from vehicle_mock.study.fair_tuning import load_stages, staged_profile
+        law = controller_for(profile, kind)
+    else:
+        from vehicle_mock.study.fair_tuning import load_stages, staged_profile
 
-    # the tuned file's gains through the stages the tuner chose for them
-    profile = staged_profile(profile, load_stages(path))
-    law = make_controller(kind, path)
+        # the tuned file's gains through the stages the tuner chose for them
+        profile = staged_profile(profile, load_stages(path))
+        law = make_controller(kind, path)
+    if controller in ABLATIONS:
+        from offboard.control import AipiSmc, Channels
+
+        gains = law.gains  # type: ignore[union-attr]
+        switched = type(gains).model_validate({**gains.model_dump(), **ABLATIONS[controller]})
+        law = AipiSmc(switched, channels=Channels.TRANSLATIONAL)
     return build_control_step(profile, law)
 
 
@@ -234,4 +250,13 @@ def flat_metrics(result: Any, events: Any) -> dict[str, Any]:
     }
 
 
-__all__ = ["CONTROLLERS", "METRIC_COLUMNS", "Cell", "RunConfig", "run_row", "simulate_run"]
+__all__ = [
+    "ABLATIONS",
+    "ALL_CONTROLLERS",
+    "CONTROLLERS",
+    "METRIC_COLUMNS",
+    "Cell",
+    "RunConfig",
+    "run_row",
+    "simulate_run",
+]
