@@ -136,11 +136,8 @@ def clamp_tilt(q_body_to_enu: np.ndarray, max_tilt_rad: float) -> tuple[np.ndarr
 
 
 def fill_level(mass: MassEstimate) -> float | None:
-    """The tank's fill level for the controller (0..1): the estimate's own fill
-    fraction where it has one, else the liquid's share of the total mass."""
-    fill = getattr(mass, "fill_fraction", None)
-    if fill is not None:
-        return float(fill)
+    """The tank's fill level for the controller (0..1): the liquid's share of the
+    total mass (the estimate carries no tank capacity)."""
     if not (mass.total_mass_kg > 0.0 and math.isfinite(mass.liquid_mass_kg)):
         return None
     return min(max(mass.liquid_mass_kg / mass.total_mass_kg, 0.0), 1.0)

@@ -63,6 +63,7 @@ class PidController:
 
     def reset(self) -> None:
         self.integral = np.zeros(self.channels.count)
+        self.drift_acceleration = np.zeros(self.channels.count)
         self._diagnostics: dict[str, np.ndarray] = {}
 
     @property
@@ -128,19 +129,16 @@ class PidController:
             np.clip(self.integral + error * dt, -self._int_limit, self._int_limit),
         )
         ginv = input_gain_inverse(self.channels, mass, inertia)
-        acceleration = accel + limited
+        # the acceleration the law cancels: the known dynamics, or gravity alone
         if self.gains.feedforward_known_dynamics:
-            acceleration = acceleration - known_acceleration(
-                self.channels,
-                state,
-                mass,
-                mass_rate,
-                inertia,
-                inertia_rate,
+            drift = known_acceleration(
+                self.channels, state, mass, mass_rate, inertia, inertia_rate,
                 self.gains.gravity_mps2,
-            )
+            )  # fmt: skip
         else:
-            acceleration[2] += self.gains.gravity_mps2
-        u: np.ndarray = ginv * acceleration
+            drift = np.zeros(self.channels.count)
+            drift[2] = -self.gains.gravity_mps2
+        self.drift_acceleration = drift
+        u: np.ndarray = ginv * (accel + limited - drift)
         self._diagnostics = {"integral": self.integral.copy(), "feedback": limited, "u": u.copy()}
         return u

@@ -34,7 +34,6 @@ from offboard.control.common import (
     SixPositive,
     checked_inputs,
     input_gain_inverse,
-    known_acceleration,
 )
 from offboard.control.pid import PidController, PidGains
 
@@ -109,7 +108,7 @@ class PidDobController:
         inertia_rate_diag_kgm2ps: np.ndarray | None = None,
         applied_input_prev: np.ndarray | None = None,
     ) -> np.ndarray:
-        dt, state, _, _, mass, mass_rate, inertia = checked_inputs(
+        dt, state, _, _, mass, _, inertia = checked_inputs(
             self.channels,
             dt_s,
             xi,
@@ -149,20 +148,8 @@ class PidDobController:
         u: np.ndarray = u_pid - ginv * estimate
         if not np.all(np.isfinite(u)):
             raise NonFiniteOutputError(f"PID + DOB produced a non-finite output {u!r}")
-        # commit the observer's state for the next interval
-        inertia_rate = (
-            np.zeros(3)
-            if inertia_rate_diag_kgm2ps is None
-            else np.asarray(inertia_rate_diag_kgm2ps, dtype=float)
-        )
-        if self.gains.feedforward_known_dynamics:
-            model = known_acceleration(
-                self.channels, state, mass, mass_rate, inertia, inertia_rate,
-                self.gains.gravity_mps2,
-            )  # fmt: skip
-        else:
-            model = np.zeros(self.channels.count)
-            model[2] = -self.gains.gravity_mps2
+        # commit the observer's state for the next interval (the drift the PID cancelled)
+        model = self.pid.drift_acceleration.copy()
         self.disturbance_estimate = estimate
         self._frozen = frozen
         self._rate_prev = rate
