@@ -14,6 +14,7 @@ import asyncio
 import time
 from collections.abc import Awaitable, Callable
 
+from offboard.app.supervisor import EngageStatus
 from offboard.autopilot import AutopilotDriver, CommandResult, TelemetryDecoder
 from offboard.profile import FlightConfig
 
@@ -94,3 +95,22 @@ async def engage_and_arm(
         if clock() > deadline:
             raise EngageRefused("not armed in offboard mode in time")
         await sleep(0.02)
+
+
+def engage_status(task: asyncio.Task[None] | None) -> EngageStatus:
+    """Where the engage side task stands, for the supervisor."""
+    if task is None:
+        return EngageStatus.NOT_STARTED
+    if not task.done():
+        return EngageStatus.RUNNING
+    if task.cancelled() or task.exception() is not None:
+        return EngageStatus.FAILED
+    return EngageStatus.DONE
+
+
+def engage_error(task: asyncio.Task[None] | None) -> str | None:
+    """Why the engage side task failed (None: it did not, or not yet)."""
+    if task is None or not task.done() or task.cancelled():
+        return None
+    error = task.exception()
+    return None if error is None else str(error)

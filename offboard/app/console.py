@@ -15,9 +15,9 @@ import numpy as np
 
 from offboard.app.step import Command
 from offboard.app.timing import LoopStats
-from offboard.autopilot import VehicleState
 from offboard.estimation import MassEstimate
 from offboard.missions import ReferenceSample
+from offboard.state import VehicleState
 
 PLAIN_WAITING_EVERY_S = 10.0
 PLAIN_FIRST_AFTER_S = 2.0

@@ -4,19 +4,71 @@ profile asks for: one builder for the field process and the study's setpoint loo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 
+from offboard.app.mission_factory import build_plan
+from offboard.app.plan import FlightPlan
 from offboard.app.step import ControlStep, LagCompensation, LinkDelay, StepLimits
+from offboard.app.supervisor import FlightSupervisor
+from offboard.app.tick import FlightTick
 from offboard.configuration import ConfigError, ModelT, load_config
 from offboard.control import Channels, Controller
-from offboard.estimation import HoverThrustEstimator
+from offboard.estimation import HoverThrustEstimator, TankMassEstimator
 from offboard.profile import Profile
+from offboard.state import VehicleState
+from offboard.wire import StackTraits
 
 
-def build_control_step(profile: Profile, controller: Controller | None) -> ControlStep:
+def build_flight_tick(
+    profile: Profile,
+    controller: Controller | None,
+    traits: StackTraits,
+    *,
+    tank_estimator: TankMassEstimator | None = None,
+    supervisor: FlightSupervisor | None = None,
+    vehicle_clock: bool = False,
+    vehicle_clock_wall_timeout_s: float = 1.0,
+    plan_for: Callable[[VehicleState, float], FlightPlan] | None = None,
+    pump_flow_lpm: Callable[[bool, float], float] | None = None,
+    position_targets: bool = False,
+) -> FlightTick:
+    """The flight's tick from a profile, as the field flies it. The study hands in its
+    own tank estimator (the scenario's fill), plan (the scenario's reference) and pump;
+    everything else comes from the profile in both."""
+    if tank_estimator is None:
+        tank_estimator = TankMassEstimator(
+            profile.tank.estimator_config(profile.vehicle.dry_mass_kg)
+        )
+    if supervisor is None:
+        supervisor = FlightSupervisor(
+            profile,
+            vehicle_clock=vehicle_clock,
+            vehicle_clock_wall_timeout_s=vehicle_clock_wall_timeout_s,
+        )
+
+    def plan_from_profile(state: VehicleState, ground_z_m: float) -> FlightPlan:
+        return build_plan(profile, state, ground_z_m)[0]
+
+    return FlightTick(
+        profile,
+        build_control_step(profile, controller, traits),
+        tank_estimator,
+        traits,
+        supervisor,
+        plan_for or plan_from_profile,
+        pump_flow_lpm,
+        position_targets=position_targets,
+    )
+
+
+def build_control_step(
+    profile: Profile, controller: Controller | None, traits: StackTraits | None = None
+) -> ControlStep:
     """The tick's control path: ``controller`` (None: the autopilot's own position
     loop flies), the thrust map learned from the profile's sizing, the profile's limits
-    and its slosh stage (``control.shaper``)."""
+    and its slosh stage (``control.shaper``), for the stack's ``traits`` (None: a stack
+    whose attitude loop takes body-rate feed-forward)."""
     limits = profile.limits
     shaper = None
     if profile.control.shaper != "off":
@@ -42,6 +94,7 @@ def build_control_step(profile: Profile, controller: Controller | None) -> Contr
         shaper=shaper,
         lag=lag_compensation(profile),
         link=link_delay(profile),
+        rates_reach_attitude_loop=True if traits is None else traits.rates_reach_attitude_loop,
     )
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from offboard.app.plan import FlightPlan
-from offboard.autopilot.telemetry import VehicleState
 from offboard.configuration import ConfigError
 from offboard.missions import CsvReference, HoverReference, PaperTrajectory, Reference, SprayPass
 from offboard.profile import Profile
+from offboard.state import VehicleState
 
 
 def build_mission(profile: Profile, start_height_m: float = 0.0) -> Reference:

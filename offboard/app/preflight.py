@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from offboard.app.record import FlightRecorder
 from offboard.autopilot import (
     AutopilotDriver,
     PreflightRefused,
@@ -246,3 +247,18 @@ async def record_identity(link: VehicleLink, profile: Profile) -> dict[str, Any]
     except (NoProfileMatch, TimeoutError) as exc:
         return {"error": str(exc)}
     return identity.as_dict()
+
+
+def publish_checks(report: PrepareReport, recorder: FlightRecorder, ground_station: Any) -> None:
+    """Every check in the record and each finding on the ground station before anything
+    moves; ``PreflightRefused`` if a check that refuses failed."""
+    recorder.summary["checks"] = [c.__dict__ for c in report.checks]
+    for check in report.checks:
+        verdict = "ok" if check.ok else "FAIL"
+        recorder.event(0.0, "check", f"{check.name}: {verdict} {check.detail}")
+        if not check.ok:
+            ground_station.event("finding", f"{check.name}: {check.detail}")
+    if report.refused:
+        reason = "; ".join(f"{c.name}: {c.detail}" for c in report.refused)
+        ground_station.event("refused", reason)
+        raise PreflightRefused(reason)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import datetime as dt
+import enum
 import io
 import json
 import logging
@@ -26,15 +27,15 @@ import queue
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
-from offboard.app.step import Command
-from offboard.autopilot import VehicleState
 from offboard.estimation import MassEstimate
-from offboard.frames import euler_from_quat
-from offboard.missions import ReferenceSample
+from offboard.profile import Profile
+
+if TYPE_CHECKING:
+    from offboard.app.session import Session
 
 logger = logging.getLogger(__name__)
 
@@ -245,6 +246,61 @@ class FlightRecorder:
         index = COLUMNS.index(name)
         return np.array([r[index] for r in self.rows], dtype=object if name == "phase" else float)
 
+    def finish(
+        self,
+        *,
+        profile: Profile,
+        connect: str,
+        controller: str,
+        clock: str,
+        outcome: str,
+        reason: str,
+        timing: dict[str, float],
+        tank_final: MassEstimate,
+        thrust_scale_n: float,
+        session: Session | None,
+        signals: list[str],
+        png: bool,
+    ) -> Path:
+        """The flight's summary (what flew, how it ended, the link) and the record written."""
+        self.summary.update(
+            {
+                "profile": profile.name,
+                # and on ours: the profile as flown (after --set), for a comparison
+                "profile_values": profile.model_dump(mode="json"),
+                "connect": connect,
+                "controller": controller,
+                "clock": clock,
+                "outcome": outcome,
+                "reason": reason,
+                "timing": timing,
+                "tracking": self.tracking_errors(),
+            }
+        )
+        self.summary["tank_final"] = {
+            k: (v.value if isinstance(v, enum.Enum) else v) for k, v in tank_final.__dict__.items()
+        }
+        self.summary["thrust_scale_n"] = thrust_scale_n
+        if session is not None:
+            link = session.link
+            self.summary["link"] = {
+                **session.endpoint.stats.as_dict(),
+                "foreign_frames": link.foreign_frames,
+                "other_system_frames": link.other_system_frames,
+                "peer_changes": link.peer_changes,
+                "peer_changes_refused": link.peer_changes_refused,
+                "timesync_replies": link.quality.replies,
+                "last_round_trip_ms": link.quality.last_round_trip_s * 1e3,
+            }
+            # what shaped the flight on the autopilot's side (failsafe, guided, sprayer)
+            self.summary["autopilot_params"] = dict(sorted(link.params_answered.items()))
+            tlog = getattr(session.endpoint, "tlog", None)
+            if tlog is not None and getattr(tlog, "stopped_reason", None):
+                self.problems.append(f"tlog stopped: {tlog.stopped_reason}")
+        if signals:
+            self.summary["signals"] = list(signals)
+        return self.write(png=png)
+
     def write(self, png: bool = True) -> Path:
         """Close the CSV stream, then write the report and the summary; never raises OSError.
 
@@ -407,69 +463,3 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     return value
-
-
-def tick_row(
-    flight_t: float,
-    phase: str,
-    state: VehicleState,
-    ref: ReferenceSample | None,
-    mass: MassEstimate,
-    command: Command | None,
-    pump_on: bool,
-    tank_reported_l: float,
-    thrust_scale_n: float,
-    period_s: float | None,
-    state_age_s: float,
-) -> dict[str, Any]:
-    """One CSV row (all but ``compute_ms``) of the tick's state, reference and command."""
-    roll, pitch, yaw = euler_from_quat(state.q_body_to_enu)
-    values: dict[str, Any] = {
-        "t_s": flight_t,
-        "vehicle_time_s": state.vehicle_time_s,
-        "phase": phase,
-        "x_m": state.position_enu_m[0],
-        "y_m": state.position_enu_m[1],
-        "z_m": state.position_enu_m[2],
-        "vx_mps": state.velocity_enu_mps[0],
-        "vy_mps": state.velocity_enu_mps[1],
-        "vz_mps": state.velocity_enu_mps[2],
-        "roll_rad": roll,
-        "pitch_rad": pitch,
-        "yaw_rad": yaw,
-        "pump_cmd": float(pump_on),
-        "liquid_mass_est_kg": mass.liquid_mass_kg,
-        "liquid_mass_rate_est_kgps": mass.liquid_mass_rate_kgps,
-        "total_mass_est_kg": mass.total_mass_kg,
-        "tank_reported_l": tank_reported_l,
-        "tank_est_l": mass.liquid_volume_l,
-        "tank_fault": mass.fault.value,
-        "thrust_scale_n": thrust_scale_n,
-        "period_ms": math.nan if period_s is None else period_s * 1e3,
-        "state_age_ms": state_age_s * 1e3,
-    }
-    if ref is not None:
-        values.update(
-            x_ref_m=ref.position_enu_m[0],
-            y_ref_m=ref.position_enu_m[1],
-            z_ref_m=ref.position_enu_m[2],
-            vx_ref_mps=ref.velocity_enu_mps[0],
-            vy_ref_mps=ref.velocity_enu_mps[1],
-            vz_ref_mps=ref.velocity_enu_mps[2],
-            yaw_ref_rad=ref.yaw_rad,
-            pump_ref=float(ref.pump_on),
-        )
-    if command is not None:
-        values.update(
-            force_x_n=command.force_world_n[0],
-            force_y_n=command.force_world_n[1],
-            force_z_n=command.force_world_n[2],
-            thrust_n=command.thrust_n,
-            thrust_norm=command.thrust_norm,
-            q_sp_w=command.q_body_to_enu[0],
-            q_sp_x=command.q_body_to_enu[1],
-            q_sp_y=command.q_body_to_enu[2],
-            q_sp_z=command.q_body_to_enu[3],
-            saturated=float(command.saturated),
-        )
-    return values

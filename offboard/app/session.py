@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from offboard.app.step import Command
-from offboard.autopilot import TelemetryDecoder, VehicleLink, VehicleState
+from offboard.app.supervisor import EngageStatus, Snapshot
+from offboard.autopilot import AutopilotDriver, TelemetryDecoder, VehicleLink
 from offboard.autopilot.ground_station import GroundStationReporter
 from offboard.configuration import ConfigError
 from offboard.estimation import MassEstimate
@@ -27,6 +28,7 @@ from offboard.mavlink import MavlinkEndpoint
 from offboard.mavlink import SigningConfig as WireSigning
 from offboard.missions import ReferenceSample
 from offboard.profile import Profile
+from offboard.state import VehicleState
 
 EndpointOpener = Callable[..., Awaitable[Any]]
 
@@ -54,6 +56,46 @@ class Session:
     link: VehicleLink
     ground_station: GroundStationReporter = field(default_factory=lambda: GroundStationReporter([]))
     ground_station_endpoint: Any = None
+
+    def snapshot(
+        self,
+        driver: AutopilotDriver,
+        now: float,
+        wall: float,
+        state: VehicleState,
+        *,
+        fresh: bool,
+        vehicle_clock: bool,
+        loop_gap_s: float,
+        stop_reason: str | None,
+        watchdog_reason: str | None,
+        engage: EngageStatus,
+        engage_error: str | None,
+    ) -> Snapshot:
+        """What the link knows at one tick, for the supervisor (ages on the loop's clock:
+        the vehicle's in lockstep, the wall's otherwise)."""
+        decoder, hb = self.decoder, self.link.heartbeat
+        if vehicle_clock and hb is not None:
+            heartbeat_age_s = decoder.latest_vehicle_time_s - hb.vehicle_time_s
+        else:
+            heartbeat_age_s = math.nan if hb is None else wall - hb.received_s
+        return Snapshot(
+            now=now,
+            wall_s=wall,
+            telemetry_fresh=fresh,
+            state_age_s=wall - state.received_s,
+            vehicle_age_s=decoder.latest_vehicle_time_s - state.vehicle_time_s,
+            heartbeat_age_s=heartbeat_age_s,
+            loop_gap_s=loop_gap_s,
+            armed=None if hb is None else hb.armed,
+            engaged=driver.is_engaged(),
+            mode_name=driver.mode_name(),
+            stop_reason=stop_reason,
+            watchdog_reason=watchdog_reason,
+            engage=engage,
+            engage_error=engage_error,
+            on_ground=decoder.on_ground,
+        )
 
     async def close(self) -> None:
         await self.link.stop()

@@ -3,7 +3,7 @@
 ``estimate -> AIPI-SMC (translational, world force) -> force_to_attitude_thrust
 -> learned thrust map -> normalised thrust`` (with the optional slosh stage of
 ``offboard.control.shaping`` on the reference or the force), then the attitude setpoint is
-slew-limited and everything is checked once more by :func:`check_setpoint`
+slew-limited and everything is checked once more by :func:`offboard.wire.check_setpoint`
 before it may leave the process.
 """
 
@@ -15,7 +15,6 @@ from typing import Literal
 
 import numpy as np
 
-from offboard.autopilot.telemetry import VehicleState
 from offboard.control import (
     ControlInput,
     Controller,
@@ -45,6 +44,7 @@ from offboard.frames import (
     quat_to_rotation_matrix,
 )
 from offboard.missions import HoverReference, ReferenceSample
+from offboard.state import VehicleState
 
 
 class ControlFault(RuntimeError):
@@ -135,14 +135,6 @@ def clamp_tilt(q_body_to_enu: np.ndarray, max_tilt_rad: float) -> tuple[np.ndarr
     return quat_normalize(quat_multiply(correction, q)), True
 
 
-def fill_level(mass: MassEstimate) -> float | None:
-    """The tank's fill level for the controller (0..1): the liquid's share of the
-    total mass (the estimate carries no tank capacity)."""
-    if not (mass.total_mass_kg > 0.0 and math.isfinite(mass.liquid_mass_kg)):
-        return None
-    return min(max(mass.liquid_mass_kg / mass.total_mass_kg, 0.0), 1.0)
-
-
 class ControlStep:
     """Controller + thrust model + limits; :meth:`compute` once per tick."""
 
@@ -155,16 +147,18 @@ class ControlStep:
         shaper: SloshShaper | None = None,
         lag: LagCompensation | None = None,
         link: LinkDelay | None = None,
+        rates_reach_attitude_loop: bool = True,
     ) -> None:
+        """``rates_reach_attitude_loop``: the stack adds roll/pitch rate feed-forward to its
+        attitude loop (ArduPilot; PX4 drops them when an attitude is given), from the
+        stack's traits (:mod:`offboard.wire`)."""
         self.controller = controller
         self.shaper = shaper
         self.thrust_model = thrust_model
         self.limits = limits
         self.learn_thrust = learn_thrust
         self.lag = lag or LagCompensation()
-        # the stack adds roll/pitch rate feed-forward to its attitude loop (ArduPilot);
-        # PX4 drops them when an attitude is given - the flight sets this per driver
-        self.rates_reach_attitude_loop = True
+        self.rates_reach_attitude_loop = rates_reach_attitude_loop
         self.attitude_response: AttitudeResponseEstimator | None = None
         self._reset_lag()
         self.link = link or LinkDelay()
@@ -423,7 +417,7 @@ class ControlStep:
             mass_kg=mass.total_mass_kg,
             mass_rate_kgps=mass.liquid_mass_rate_kgps,
             applied_input_prev=applied,
-            fill_fraction=fill_level(mass),
+            fill_fraction=mass.fill_fraction,
         )
         try:
             force = self.controller.step(inp)
@@ -519,23 +513,3 @@ class ControlStep:
 
     def hover_thrust_norm(self, total_mass_kg: float) -> float:
         return total_mass_kg * GRAVITY_MPS2 / self.thrust_model.thrust_scale_n
-
-
-def check_setpoint(
-    q_ned_frd: np.ndarray, thrust: float, max_tilt_rad: float, max_thrust: float
-) -> str | None:
-    """The final guard: why this setpoint must not be sent, or None if it may."""
-    q = np.asarray(q_ned_frd, dtype=float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
-        return "non-finite attitude setpoint"
-    if abs(float(np.linalg.norm(q)) - 1.0) > 1e-3:
-        return "attitude quaternion not unit length"
-    if not math.isfinite(thrust):
-        return "non-finite thrust"
-    if not 0.0 <= thrust <= max_thrust + 1e-9:
-        return f"thrust {thrust:.3f} outside 0..{max_thrust:.3f}"
-    # tilt: the angle between body down (FRD z) and world down (NED z)
-    tilt_cos = float(quat_to_rotation_matrix(q)[2, 2])
-    if tilt_cos < math.cos(max_tilt_rad) - 1e-6:
-        return f"tilt {math.degrees(math.acos(max(-1.0, tilt_cos))):.1f} deg above the limit"
-    return None

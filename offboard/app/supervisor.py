@@ -194,6 +194,14 @@ class FlightSupervisor:
         """Seconds since take-off on the loop clock (0 before)."""
         return 0.0 if self._m.t0 is None else now - self._m.t0
 
+    def begin_in_flight(self, now: float) -> None:
+        """The vehicle is already armed in our mode and flying at ``now`` (the study's
+        runs start so); the field always passes through the pre-stream and the engage."""
+        m = self._m
+        m.phase = Phase.FLYING
+        m.armed_once = True
+        m.stream_t0 = m.t0 = now
+
     # --- the step -----------------------------------------------------------------------
 
     def step(self, snap: Snapshot) -> Decision:
@@ -214,18 +222,18 @@ class FlightSupervisor:
         failsafe = self.profile.failsafe
         if not snap.telemetry_fresh:
             if self.flying:
-                return self._hand_back(failsafe.on_telemetry_lost, "telemetry lost (no position)")
+                return self.hand_back(failsafe.on_telemetry_lost, "telemetry lost (no position)")
             if m.phase is Phase.PRESTREAM and m.stream_t0 is None:
                 return Decision(Do.SKIP)
             return self._ground_stall(snap.state_age_s, "telemetry lost before take-off")
         if m.stream_t0 is None:
             m.stream_t0 = snap.now
         if snap.watchdog_reason is not None:
-            return self._hand_back(None, snap.watchdog_reason)  # it has handed back already
+            return self.hand_back(None, snap.watchdog_reason)  # it has handed back already
         if snap.stop_reason is not None:
             if m.armed_once:
-                return self._hand_back(failsafe.on_interrupt, snap.stop_reason)
-            return self._hand_back(None, snap.stop_reason, Outcome.ABORTED)
+                return self.hand_back(failsafe.on_interrupt, snap.stop_reason)
+            return self.hand_back(None, snap.stop_reason, Outcome.ABORTED)
         wall_limit_s = failsafe.telemetry_timeout_s
         if self.vehicle_clock:
             wall_limit_s = max(wall_limit_s, self.vehicle_clock_wall_timeout_s)
@@ -233,11 +241,11 @@ class FlightSupervisor:
         if stale:
             why = f"telemetry stale ({snap.state_age_s * 1e3:.0f} ms)"
             if m.armed_once:
-                return self._hand_back(failsafe.on_telemetry_lost, why)
+                return self.hand_back(failsafe.on_telemetry_lost, why)
             return self._ground_stall(snap.state_age_s, why)
         if snap.heartbeat_age_s > self.profile.connection.heartbeat_lost_s:
             if m.armed_once:
-                return self._hand_back(failsafe.on_heartbeat_lost, "autopilot heartbeat lost")
+                return self.hand_back(failsafe.on_heartbeat_lost, "autopilot heartbeat lost")
             return self._ground_stall(snap.heartbeat_age_s, "autopilot heartbeat lost")
         if not self.flying and snap.loop_gap_s > self.setpoint_gap_limit_s:
             # our own loop paused: the autopilot saw a gap in the pre-stream
@@ -247,7 +255,7 @@ class FlightSupervisor:
                 if self.profile.flight.takeoff == "airborne" and snap.on_ground is True:
                     # engaging would launch a vehicle the pilot has not taken off,
                     # from a pre-stream at hover thrust
-                    return self._hand_back(
+                    return self.hand_back(
                         None,
                         "flight.takeoff = airborne, but the autopilot reports the vehicle "
                         "on the ground: take off first",
@@ -258,7 +266,7 @@ class FlightSupervisor:
             return Decision(Do.PRESTREAM)
         if m.phase is Phase.ENGAGING:
             if snap.engage is EngageStatus.FAILED:
-                return self._hand_back(None, f"engage failed: {snap.engage_error}", Outcome.REFUSED)
+                return self.hand_back(None, f"engage failed: {snap.engage_error}", Outcome.REFUSED)
             if snap.engage is EngageStatus.DONE:
                 m.phase = Phase.FLYING
                 m.armed_once = True
@@ -283,7 +291,7 @@ class FlightSupervisor:
             if m.not_engaged_since is None:
                 m.not_engaged_since = snap.wall_s
             if snap.wall_s - m.not_engaged_since > TAKEOVER_GRACE_S and m.landed_at is None:
-                return self._hand_back(
+                return self.hand_back(
                     None,
                     f"pilot or autopilot took over (mode {snap.mode_name})",
                     Outcome.PILOT_TOOK_OVER,
@@ -293,7 +301,7 @@ class FlightSupervisor:
         fence = profile.geofence
         if fence.enabled:
             if snap.distance_from_start_m > fence.max_radius_m:
-                return self._hand_back(
+                return self.hand_back(
                     profile.failsafe.on_geofence,
                     f"geofence: {snap.distance_from_start_m:.1f} m from start",
                 )
@@ -303,11 +311,11 @@ class FlightSupervisor:
             landing = snap.plan_phase in ("land", "landed")
             below_floor = height < fence.min_altitude_m and not landing
             if height > fence.max_altitude_m or below_floor:
-                return self._hand_back(
+                return self.hand_back(
                     profile.failsafe.on_geofence, f"geofence: height {height:.1f} m"
                 )
         if snap.plan_phase == "hold" and profile.flight.landing != "offboard":
-            return self._hand_back(profile.flight.landing, "mission complete", Outcome.COMPLETED)
+            return self.hand_back(profile.flight.landing, "mission complete", Outcome.COMPLETED)
         if snap.tank_fault is not None:
             fault = snap.tank_fault
             if m.tank_fault_reported is not fault:
@@ -315,7 +323,7 @@ class FlightSupervisor:
                 m.events.append(("tank_fault", f"{fault.value}: mass from the pump model"))
             action = profile.failsafe.on_tank_fault
             if action != "warn":
-                return self._hand_back(action, f"tank sensor fault: {fault.value}")
+                return self.hand_back(action, f"tank sensor fault: {fault.value}")
         if snap.plan_phase in ("land", "landed") and m.contact_at is None:
             slow = abs(snap.vertical_speed_mps) < profile.flight.touchdown_speed_mps
             low = snap.height_above_ground_m < TOUCHDOWN_HEIGHT_M
@@ -371,7 +379,7 @@ class FlightSupervisor:
     def _ground_stall(self, stalled_s: float, why: str) -> Decision:
         """A gap before take-off: start the pre-stream again, unless it lasts too long."""
         if stalled_s > self.profile.autopilot.ground_stall_patience_s:
-            return self._hand_back(None, why, Outcome.ABORTED)
+            return self.hand_back(None, why, Outcome.ABORTED)
         return self._restart_prestream(why)
 
     def _restart_prestream(self, why: str) -> Decision:
@@ -380,9 +388,11 @@ class FlightSupervisor:
         m.stream_t0 = None
         return Decision(Do.RESTART_PRESTREAM, why)
 
-    def _hand_back(
+    def hand_back(
         self, action: str | None, reason: str, outcome: Outcome = Outcome.HANDED_BACK
     ) -> Decision:
+        """End the flight; the one place that decides what ending means: with nothing
+        armed there is nothing to hand back, and the outcome is ABORTED."""
         if outcome is Outcome.HANDED_BACK and not self._m.armed_once:
             outcome = Outcome.ABORTED  # nothing was armed: nothing to hand back
             action = None

@@ -11,12 +11,16 @@ LOCAL_POSITION_NED (lockstep with a simulator that waits for our setpoint).
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -128,3 +132,14 @@ class VehicleTicker:
         self._last_vehicle_time_s = vehicle_time_s
         self.last_period_s = None if last is None else vehicle_time_s - last
         return self.last_period_s
+
+
+def set_realtime_priority(priority: int) -> str:
+    """SCHED_FIFO at ``priority`` for this process, as a companion computer runs its loop;
+    what happened, for the record (refused without CAP_SYS_NICE)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        logger.warning("cannot get real-time priority %d: %s", priority, exc)
+        return f"SCHED_FIFO {priority} refused: {exc}"
+    return f"SCHED_FIFO priority {priority}"

@@ -9,7 +9,8 @@ from offboard.autopilot.drivers import (
     driver_for,
 )
 from offboard.autopilot.link import CommandResult, VehicleLink
-from offboard.autopilot.telemetry import TankReading, TelemetryDecoder, VehicleState
+from offboard.autopilot.telemetry import TankReading, TelemetryDecoder
+from offboard.state import VehicleState
 
 __all__ = [
     "ArduPilotDriver",

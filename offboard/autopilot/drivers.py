@@ -30,6 +30,7 @@ from offboard.mavlink.modes import (
     px4_is_main_mode,
     px4_mode_name,
 )
+from offboard.wire import ARDUPILOT, PX4, StackTraits
 
 logger = logging.getLogger(__name__)
 mav = mavlink_dialect
@@ -84,10 +85,8 @@ class AutopilotDriver:
         {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT}
     )
 
-    # SET_ATTITUDE_TARGET with body rates: the rate ignore bits this stack wants, and
-    # whether its attitude loop adds roll/pitch rates as feed-forward
-    body_rate_ignore_mask = 0
-    uses_roll_pitch_rates = True
+    # what the stack does with our attitude + thrust setpoints (offboard.wire)
+    traits: StackTraits = ARDUPILOT
 
     def __init__(self, link: VehicleLink, telemetry_rate_hz: float) -> None:
         self.link = link
@@ -145,11 +144,6 @@ class AutopilotDriver:
         """The flow the pump delivers for our command (the tank model's input)."""
         return commanded_lpm if on else 0.0
 
-    @staticmethod
-    def thrust_to_wire(thrust_norm: float) -> float:
-        """Our normalised collective thrust (0..1) in the field's meaning."""
-        return thrust_norm
-
     def mode_name(self) -> str:
         hb = self.link.heartbeat
         return "?" if hb is None else f"{hb.custom_mode:#x}"
@@ -158,13 +152,7 @@ class AutopilotDriver:
 class Px4Driver(AutopilotDriver):
     name = "px4"
     autopilot_id = MAV_AUTOPILOT_PX4
-    # mavlink_receiver: with an attitude, roll and pitch rates are dropped; the yaw
-    # rate is the setpoint's yaw feed-forward. Send only what it uses.
-    body_rate_ignore_mask = (
-        mav.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-        | mav.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-    )
-    uses_roll_pitch_rates = False
+    traits = PX4
 
     def __init__(
         self,
@@ -235,9 +223,7 @@ class Px4Driver(AutopilotDriver):
 class ArduPilotDriver(AutopilotDriver):
     name = "ardupilot"
     autopilot_id = MAV_AUTOPILOT_ARDUPILOTMEGA
-    # GCS_Mavlink: body rates all three or none (a partial set re-initialises guided);
-    # AC_AttitudeControl::input_quaternion adds them as feed-forward
-    body_rate_ignore_mask = 0
+    traits = ARDUPILOT
     # ArduCopter answers FAILED to a mode it cannot enter yet (not ready, EKF settling)
     transient_engage_refusals = frozenset(
         {CommandResult.TEMPORARILY_REJECTED, CommandResult.TIMEOUT, CommandResult.FAILED}

@@ -141,6 +141,10 @@ class LinkMonitor:
         self.max_round_trip_s = max_round_trip_s
         self.persist_s = persist_s
         self._bad_since: float | None = None
+        self.loss = math.nan
+        self.round_trip_s = math.nan
+        self.new_problem: str | None = None
+        self._warned: str | None = None
 
     def check(self, now: float, loss: float, round_trip_s: float) -> str | None:
         """The reason the link is degraded (sustained), else None."""
@@ -159,6 +163,17 @@ class LinkMonitor:
         if now - self._bad_since >= self.persist_s:
             return "link degraded: " + ", ".join(problems)
         return None
+
+    def sample(self, link: VehicleLink, now: float) -> str | None:
+        """Sample ``link``'s loss and round trip (kept in ``loss`` / ``round_trip_s``)
+        and judge them; a new problem is also left in ``new_problem`` (once)."""
+        link.sample_quality()
+        self.loss = link.quality.loss_fraction
+        self.round_trip_s = link.quality.round_trip_s(link.clock())
+        problem = self.check(now, self.loss, self.round_trip_s)
+        self.new_problem = problem if problem is not None and self._warned is None else None
+        self._warned = problem
+        return problem
 
 
 @dataclass

@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 
 from offboard.frames import (
-    euler_from_quat,
     euler_ned_frd_to_enu_flu,
     frd_to_flu,
     ned_to_enu,
@@ -24,6 +23,7 @@ from offboard.frames import (
     quat_ned_frd_to_enu_flu,
 )
 from offboard.mavlink import mavlink_dialect as _mav
+from offboard.state import VehicleState
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = _mav.MAV_AUTOPILOT_ARDUPILOTMEGA
 MAV_AUTOPILOT_PX4 = _mav.MAV_AUTOPILOT_PX4
@@ -57,27 +57,6 @@ class HeartbeatInfo:
     @property
     def armed(self) -> bool:
         return bool(self.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
-
-
-@dataclass(frozen=True)
-class VehicleState:
-    """What the controller sees: world ENU, body FLU."""
-
-    vehicle_time_s: float
-    received_s: float
-    position_enu_m: np.ndarray
-    velocity_enu_mps: np.ndarray
-    q_body_to_enu: np.ndarray
-    omega_body_flu_radps: np.ndarray
-    attitude_vehicle_time_s: float
-
-    @property
-    def euler_rad(self) -> tuple[float, float, float]:
-        return euler_from_quat(self.q_body_to_enu)
-
-    @property
-    def yaw_rad(self) -> float:
-        return self.euler_rad[2]
 
 
 @dataclass(frozen=True)

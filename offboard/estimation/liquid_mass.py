@@ -113,6 +113,15 @@ class MassEstimate:
     flow_scale: float  # learned relative flow error s
     readings_accepted: int
     readings_rejected: int
+    tank_capacity_l: float = math.nan  # NaN: not known (no fill fraction)
+
+    @property
+    def fill_fraction(self) -> float | None:
+        """Liquid over tank capacity (0 empty .. 1 full); None where either is unknown."""
+        capacity = self.tank_capacity_l
+        if not (math.isfinite(self.liquid_volume_l) and math.isfinite(capacity) and capacity > 0):
+            return None
+        return min(max(self.liquid_volume_l / capacity, 0.0), 1.0)
 
 
 class TankMassEstimator:
@@ -327,4 +336,5 @@ class TankMassEstimator:
             flow_scale=float(self._x[1]),
             readings_accepted=self._accepted,
             readings_rejected=self._rejected,
+            tank_capacity_l=cfg.capacity_l,
         )

@@ -41,6 +41,30 @@ ACCEL_IGNORE = (
 )
 
 
+def attitude_target_fields(
+    type_mask: int, q_frd_to_ned: Any, body_rates_frd: Any, thrust: float
+) -> tuple[np.ndarray | None, np.ndarray | None, float | None]:
+    """SET_ATTITUDE_TARGET's fields as the personalities take them: ENU / FLU, None
+    for an ignored attitude or thrust, NaN for an ignored body rate (each personality
+    reads a partial set its own way)."""
+    q_enu = None
+    if not type_mask & MSG.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+        q_wire = np.asarray(q_frd_to_ned, dtype=float)
+        q_enu = quat_ned_frd_to_enu_flu(q_wire) if np.all(np.isfinite(q_wire)) else q_wire
+    rates_flu = None
+    if (type_mask & RATES_IGNORE) != RATES_IGNORE:
+        ignore = (ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE)
+        rates_frd = np.array(
+            [
+                math.nan if type_mask & bit else float(v)
+                for bit, v in zip(ignore, body_rates_frd, strict=True)
+            ]
+        )
+        rates_flu = frd_to_flu(rates_frd)
+    ignored = type_mask & MSG.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+    return q_enu, rates_flu, None if ignored else float(thrust)
+
+
 class SetpointService:
     def __init__(self, vehicle: Vehicle) -> None:
         self.vehicle = vehicle
@@ -54,23 +78,8 @@ class SetpointService:
         stats.setpoint_received_ms.append(vehicle.time_boot_ms)
         vehicle.note_setpoint_awaiting_tick()
         mask = msg.type_mask
-        q_enu = None
-        if not mask & MSG.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
-            q_wire = np.asarray(msg.q, dtype=float)
-            q_enu = quat_ned_frd_to_enu_flu(q_wire) if np.all(np.isfinite(q_wire)) else q_wire
-        rates_flu = None
-        if (mask & RATES_IGNORE) != RATES_IGNORE:
-            # an ignored rate is NaN: each personality reads a partial set its way
-            nan = float("nan")
-            rates_frd = np.array(
-                [
-                    nan if mask & ROLL_RATE_IGNORE else msg.body_roll_rate,
-                    nan if mask & PITCH_RATE_IGNORE else msg.body_pitch_rate,
-                    nan if mask & YAW_RATE_IGNORE else msg.body_yaw_rate,
-                ]
-            )
-            rates_flu = frd_to_flu(rates_frd)
-        thrust = None if mask & MSG.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE else msg.thrust
+        rates_frd = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+        q_enu, rates_flu, thrust = attitude_target_fields(mask, msg.q, rates_frd, msg.thrust)
         thrust_body_z = None
         if mask & THRUST_BODY_SET and thrust is not None:
             thrust_body = getattr(msg, "thrust_body", None) or (0.0, 0.0, 0.0)

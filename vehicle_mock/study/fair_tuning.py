@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from offboard.app.controllers import build_control_step, make_controller
+from offboard.app.controllers import make_controller
 from offboard.profile import Profile, load_profile
 from vehicle_mock.study import tomlio
 from vehicle_mock.study.scenario import InitialState, Scenario
@@ -488,19 +488,16 @@ def px4_params(gains: Any) -> dict[str, float]:
 
 
 def setpoint_kwargs(controller: str, gains: Any, profile: Profile) -> dict[str, Any]:
-    """Fresh ``simulate_setpoint`` keyword arguments flying ``gains`` (a ControlStep
-    is stateful: call this once per run)."""
+    """Fresh ``simulate_setpoint`` keyword arguments flying ``gains`` (a control law is
+    stateful: call this once per run)."""
     if controller == CASCADE:
-        return {
-            "control_step": build_control_step(profile, None),
-            "configure_autopilot": cascade_configurer(gains),
-        }
+        return {"configure_autopilot": cascade_configurer(gains)}
     with tempfile.TemporaryDirectory() as folder:
         # through the gain-file loader, exactly as a profile's gain file is flown
         path = Path(folder) / "gains.toml"
         path.write_text(tomlio.dumps({"gains": gains.model_dump(mode="json", exclude_none=True)}))
         controller_object = make_controller(controller, path)
-    return {"control_step": build_control_step(profile, controller_object)}
+    return {"law": controller_object}
 
 
 @dataclass(frozen=True)

@@ -8,11 +8,12 @@ estimator is the one the offboard process flies with.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydantic import Field
 
+from offboard.app.tick import TankLevel
 from offboard.configuration import StrictModel
 from offboard.estimation import (
     MassEstimate,
@@ -59,6 +60,40 @@ class MassSensing:
             )
             self._next_reading_s += 1.0 / self.sensor.rate_hz
         return self.estimator.estimate
+
+
+class LevelSensor:
+    """The tank-level probe: a noisy, quantised reading of the true volume at its rate,
+    as it reaches the flight tick (fused there by the tick's TankMassEstimator)."""
+
+    def __init__(self, model: TankLevelSensorModel, seed: int) -> None:
+        self.model = model
+        self.rng = np.random.default_rng(seed)
+        self._next_reading_s = 0.0
+
+    def read(self, t_s: float, true_volume_l: float) -> tuple[TankLevel, ...]:
+        """The readings due by ``t_s`` (none, or one)."""
+        if t_s + 1e-9 < self._next_reading_s:
+            return ()
+        self._next_reading_s += 1.0 / self.model.rate_hz
+        value = true_volume_l + self.model.noise_std_l * float(self.rng.standard_normal())
+        step = self.model.quantisation_l
+        reading = round(value / step) * step if step > 0 else value
+        return (TankLevel(t_s, reading, TankLevelSource.FUEL_STATUS),)
+
+
+class BiasedMassEstimator(TankMassEstimator):
+    """A mass estimate that is off by a factor (the campaign's mass-estimate bias):
+    the controller is told ``scale`` times the total mass; the tank state is not."""
+
+    def __init__(self, cfg: TankEstimatorConfig, scale: float) -> None:
+        super().__init__(cfg)
+        self.scale = scale
+
+    @property
+    def estimate(self) -> MassEstimate:
+        estimate = super().estimate
+        return replace(estimate, total_mass_kg=estimate.total_mass_kg * self.scale)
 
 
 def truth_estimate(

@@ -1,25 +1,33 @@
 """The field's tick in the study: one explicit simulate loop, in lockstep simulated time.
 
     plant (vehicle_mock.plant)
-      -> state -> the field's ControlStep (offboard.app.step, unchanged): attitude +
-         normalised thrust, as the offboard process sends in SET_ATTITUDE_TARGET
-      -> the mock's autopilot personality takes that setpoint as it takes the
+      -> state -> the field's FlightTick (offboard.app.tick, the same class and profile
+         the offboard process flies: supervisor, tank estimate, pump policy, the
+         control step, the stack's wire rules and the final guard) -> the
+         SET_ATTITUDE_TARGET content it would send
+      -> the mock's autopilot personality takes those fields as it takes the
          message (its thrust semantics), and its PX4-style attitude P and rate PID
          (vehicle_mock.autopilot.cascade) turn it into body torques
       -> mixer -> rotor speeds -> plant
 
+A run starts engaged and in the air at the scenario's first reference point
+(``FlightTick.start_airborne``), ends at the scenario's duration or where the field
+would hand the vehicle back (a failsafe, the guard, a control fault: ``diverged``
+says why), and the pump follows the tick's pump policy (off at empty).
+
 ``autopilot_cascade`` is the baseline a user has without the offboard controller:
 the reference goes to the same autopilot as a position setpoint
 (SET_POSITION_TARGET_LOCAL_NED) and its position cascade forms the attitude and
-thrust. ControlStep builds the state vector (``offboard.control.state_vector``);
+thrust. The tick builds the state vector (``offboard.control.state_vector``);
 this loop never does.
 
 Timing: the autopilot's loops at ``rate_loop_hz`` (the mock's 500 Hz), the plant
 integrated between them at the scenario's ``physics_hz``, ControlStep at the
 profile's ``control.rate_hz`` (100 Hz) with the setpoint held in between. The field
-reads the state from telemetry; here ControlStep reads the plant's state at its
-tick, without the link's delay or the mock's estimator noise, and the tank mass
-from the study's level-sensor model and offboard's TankMassEstimator.
+reads the state from telemetry; here the tick reads the plant's state at its tick,
+without the mock's estimator noise (the link's delay is a perturbation below), and
+the tank level from the study's level-sensor model, fused by the tick's own
+TankMassEstimator as in the field.
 
 This is the path the field flies. The torque-level loop (:mod:`.runner`), where a
 6-channel controller stands in for the autopilot's attitude loop, is the paper's
@@ -38,28 +46,36 @@ from typing import Any
 
 import numpy as np
 
-from offboard.app.controllers import build_control_step, controller_for
+from offboard.app.controllers import build_flight_tick, controller_for
+from offboard.app.plan import FlightPlan
 from offboard.app.step import Command, ControlStep
-from offboard.autopilot.telemetry import VehicleState
-from offboard.estimation import MassEstimate
+from offboard.app.supervisor import Do, Snapshot
+from offboard.app.tick import TickInput
+from offboard.control import Controller
+from offboard.estimation import MassEstimate, TankMassEstimator
 from offboard.missions import ReferenceSample
 from offboard.missions.spray_quality import spray_quality, tilt_from_quaternions
 from offboard.profile import Profile, load_profile
+from offboard.state import VehicleState
+from offboard.wire import AttitudeTarget, stack_traits
 from vehicle_mock.autopilot.types import Estimate
+from vehicle_mock.services.setpoints import attitude_target_fields
 from vehicle_mock.study.runner import make_plant
 from vehicle_mock.study.scenario import Scenario
-from vehicle_mock.study.sensing import MassSensing
+from vehicle_mock.study.sensing import BiasedMassEstimator, LevelSensor
 from vehicle_mock.study.vehicle import tank_estimator_config
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_PROFILE = REPO / "configs" / "sim-px4.toml"
 SETPOINT_CONTROLLERS = ("aipi_smc", "pid", "pid_dob", "autopilot_cascade")
+# the plant's ground: the take-off ground heights are measured from
+GROUND_Z_M = 0.0
 
 
 @dataclass(frozen=True)
 class SetpointTick:
-    """What ControlStep was handed at one tick and what it answered (None for the
-    autopilot's own cascade)."""
+    """What the tick's control step was handed at one tick and what it answered (None
+    for the autopilot's own cascade)."""
 
     t_s: float
     dt_s: float
@@ -67,11 +83,12 @@ class SetpointTick:
     reference: ReferenceSample
     mass: MassEstimate
     command: Command | None
+    control_step: ControlStep
 
 
 @dataclass
 class SetpointTrace:
-    """One row per ControlStep tick (world ENU, body FLU)."""
+    """One row per offboard tick (world ENU, body FLU)."""
 
     t_s: np.ndarray
     position_enu_m: np.ndarray
@@ -101,11 +118,6 @@ class SetpointResult:
     @property
     def sim_time_s(self) -> float:
         return float(self.trace.t_s[-1]) if self.trace.t_s.size else 0.0
-
-
-def build_study_step(profile: Profile, controller: str) -> ControlStep:
-    """ControlStep exactly as ``offboard.app.flight.Flight`` builds it from a profile."""
-    return build_control_step(profile, controller_for(profile, controller))
 
 
 def build_autopilot(plant: Any, personality: str, seed: int) -> Any:
@@ -147,25 +159,25 @@ def simulate_setpoint(
     personality: str = "px4",
     rate_loop_hz: int = 500,
     on_tick: Callable[[SetpointTick], None] | None = None,
-    control_step: ControlStep | None = None,
+    law: Controller | None = None,
     configure_autopilot: Callable[[Any], None] | None = None,
     observation_delay_s: float = 0.0,
     command_delay_s: float = 0.0,
     mass_estimate_scale: float = 1.0,
     liquid_dumps: Sequence[tuple[float, float]] = (),
 ) -> SetpointResult:
-    """Fly ``scenario`` through ControlStep and the mock's inner loops.
+    """Fly ``scenario`` through the field's FlightTick and the mock's inner loops.
 
     ``profile`` (default ``configs/sim-px4.toml``) gives the controller's gains, the
-    limits, the thrust model and the control rate, as in the field. ``on_tick`` sees
-    every ControlStep call. ``control_step`` replaces the one the profile would build
-    (gains under study; ``controller`` is then its label, and a step without a control
-    law flies the autopilot's cascade). ``configure_autopilot`` sees the autopilot
-    before the first tick (its gains, its parameters). A ControlStep fault or a
-    non-finite state ends the run early; ``diverged`` says why.
+    limits, the thrust model, the failsafes and the control rate, as in the field.
+    ``on_tick`` sees every tick. ``law`` replaces the control law the profile would
+    fly (gains under study; ``controller`` is then its label); ``controller =
+    "autopilot_cascade"`` flies the autopilot's own position loop. ``configure_autopilot``
+    sees the autopilot before the first tick (its gains, its parameters). A hand-back
+    by the tick or a non-finite state ends the run early; ``diverged`` says why.
 
     Perturbations (the robustness campaign; the defaults fly the loop unperturbed):
-    ``observation_delay_s`` hands ControlStep the plant state from that long ago and
+    ``observation_delay_s`` hands the tick the plant state from that long ago and
     ``command_delay_s`` holds each attitude setpoint that long before the autopilot
     takes it (the telemetry and command legs of the link; both rounded to rate-loop
     ticks; the autopilot's own cascade closes on board and sees neither).
@@ -174,7 +186,7 @@ def simulate_setpoint(
     at ``t_s`` that fraction of the liquid then in the tank leaves at once (a scripted
     dump: a mass step the level sensor sees).
     """
-    if control_step is None and controller not in SETPOINT_CONTROLLERS:
+    if law is None and controller not in SETPOINT_CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {SETPOINT_CONTROLLERS}")
     if not isinstance(profile, Profile):
         profile = load_profile(profile or DEFAULT_PROFILE)
@@ -194,22 +206,53 @@ def simulate_setpoint(
     dumps = sorted((float(t), float(f)) for t, f in liquid_dumps)
     if any(not 0.0 <= f <= 1.0 for _, f in dumps):
         raise ValueError(f"liquid_dumps fractions must be within [0, 1], got {dumps!r}")
-    # the observations of the last obs_ticks + 1 rate ticks; (due rate tick, command)
+    # the observations of the last obs_ticks + 1 rate ticks; (due rate tick, target)
     observed_history: deque[VehicleState] = deque(maxlen=obs_ticks + 1)
-    pending: deque[tuple[int, Command]] = deque()
+    pending: deque[tuple[int, AttitudeTarget]] = deque()
 
     plant = make_plant(scenario)
     autopilot = build_autopilot(plant, personality, scenario.seed)
     if configure_autopilot is not None:
         configure_autopilot(autopilot)
-    step = build_study_step(profile, controller) if control_step is None else control_step
-    step.reset(plant.state.q_body_to_enu)
-    step.rates_reach_attitude_loop = personality != "px4"  # PX4 drops roll/pitch rates
+    own_position_loop = controller == "autopilot_cascade"
+    if own_position_loop:
+        law = None
+    elif law is None:
+        law = controller_for(profile, controller)
     initial = plant.state
     estimator_cfg = scenario.tank_estimator or tank_estimator_config(
         scenario.vehicle, scenario.level_sensor, initial_liquid_kg=float(initial.liquid_mass_kg)
     )
-    sensing = MassSensing.build(scenario.level_sensor, estimator_cfg, seed=scenario.seed + 7)
+    estimator: TankMassEstimator = TankMassEstimator(estimator_cfg)
+    if mass_estimate_scale != 1.0:
+        estimator = BiasedMassEstimator(estimator_cfg, mass_estimate_scale)
+    level_sensor = LevelSensor(scenario.level_sensor, seed=scenario.seed + 7)
+    reference = scenario.reference
+
+    def scenario_plan(state: VehicleState, ground_z_m: float) -> FlightPlan:
+        return FlightPlan(
+            reference,
+            reference.sample(0.0).position_enu_m,
+            relative_to_start=False,
+            climb_speed_mps=profile.mission.climb_speed_mps,
+            land_speed_mps=profile.mission.land_speed_mps,
+            land=False,
+            ground_z_m=ground_z_m,
+        )
+
+    tick = build_flight_tick(
+        profile,
+        law,
+        stack_traits(personality),
+        tank_estimator=estimator,
+        vehicle_clock=True,
+        plan_for=scenario_plan,
+        pump_flow_lpm=lambda on, _speed: scenario.pump_flow_lpm if on else 0.0,
+        position_targets=own_position_loop,
+    )
+    step = tick.step
+    tick.start_airborne(0.0, _vehicle_state(initial, 0.0), GROUND_Z_M)
+    engaged_mode = tick.traits.engaged_mode
 
     n_ticks = round(duration / dt_control)
     rows: dict[str, list[Any]] = {name: [] for name in SetpointTrace.__dataclass_fields__}
@@ -229,12 +272,6 @@ def simulate_setpoint(
             if not (np.all(np.isfinite(position)) and np.max(np.abs(position)) < 1e5):
                 diverged = f"non-finite state at t = {t:.3f} s"
                 break
-            ref = scenario.reference.sample(t)
-            pump_cmd = scenario.pump_flow_lpm if ref.pump_on else 0.0
-            plant.set_pump_flow_cmd_lpm(pump_cmd)
-            mass = sensing.step(t, dt_control, pump_cmd, float(state.liquid_volume_l))
-            if mass_estimate_scale != 1.0:
-                mass = replace(mass, total_mass_kg=mass.total_mass_kg * mass_estimate_scale)
             # the oldest kept observation: obs_ticks rate ticks ago (fewer at the start),
             # stamped with the vehicle's time then and received now
             observed = (
@@ -242,28 +279,42 @@ def simulate_setpoint(
                 if obs_ticks
                 else _vehicle_state(state, t)
             )
-            command = None
-            step.learn(dt_control, observed, mass, airborne=True)
-            if step.controller is None:
+            levels = level_sensor.read(t, float(state.liquid_volume_l))
+            out = tick.update(
+                TickInput(
+                    Snapshot(now=t, wall_s=t, armed=True, engaged=True, mode_name=engaged_mode),
+                    observed,
+                    levels,
+                    period_s=dt_control,
+                )
+            )
+            if out.do is Do.HAND_BACK:
+                diverged = f"hand-back at t = {t:.3f} s: {out.decision.reason}"
+                break
+            plant.set_pump_flow_cmd_lpm(scenario.pump_flow_lpm if tick.pump_on else 0.0)
+            ref = out.reference
+            assert ref is not None and out.mass is not None
+            if out.position_target is not None:
                 autopilot.set_position_target(
                     ref.position_enu_m, ref.velocity_enu_mps, ref.acceleration_enu_mps2,
                     ref.yaw_rad, ref.yaw_rate_radps,
                 )  # fmt: skip
-            else:
-                try:
-                    command = step.compute(dt_control, observed, ref, mass)
-                except Exception as exc:  # ControlFault: the field hands back here
-                    diverged = f"{type(exc).__name__} at t = {t:.3f} s: {exc}"
-                    break
-                pending.append((k + cmd_ticks, command))  # delivered below, after the delay
-                saturated = command.saturated
+            if out.target is not None:
+                pending.append((k + cmd_ticks, out.target))  # delivered below, after the delay
+            if out.command is not None:
+                saturated = out.command.saturated
             if on_tick is not None:
-                on_tick(SetpointTick(t, dt_control, observed, ref, mass, command))
+                on_tick(SetpointTick(t, tick.dt_s, observed, ref, out.mass, out.command, step))
         while pending and pending[0][0] <= k:  # the command leg of the link delivers
             delivered = pending.popleft()[1]
-            autopilot.set_attitude_target(
-                delivered.q_body_to_enu, delivered.body_rate_flu_radps, delivered.thrust_norm
-            )
+            q_enu, rates_flu, thrust = attitude_target_fields(
+                delivered.type_mask,
+                delivered.q_frd_to_ned,
+                (0.0, 0.0, 0.0) if delivered.body_rate_frd_radps is None
+                else delivered.body_rate_frd_radps,
+                delivered.thrust,
+            )  # fmt: skip
+            autopilot.set_attitude_target(q_enu, rates_flu, thrust)
         # the autopilot's rate-loop tick, as the mock's personality flies its setpoint
         estimate = _estimate(state, t)
         q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.navigator.external(dt_rate, estimate)
@@ -272,7 +323,7 @@ def simulate_setpoint(
         torque = autopilot.rate_ctrl.update(dt_rate, state.omega_body_flu_radps, rate_sp)
         thrust_n = float(np.clip(thrust_n, 0.0, autopilot.thrust_max_n))
         if k % per_control == 0:
-            if step.controller is None:  # at the autopilot's tilt or thrust limit
+            if own_position_loop:  # at the autopilot's tilt or thrust limit
                 limits = autopilot.limits
                 saturated = bool(
                     _tilt(q_sp) >= limits.tilt_max_rad - 1e-3
@@ -288,9 +339,9 @@ def simulate_setpoint(
             rows["q_sp_body_to_enu"].append(np.asarray(q_sp, dtype=float).copy())
             rows["thrust_sp_n"].append(thrust_n)
             rows["saturated"].append(saturated)
-            rows["pump_on"].append(ref.pump_on)
+            rows["pump_on"].append(tick.pump_on)
             rows["total_mass_true_kg"].append(float(state.total_mass_kg))
-            rows["total_mass_est_kg"].append(mass.total_mass_kg)
+            rows["total_mass_est_kg"].append(out.mass.total_mass_kg)
         rotor_cmd = plant.allocate(thrust_n, torque)
         loads = scenario.loads(t, state) if scenario.loads is not None else None
         plant.step(dt_rate, rotor_cmd, loads)

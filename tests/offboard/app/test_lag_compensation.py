@@ -10,8 +10,7 @@ import pytest
 
 from offboard.app.controllers import build_control_step, lag_compensation
 from offboard.app.step import ControlStep, LagCompensation, StepLimits
-from offboard.autopilot.drivers import ArduPilotDriver, Px4Driver
-from offboard.autopilot.setpoints import ATTITUDE_TYPE_MASK_IGNORE_RATES, attitude_target
+from offboard.autopilot.setpoints import attitude_target_message
 from offboard.configuration import ConfigError
 from offboard.estimation import GRAVITY_MPS2, HoverThrustConfig, HoverThrustEstimator
 from offboard.estimation.attitude_response import tilt_vector
@@ -19,6 +18,7 @@ from offboard.frames import quat_from_euler
 from offboard.mavlink import new_mavlink
 from offboard.missions import ReferenceSample
 from offboard.profile import Profile, apply_overrides
+from offboard.wire import ARDUPILOT, BODY_RATES_IGNORE, PX4, attitude_target
 from tests.offboard.app.test_step import HoverPd, mass_of, state_at
 
 DT = 0.01
@@ -66,18 +66,21 @@ def test_positive_jerk_east_at_hover_pitches_forward_and_encodes_nose_down_in_fr
     assert q == pytest.approx(jerk / specific, rel=0.1)
     assert abs(p) < 1e-3 * abs(q) and abs(r) < 0.05 * abs(q)
     packer = new_mavlink()
-    ardupilot = attitude_target(
-        command.q_body_to_enu, 0.5, command.body_rate_flu_radps,
-        ArduPilotDriver.body_rate_ignore_mask,
-    ).message(1.0, 1, 1)  # fmt: skip
+    ardupilot = attitude_target_message(
+        attitude_target(
+            command.q_body_to_enu, 0.5, command.body_rate_flu_radps, ARDUPILOT.rate_ignore_mask
+        ),
+        1.0, 1, 1,
+    )  # fmt: skip
     wire = packer.parse_char(ardupilot.pack(packer))
     assert wire.type_mask == 0  # ArduCopter: all three rates or none
     assert wire.body_pitch_rate == pytest.approx(-q, rel=1e-6)  # FRD: nose down is negative
     assert wire.body_roll_rate == pytest.approx(p, abs=1e-6)
     assert wire.body_yaw_rate == pytest.approx(-r, abs=1e-6)
-    px4 = attitude_target(
-        command.q_body_to_enu, 0.5, command.body_rate_flu_radps, Px4Driver.body_rate_ignore_mask
-    ).message(1.0, 1, 1)
+    rates = command.body_rate_flu_radps
+    px4 = attitude_target_message(
+        attitude_target(command.q_body_to_enu, 0.5, rates, PX4.rate_ignore_mask), 1.0, 1, 1
+    )
     wire = packer.parse_char(px4.pack(packer))
     # PX4 drops roll/pitch rates beside an attitude; only the yaw rate goes out
     assert wire.type_mask == 0b011
@@ -94,7 +97,7 @@ def test_yaw_rate_of_the_reference_goes_out_as_a_body_yaw_rate():
 
 def test_without_rates_the_encoder_ignores_all_three():
     target = attitude_target(quat_from_euler(0.0, 0.0, 0.0), 0.5)
-    assert target.type_mask == ATTITUDE_TYPE_MASK_IGNORE_RATES == 0b111
+    assert target.type_mask == BODY_RATES_IGNORE == 0b111
     with pytest.raises(ValueError, match="non-finite"):
         attitude_target(quat_from_euler(0.0, 0.0, 0.0), 0.5, np.array([0.0, math.nan, 0.0]))
 

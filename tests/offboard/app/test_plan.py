@@ -114,8 +114,8 @@ def test_a_spray_pass_taken_over_above_its_altitude_start_climbs_never_descends(
     # PX4's own take-off leaves the vehicle at 2.5 m above home (local z 2.7 here: the
     # EKF origin 0.2 m below home); the pass flies at 3 m above home
     from offboard.app.mission_factory import build_plan
-    from offboard.autopilot.telemetry import VehicleState
     from offboard.missions import SprayPassConfig
+    from offboard.state import VehicleState
     from tests.offboard.mock_harness import sim_profile
 
     pass_config = SprayPassConfig(width_m=10.0, length_m=20.0, altitude_m=3.0, hold_s=1.0)

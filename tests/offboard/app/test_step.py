@@ -11,7 +11,6 @@ from offboard.app.step import (
     ControlFault,
     ControlStep,
     StepLimits,
-    check_setpoint,
     clamp_tilt,
     slew_limit,
 )
@@ -29,6 +28,7 @@ from offboard.frames import (
     quat_to_rotation_matrix,
 )
 from offboard.missions import HoverReference
+from offboard.wire import check_setpoint
 
 
 class HoverPd:
@@ -62,7 +62,7 @@ def make_step(controller=None, k_n=900.0, max_tilt_deg=30.0):
 
 
 def state_at(position, velocity=(0, 0, 0), yaw=0.0):
-    from offboard.autopilot.telemetry import VehicleState
+    from offboard.state import VehicleState
 
     return VehicleState(
         0.0,

@@ -6,7 +6,6 @@ import math
 import numpy as np
 
 from offboard.app.step import ControlStep, StepLimits
-from offboard.autopilot.telemetry import VehicleState
 from offboard.estimation import (
     HoverThrustConfig,
     HoverThrustEstimator,
@@ -15,6 +14,7 @@ from offboard.estimation import (
 )
 from offboard.frames import quat_from_euler, quat_to_rotation_matrix
 from offboard.missions import HoverReference
+from offboard.state import VehicleState
 
 
 class Recording:

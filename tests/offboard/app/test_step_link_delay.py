@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from offboard.app.step import ControlStep, LinkDelay, StepLimits
-from offboard.autopilot.telemetry import VehicleState
 from offboard.estimation import (
     HoverThrustConfig,
     HoverThrustEstimator,
@@ -17,6 +16,7 @@ from offboard.estimation import (
 from offboard.estimation.delay import PredictorConfig
 from offboard.frames import quat_from_euler, quat_to_rotation_matrix
 from offboard.missions import HoverReference
+from offboard.state import VehicleState
 
 DT = 0.01
 

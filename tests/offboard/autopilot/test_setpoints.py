@@ -7,14 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from offboard.autopilot.setpoints import (
-    ATTITUDE_TYPE_MASK_IGNORE_RATES,
-    attitude_target,
-    position_target_message,
-)
+from offboard.autopilot.setpoints import attitude_target_message, position_target_message
 from offboard.frames import quat_from_euler, quat_to_rotation_matrix
 from offboard.mavlink import mavlink_dialect as mav
 from offboard.mavlink import new_mavlink
+from offboard.wire import BODY_RATES_IGNORE, attitude_target
 
 FACING_NORTH = math.pi / 2  # ENU yaw: zero faces east, counter-clockwise positive
 
@@ -22,7 +19,7 @@ FACING_NORTH = math.pi / 2  # ENU yaw: zero faces east, counter-clockwise positi
 def _wire(q_body_to_enu: np.ndarray, thrust: float = 0.5):
     """Pack and parse, as the autopilot receives it."""
     packer = new_mavlink()
-    msg = attitude_target(q_body_to_enu, thrust).message(12.345, 1, 1)
+    msg = attitude_target_message(attitude_target(q_body_to_enu, thrust), 12.345, 1, 1)
     return packer.parse_char(msg.pack(packer))
 
 
@@ -63,7 +60,7 @@ def test_roll_right_tilts_the_thrust_to_the_right():
 def test_thrust_goes_out_as_given_and_rates_are_ignored():
     m = _wire(quat_from_euler(0.0, 0.0, 0.0), thrust=0.62)
     assert m.thrust == pytest.approx(0.62)
-    assert m.type_mask == ATTITUDE_TYPE_MASK_IGNORE_RATES
+    assert m.type_mask == BODY_RATES_IGNORE
     assert m.time_boot_ms == 12345
     assert float(np.linalg.norm(m.q)) == pytest.approx(1.0, abs=1e-6)
 

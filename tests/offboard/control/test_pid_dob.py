@@ -178,19 +178,15 @@ def test_gains_are_validated_naming_the_field():
 def test_closed_loop_through_the_field_step_and_the_mock_autopilot():
     """The field's ControlStep with ``pid_dob`` from the profile, flown through the mock's
     attitude loops on the sloshing plant in gusty wind: tracks, and estimates a load."""
+    from offboard.app.controllers import controller_for
     from vehicle_mock.study.scenario_catalogue import nominal_scenario
-    from vehicle_mock.study.setpoint_loop import (
-        DEFAULT_PROFILE,
-        build_study_step,
-        simulate_setpoint,
-    )
+    from vehicle_mock.study.setpoint_loop import DEFAULT_PROFILE, simulate_setpoint
 
-    step = build_study_step(load_profile(DEFAULT_PROFILE), "pid_dob")
-    controller = step.controller
+    controller = controller_for(load_profile(DEFAULT_PROFILE), "pid_dob")
     assert isinstance(controller, PidDobController)
     estimates = []
     result = simulate_setpoint(
-        nominal_scenario("sprayer-30kg", duration_s=8.0), "pid_dob", control_step=step,
+        nominal_scenario("sprayer-30kg", duration_s=8.0), "pid_dob", law=controller,
         on_tick=lambda tick: estimates.append(controller.disturbance_estimate.copy()),
     )  # fmt: skip
     assert result.diverged is None

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from offboard.app.controllers import build_control_step, make_controller
-from offboard.autopilot.telemetry import VehicleState
 from offboard.configuration import ConfigError
 from offboard.control.shaping import NotchFilter, SloshShaper, ZvShaper, zv_impulses
 from offboard.estimation import MassEstimate, TankFault
 from offboard.estimation.slosh_mode import TankGeometry, slosh_frequency_radps
 from offboard.missions import ReferenceSample
 from offboard.profile import apply_overrides, load_profile
+from offboard.state import VehicleState
 
 DT = 0.01
 PROFILE = "configs/sim-px4.toml"
@@ -219,17 +219,17 @@ def test_the_stage_flies_scheduled_from_the_tank_estimate(mode):
     from vehicle_mock.study.setpoint_loop import simulate_setpoint
 
     profile = apply_overrides(load_profile(PROFILE), [f'control.shaper="{mode}"'])
-    step = build_control_step(profile, make_controller("pid_dob"))
-    shaper = step.shaper
-    assert isinstance(shaper, SloshShaper)
     scheduled = []
 
     def check(tick):
+        shaper = tick.control_step.shaper
+        assert isinstance(shaper, SloshShaper)
         expected = slosh_frequency_radps(profile.tank.geometry, tick.mass.liquid_volume_l)
         scheduled.append(np.allclose(shaper.frequencies_radps, expected, rtol=1e-12))
 
-    result = simulate_setpoint(nominal_scenario("sprayer-30kg", duration_s=6.0), "pid_dob",
-                               profile=profile, control_step=step, on_tick=check)  # fmt: skip
+    scenario = nominal_scenario("sprayer-30kg", duration_s=6.0)
+    law = make_controller("pid_dob")
+    result = simulate_setpoint(scenario, "pid_dob", profile=profile, law=law, on_tick=check)
     assert result.diverged is None
     assert scheduled and all(scheduled)
     # zv: errors against the unshaped reference include the shaper's ~0.16 s delay

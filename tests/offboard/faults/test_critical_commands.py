@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from offboard.app.flight import HAND_BACK_MODE_NAMES, until_confirmed
+from offboard.app.critical import until_confirmed
 from offboard.autopilot import CommandResult
+from offboard.wire import PX4
 
 
 class FakeClock:
@@ -44,7 +45,7 @@ async def test_the_vehicle_seen_in_the_mode_counts_as_done_without_an_ack():
 
     attempt, _calls = _attempts([CommandResult.TIMEOUT], on_attempt=switch)
     result, attempts = await until_confirmed(
-        attempt, lambda: seen["mode"] in HAND_BACK_MODE_NAMES["land"], 10.0, FakeClock()
+        attempt, lambda: seen["mode"] in PX4.hand_back_modes["land"], 10.0, FakeClock()
     )
     assert result is CommandResult.ACCEPTED and attempts == 2
 

@@ -10,7 +10,8 @@ import signal
 
 import pytest
 
-from offboard.app.flight import RECORD_INCOMPLETE_EXIT_CODE, Flight, FlightOptions, Outcome
+from offboard.app.flight import Flight, FlightOptions, Outcome
+from offboard.app.results import RECORD_INCOMPLETE_EXIT_CODE
 from offboard.mavlink import MavlinkEndpoint, TlogWriter
 from offboard.profile import HoverMission
 from tests.offboard.faults.disk import FullDisk

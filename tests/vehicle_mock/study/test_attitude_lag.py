@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from offboard.app.controllers import build_control_step, controller_for
 from offboard.profile import apply_overrides, load_profile
 from vehicle_mock.autopilot.cascade import AttitudeControl
 from vehicle_mock.study.scenario_catalogue import nominal_scenario
@@ -49,12 +48,11 @@ def _ardupilot_guided_nogps(autopilot) -> None:
 
 def _fly(scenario, *assignments: str, personality: str = "px4"):
     profile = apply_overrides(load_profile(DEFAULT_PROFILE), list(assignments))
-    step = build_control_step(profile, controller_for(profile, CONTROLLER))
     hook = _halve_attitude_gain if personality == "px4" else _ardupilot_guided_nogps
     result = simulate_setpoint(
-        scenario, CONTROLLER, profile=profile, control_step=step,
-        configure_autopilot=hook, personality=personality,
-    )  # fmt: skip
+        scenario, CONTROLLER, profile=profile, configure_autopilot=hook, personality=personality
+    )
+    step = result.control_step
     assert result.diverged is None
     trace = result.trace
     error = np.linalg.norm((trace.position_enu_m - trace.position_ref_enu_m)[:, :2], axis=1)

@@ -8,15 +8,16 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from offboard.app.controllers import build_control_step, controller_for
 from offboard.app.step import ControlStep
 from offboard.estimation import GRAVITY_MPS2
 from offboard.missions import HoverReference, ReferenceSample
 from offboard.profile import load_profile
+from offboard.wire import PX4
 from vehicle_mock.study.scenario import InitialState, Scenario
 from vehicle_mock.study.setpoint_loop import (
     DEFAULT_PROFILE,
     SetpointTick,
-    build_study_step,
     simulate_setpoint,
 )
 
@@ -84,15 +85,17 @@ def test_tracks_a_one_metre_step_with_bounded_error(sprayer, controller):
 
 
 def test_the_setpoint_is_control_steps_command(sprayer):
-    """The loop flies ControlStep itself: a fresh ControlStep built from the same
-    profile, fed the same inputs in the same order, gives the identical commands, and
-    the autopilot flies exactly that attitude and normalised thrust."""
+    """The loop flies the field's tick and so its ControlStep: a fresh ControlStep built
+    from the same profile for the same stack, fed the same inputs in the same order,
+    gives the identical commands, and the autopilot flies exactly that attitude and
+    normalised thrust."""
     scenario = _scenario(sprayer, _StepInX(), 2.0)
     ticks: list[SetpointTick] = []
     result = simulate_setpoint(scenario, "aipi_smc", on_tick=ticks.append)
     assert type(result.control_step) is ControlStep
     assert len(ticks) == result.trace.t_s.size == 200
-    replay = build_study_step(load_profile(DEFAULT_PROFILE), "aipi_smc")
+    profile = load_profile(DEFAULT_PROFILE)
+    replay = build_control_step(profile, controller_for(profile, "aipi_smc"), PX4)
     replay.reset(ticks[0].state.q_body_to_enu)
     for tick in ticks:
         replay.learn(tick.dt_s, tick.state, tick.mass, airborne=True)

@@ -111,13 +111,22 @@ def controller_available(controller: str, config: RunConfig | None = None) -> st
 
 
 def _control_step(controller: str, config: RunConfig, round_trip_s: float = 0.0) -> Any:
-    from offboard.app.controllers import build_control_step, controller_for, make_controller
+    """The control step a run flies (its stages, its law), as the tick builds it."""
+    from offboard.app.controllers import build_control_step
+
+    return build_control_step(*flight_setup(controller, config, round_trip_s))
+
+
+def flight_setup(controller: str, config: RunConfig, round_trip_s: float = 0.0) -> tuple[Any, Any]:
+    """The profile (with the tuned stages and the link delay the controller knows) and the
+    control law a run flies (None: the autopilot's own position loop)."""
+    from offboard.app.controllers import controller_for, make_controller
     from offboard.profile import load_profile
 
     profile = load_profile(config.profile)
     kind = SETPOINT_NAME[controller]
     if kind == "autopilot_cascade":  # closes on board: no link inside its loop
-        return build_control_step(profile, None)
+        return profile, None
     if config.link_delay_known and round_trip_s > 0.0:
         control = profile.control.model_copy(update={"link_delay_s": round_trip_s})
         profile = profile.model_copy(update={"control": control})
@@ -136,7 +145,7 @@ def _control_step(controller: str, config: RunConfig, round_trip_s: float = 0.0)
         gains = law.gains  # type: ignore[union-attr]
         switched = type(gains).model_validate({**gains.model_dump(), **ABLATIONS[controller]})
         law = AipiSmc(switched, channels=Channels.TRANSLATIONAL)
-    return build_control_step(profile, law)
+    return profile, law
 
 
 def configure_autopilot(
@@ -179,9 +188,10 @@ def simulate_run(spec: RunSpec, config: RunConfig, **overrides: Any) -> tuple[An
     scenario = campaign_scenario(cell, spec.seed, config.duration_s)
     events = scenario.metadata["events"]
     cascade_file = config.gains_file(spec.controller) if spec.controller == "px4_cascade" else None
+    profile, law = flight_setup(spec.controller, config, 2.0 * cell.latency_s)
     kwargs: dict[str, Any] = dict(
-        profile=config.profile,
-        control_step=_control_step(spec.controller, config, 2.0 * cell.latency_s),
+        profile=profile,
+        law=law,
         configure_autopilot=configure_autopilot(cell.attitude_gain, cascade_file),
         observation_delay_s=cell.latency_s,
         command_delay_s=cell.latency_s,

@@ -1,0 +1,61 @@
+"""The setpoint stream to the autopilot and its watchdog.
+
+The stream is on from the first pre-stream tick until a hand-back stops it; while it
+is on, a setpoint must leave at least every ``limit_s`` of wall time, or the watchdog
+hands the vehicle back itself (the loop may be the thing that hangs).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+from offboard.autopilot import VehicleLink
+
+logger = logging.getLogger(__name__)
+
+
+class SetpointStream:
+    def __init__(self, link: VehicleLink) -> None:
+        self.link = link
+        self.on = False
+        self.last_sent_s = math.nan  # time.monotonic() of the last setpoint sent
+        self.stopped_reason: str | None = None  # the watchdog's, once it has handed back
+
+    def send(self, message: Any) -> None:
+        """Send one setpoint while the stream is on (after a hand-back: nothing)."""
+        if self.on:
+            self.link.send(message)
+            self.last_sent_s = time.monotonic()
+
+    async def watch(
+        self,
+        limit_s: float,
+        armed: Callable[[], bool],
+        hand_back: Callable[[str], Awaitable[None]],
+        event: Callable[[str], None],
+    ) -> None:
+        """Until cancelled: a silence longer than ``limit_s`` on the ground only restarts
+        the count (the loop's next tick restarts the pre-stream); in the air it stops
+        the stream and awaits ``hand_back(reason)``."""
+        while True:
+            await asyncio.sleep(limit_s / 4)
+            if not self.on or math.isnan(self.last_sent_s):
+                continue
+            silence = time.monotonic() - self.last_sent_s
+            if silence <= limit_s:
+                continue
+            text = f"no setpoint for {silence * 1e3:.0f} ms"
+            logger.error("setpoint watchdog: %s", text)
+            event(text)
+            if not armed():
+                self.last_sent_s = math.nan
+                continue
+            self.stopped_reason = f"setpoint watchdog: {text}"
+            self.on = False
+            await hand_back(self.stopped_reason)
+            return

@@ -1,0 +1,460 @@
+"""One tick of the flight, pure: what the vehicle did in, what to do about it out.
+
+PX4 keeps ``PositionControl`` apart from the module that feeds it; this is our
+``PositionControl`` for the whole tick. The field process (:mod:`offboard.app.flight`),
+the study's setpoint loop and so the campaign and the fair tuning all drive the same
+:class:`FlightTick` with the same profile: they differ only in where the state comes
+from and where the command goes. One call per tick::
+
+    TickInput (clock, state, telemetry ages, heartbeat, side tasks, tank readings)
+      -> one dt
+      -> heights against the take-off ground, offset from the start
+      -> FlightSupervisor.step (once)        phases, failsafes, take-over, touchdown
+      -> tank readings + pump model          the mass estimate
+      -> pump policy                         on over the field, off in turns, at empty
+      -> ControlStep.learn, then .compute    the law's attitude + thrust
+      -> the stack's traits                  the wire's frames, thrust and type_mask
+      -> check_setpoint                      the final guard
+    TickOutput (decision, the target to send, pump switch, record row, events)
+
+No asyncio, no I/O, no clock of its own: the table tests in
+``tests/offboard/app/test_tick.py`` hold every transition.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from offboard.app.plan import FlightPlan, finite
+from offboard.app.step import Command, ControlFault, ControlStep
+from offboard.app.supervisor import Decision, Do, FlightSupervisor, Outcome, Snapshot
+from offboard.estimation import MassEstimate, TankFault, TankMassEstimator
+from offboard.frames import euler_from_quat, quat_from_euler
+from offboard.missions import ReferenceSample
+from offboard.profile import Profile
+from offboard.state import VehicleState
+from offboard.wire import AttitudeTarget, StackTraits, attitude_target, check_setpoint
+
+# below this the tank counts as empty: the pump stops for good
+EMPTY_TANK_L = 0.05
+# above this height over the take-off ground the vehicle counts as airborne (the pump
+# may run, the thrust map may learn)
+AIRBORNE_HEIGHT_M = 0.3
+# the tick's dt stays within these multiples of the nominal period (a late or early
+# tick must not make a derivative or an integrator jump)
+DT_BOUNDS = (0.2, 5.0)
+
+
+@dataclass(frozen=True)
+class TankLevel:
+    """One tank-level reading as it reached the flight (MAVLink or MQTT)."""
+
+    stamp_s: float
+    volume_l: float
+    source: str
+
+
+@dataclass(frozen=True)
+class TickInput:
+    """What the edge knows at one tick. ``snapshot`` carries the clock, the telemetry
+    and heartbeat ages and the side tasks' progress; the tick adds the plan's part."""
+
+    snapshot: Snapshot
+    state: VehicleState
+    tank_levels: Sequence[TankLevel] = ()
+    home_enu_m: np.ndarray | None = None
+    # the link's quality, judged at the edge (None: good enough)
+    link_problem: str | None = None
+    # the edge's own measure of the loop period, for the record (None: not known)
+    period_s: float | None = None
+
+
+@dataclass
+class TickOutput:
+    """What the edge is to do after one tick."""
+
+    decision: Decision
+    flight_time_s: float
+    phase: str  # the plan's phase in flight, else the supervisor's
+    mass: MassEstimate | None = None
+    reference: ReferenceSample | None = None
+    command: Command | None = None
+    # the setpoint to send (checked); None: send nothing this tick
+    target: AttitudeTarget | None = None
+    # the autopilot's own position loop flies this reference (no control law)
+    position_target: ReferenceSample | None = None
+    pump_on: bool | None = None  # switch the pump to this (None: leave it)
+    took_off: bool = False
+    lift_off_m: float | None = None  # position targets on the ground: climb this high first
+    row: dict[str, Any] | None = None
+    events: list[tuple[float, str, str]] = field(default_factory=list)
+
+    @property
+    def do(self) -> Do:
+        return self.decision.do
+
+
+class FlightTick:
+    """One flight's tick: :meth:`update` once per loop period."""
+
+    def __init__(
+        self,
+        profile: Profile,
+        step: ControlStep,
+        tank_estimator: TankMassEstimator,
+        traits: StackTraits,
+        supervisor: FlightSupervisor,
+        plan_for: Callable[[VehicleState, float], FlightPlan],
+        pump_flow_lpm: Callable[[bool, float], float] | None = None,
+        *,
+        position_targets: bool = False,
+    ) -> None:
+        """``plan_for(state, ground_z_m)`` places the mission at take-off.
+        ``pump_flow_lpm(on, ground_speed_mps)`` is the flow the stack's pump delivers for
+        our command (the tank model's input; default: the profile's flow while on).
+        ``position_targets``: the autopilot's own position controller flies (needs
+        ``step.controller is None``)."""
+        self.profile = profile
+        self.step = step
+        self.tank_estimator = tank_estimator
+        self.traits = traits
+        self.supervisor = supervisor
+        self.plan_for = plan_for
+        self.pump_flow_lpm = pump_flow_lpm or self._profile_pump_flow
+        self.position_targets = position_targets
+        self.period_s = 1.0 / profile.control.rate_hz
+        self.plan: FlightPlan | None = None
+        self.pump_on = False
+        self.dt_s = self.period_s
+        self.flight_time_s = 0.0
+        self.tank_reported_l = math.nan
+        self._last_now: float | None = None
+        self._q_idle: np.ndarray | None = None
+        self._stalled = False
+
+    def _profile_pump_flow(self, on: bool, ground_speed_mps: float) -> float:
+        return self.profile.tank.pump_flow_lpm if on else 0.0
+
+    # --- the tick -------------------------------------------------------------------------
+
+    def update(self, inp: TickInput) -> TickOutput:
+        snap, state = inp.snapshot, inp.state
+        supervisor = self.supervisor
+        if snap.telemetry_fresh:
+            self._advance_clock(snap.now)
+        self.flight_time_s = supervisor.flight_time_s(snap.now)
+        for level in inp.tank_levels:
+            self.tank_reported_l = level.volume_l
+        if inp.link_problem is not None and supervisor.armed_once:
+            return self._hand_back(self.profile.failsafe.on_link_degraded, inp.link_problem)
+        plan = self.plan
+        mass: MassEstimate | None = None
+        if plan is not None and snap.telemetry_fresh:
+            # in flight the supervisor judges the tank on this tick's estimate
+            mass = self._update_mass(inp)
+            snap = self._with_plan(snap, state, plan, mass)
+        decision = supervisor.step(snap)
+        out = TickOutput(decision, self.flight_time_s, supervisor.phase.value, mass)
+        self._events(out, decision.events)
+        do = decision.do
+        if do in (Do.SKIP, Do.HAND_BACK):
+            return out
+        if self._q_idle is None:
+            self._q_idle = quat_from_euler(0.0, 0.0, state.yaw_rad)
+        if do is Do.RESTART_PRESTREAM:
+            if not self._stalled:  # one event per stall, however many ticks it lasts
+                self._event(out, "prestream", f"restarted: {decision.reason}")
+            self._stalled = True
+            out.phase = "prestream"
+            idle = self.step.idle(quat_from_euler(0.0, 0.0, state.yaw_rad))
+            return self._send(out, idle, inp, row=False)
+        self._stalled = False
+        if mass is None:
+            mass = out.mass = self._update_mass(inp)
+        if do in (Do.PRESTREAM, Do.START_ENGAGE):
+            return self._prestream(out, mass, inp)
+        if do is Do.TAKE_OFF:
+            self._take_off(out, state, inp.home_enu_m, snap.mode_name)
+        plan = self.plan
+        assert plan is not None
+        flight_t = self.flight_time_s
+        out.phase = plan.phase(flight_t)
+        ref = out.reference = plan.sample(flight_t)
+        airborne = float(state.position_enu_m[2]) - plan.ground_z_m > AIRBORNE_HEIGHT_M
+        self._pump_policy(out, ref, mass, airborne)
+        if do in (Do.TOUCHDOWN, Do.LANDED, Do.DISARM, Do.COMPLETE):
+            hold_s = self.profile.flight.touchdown_hold_s
+            out.phase = "landed"
+            if do is Do.COMPLETE:
+                self._event(out, "completed", decision.reason)
+            return self._send(out, self.step.ground(self.dt_s, state.yaw_rad, hold_s), inp)
+        self.step.learn(self.dt_s, state, mass, airborne)
+        if self.step.controller is None:
+            if not (finite(ref.position_enu_m) and finite(ref.velocity_enu_mps)):
+                return self._hand_back(
+                    self.profile.failsafe.on_control_fault, "non-finite position setpoint", out
+                )
+            out.position_target = ref
+            out.row = self._row(out, inp)
+            return out
+        try:
+            command = self.step.compute(self.dt_s, state, ref, mass)
+        except ControlFault as exc:
+            return self._hand_back(self.profile.failsafe.on_control_fault, str(exc), out)
+        return self._send(out, command, inp)
+
+    def start_airborne(self, now: float, state: VehicleState, ground_z_m: float) -> None:
+        """The vehicle is ours and in the air at ``now``: the plan starts here. The study
+        starts its runs this way; a field flight always goes through the pre-stream and
+        the engage, which the supervisor owns."""
+        self.supervisor.begin_in_flight(now)
+        self.plan = self.plan_for(state, ground_z_m)
+        self.step.reset(state.q_body_to_enu)
+        self.flight_time_s = 0.0
+
+    # --- pieces -----------------------------------------------------------------------
+
+    def _advance_clock(self, now: float) -> None:
+        """The one dt of this tick, from the loop clock, bounded around the period."""
+        if self._last_now is None:
+            dt = self.period_s
+        else:
+            low, high = DT_BOUNDS
+            dt = min(max(now - self._last_now, low * self.period_s), high * self.period_s)
+        self.dt_s = dt
+        self._last_now = now
+
+    def _with_plan(
+        self, snap: Snapshot, state: VehicleState, plan: FlightPlan, mass: MassEstimate
+    ) -> Snapshot:
+        """The snapshot with where the vehicle stands against the plan and the tank."""
+        offset = state.position_enu_m - plan.start_enu_m
+        tank_fault = None
+        if (
+            not mass.healthy
+            and mass.fault is not TankFault.NO_DATA
+            and self.profile.tank.source != "none"
+        ):
+            tank_fault = mass.fault
+        return dataclasses.replace(
+            snap,
+            plan_phase=plan.phase(self.supervisor.flight_time_s(snap.now)),
+            height_above_ground_m=float(state.position_enu_m[2] - plan.ground_z_m),
+            vertical_speed_mps=float(state.velocity_enu_mps[2]),
+            distance_from_start_m=math.hypot(float(offset[0]), float(offset[1])),
+            height_above_start_m=float(offset[2]),
+            tank_fault=tank_fault,
+        )
+
+    def _update_mass(self, inp: TickInput) -> MassEstimate:
+        est = self.tank_estimator
+        for level in inp.tank_levels:
+            est.update_level(level.stamp_s, level.volume_l, level.source)
+        velocity = inp.state.velocity_enu_mps
+        ground_speed = math.hypot(float(velocity[0]), float(velocity[1]))
+        est.predict(self.dt_s, self.pump_flow_lpm(self.pump_on, ground_speed))
+        return est.estimate
+
+    def _prestream(self, out: TickOutput, mass: MassEstimate, inp: TickInput) -> TickOutput:
+        """Idle setpoints before take-off: level at the first heading, no thrust (or hover
+        thrust when taking over a vehicle the pilot already flies)."""
+        assert self._q_idle is not None
+        airborne_start = self.profile.flight.takeoff == "airborne"
+        hover = self.step.hover_thrust_norm(mass.total_mass_kg) if airborne_start else 0.0
+        out.phase = "prestream"
+        return self._send(out, self.step.idle(self._q_idle, hover), inp, row_time_s=0.0)
+
+    def _take_off(
+        self,
+        out: TickOutput,
+        state: VehicleState,
+        home_enu_m: np.ndarray | None,
+        mode_name: str,
+    ) -> None:
+        ground_z_m = self.ground_height_m(state, home_enu_m)
+        plan = self.plan = self.plan_for(state, ground_z_m)
+        if self.position_targets and self.profile.flight.takeoff != "airborne":
+            out.lift_off_m = float(
+                plan.sample(plan.t_mission_start_s).position_enu_m[2] - ground_z_m
+            )
+        self.step.reset(state.q_body_to_enu)
+        self.flight_time_s = 0.0
+        out.flight_time_s = 0.0
+        out.took_off = True
+        self._event(out, "engaged", f"{mode_name} armed; flying {plan.duration_s:.1f} s plan")
+
+    def ground_height_m(self, state: VehicleState, home_enu_m: np.ndarray | None) -> float:
+        """The take-off ground's height in the local frame, that heights are measured from.
+
+        On the ground it is where the vehicle stands. Taken over in the air it is the
+        autopilot's home (HOME_POSITION, set where the pilot armed); without one, the
+        local origin (both stacks put it where the EKF started, normally on the ground).
+        """
+        if self.profile.flight.takeoff != "airborne":
+            return float(state.position_enu_m[2])
+        if home_enu_m is not None and np.all(np.isfinite(home_enu_m)):
+            return float(home_enu_m[2])
+        return 0.0
+
+    def _pump_policy(
+        self, out: TickOutput, ref: ReferenceSample, mass: MassEstimate, airborne: bool
+    ) -> None:
+        """On over the field, off in turns and on the ground, and off for good once empty."""
+        want = ref.pump_on and mass.liquid_volume_l > EMPTY_TANK_L and airborne
+        if want == self.pump_on:
+            return
+        self.pump_on = want
+        out.pump_on = want
+        self._event(out, "pump", "on" if want else f"off ({mass.liquid_volume_l:.2f} L)")
+
+    def _send(
+        self,
+        out: TickOutput,
+        command: Command,
+        inp: TickInput,
+        *,
+        row: bool = True,
+        row_time_s: float | None = None,
+    ) -> TickOutput:
+        """The command in the wire's terms for this stack, through the final guard."""
+        limits = self.profile.limits
+        try:
+            target = attitude_target(
+                command.q_body_to_enu,
+                self.traits.thrust_to_wire(command.thrust_norm),
+                command.body_rate_flu_radps,
+                self.traits.rate_ignore_mask,
+            )
+        except ValueError as exc:
+            return self._hand_back(self.profile.failsafe.on_control_fault, str(exc), out)
+        problem = check_setpoint(
+            target.q_frd_to_ned, target.thrust, limits.max_tilt_rad, limits.max_thrust_norm
+        )
+        if problem is not None:
+            return self._hand_back(
+                self.profile.failsafe.on_control_fault, f"setpoint guard: {problem}", out
+            )
+        out.command = command
+        out.target = target
+        if row:
+            out.row = self._row(out, inp, row_time_s)
+        return out
+
+    def _hand_back(
+        self, action: str | None, reason: str, out: TickOutput | None = None
+    ) -> TickOutput:
+        decision = self.supervisor.hand_back(action, reason)
+        if out is None:
+            return TickOutput(decision, self.flight_time_s, self.supervisor.phase.value)
+        # what was decided for this tick is void: nothing is sent, the pump goes off
+        out.decision = decision
+        out.command = out.target = out.position_target = None
+        out.row = None
+        return out
+
+    def _events(self, out: TickOutput, events: Sequence[tuple[str, str]]) -> None:
+        for kind, text in events:
+            self._event(out, kind, text)
+
+    def _event(self, out: TickOutput, kind: str, text: str) -> None:
+        out.events.append((self.flight_time_s, kind, text))
+
+    def _row(self, out: TickOutput, inp: TickInput, time_s: float | None = None) -> dict[str, Any]:
+        mass = out.mass if out.mass is not None else self.tank_estimator.estimate
+        return tick_row(
+            self.flight_time_s if time_s is None else time_s,
+            out.phase,
+            inp.state,
+            out.reference,
+            mass,
+            out.command,
+            self.pump_on,
+            self.tank_reported_l,
+            self.step.thrust_model.thrust_scale_n,
+            inp.period_s,
+            inp.snapshot.state_age_s,
+        )
+
+
+def tick_row(
+    flight_t: float,
+    phase: str,
+    state: VehicleState,
+    ref: ReferenceSample | None,
+    mass: MassEstimate,
+    command: Command | None,
+    pump_on: bool,
+    tank_reported_l: float,
+    thrust_scale_n: float,
+    period_s: float | None,
+    state_age_s: float,
+) -> dict[str, Any]:
+    """One flight.csv row of the tick's state, reference and command (the edge adds
+    the loop's timing and the link's quality)."""
+    roll, pitch, yaw = euler_from_quat(state.q_body_to_enu)
+    values: dict[str, Any] = {
+        "t_s": flight_t,
+        "vehicle_time_s": state.vehicle_time_s,
+        "phase": phase,
+        "x_m": state.position_enu_m[0],
+        "y_m": state.position_enu_m[1],
+        "z_m": state.position_enu_m[2],
+        "vx_mps": state.velocity_enu_mps[0],
+        "vy_mps": state.velocity_enu_mps[1],
+        "vz_mps": state.velocity_enu_mps[2],
+        "roll_rad": roll,
+        "pitch_rad": pitch,
+        "yaw_rad": yaw,
+        "pump_cmd": float(pump_on),
+        "liquid_mass_est_kg": mass.liquid_mass_kg,
+        "liquid_mass_rate_est_kgps": mass.liquid_mass_rate_kgps,
+        "total_mass_est_kg": mass.total_mass_kg,
+        "tank_reported_l": tank_reported_l,
+        "tank_est_l": mass.liquid_volume_l,
+        "tank_fault": mass.fault.value,
+        "thrust_scale_n": thrust_scale_n,
+        "period_ms": math.nan if period_s is None else period_s * 1e3,
+        "state_age_ms": state_age_s * 1e3,
+    }
+    if ref is not None:
+        values.update(
+            x_ref_m=ref.position_enu_m[0],
+            y_ref_m=ref.position_enu_m[1],
+            z_ref_m=ref.position_enu_m[2],
+            vx_ref_mps=ref.velocity_enu_mps[0],
+            vy_ref_mps=ref.velocity_enu_mps[1],
+            vz_ref_mps=ref.velocity_enu_mps[2],
+            yaw_ref_rad=ref.yaw_rad,
+            pump_ref=float(ref.pump_on),
+        )
+    if command is not None:
+        values.update(
+            force_x_n=command.force_world_n[0],
+            force_y_n=command.force_world_n[1],
+            force_z_n=command.force_world_n[2],
+            thrust_n=command.thrust_n,
+            thrust_norm=command.thrust_norm,
+            q_sp_w=command.q_body_to_enu[0],
+            q_sp_x=command.q_body_to_enu[1],
+            q_sp_y=command.q_body_to_enu[2],
+            q_sp_z=command.q_body_to_enu[3],
+            saturated=float(command.saturated),
+        )
+    return values
+
+
+__all__ = [
+    "EMPTY_TANK_L",
+    "FlightTick",
+    "Outcome",
+    "TankLevel",
+    "TickInput",
+    "TickOutput",
+    "tick_row",
+]

@@ -1,0 +1,35 @@
+"""The plain data the flight's pure parts exchange: what the vehicle is doing.
+
+World ENU, body FLU (docs/frames.md). Importing this module loads numpy and the
+frame helpers only: the control tick, the supervisor and the study share it
+without pulling in the wire layer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from offboard.frames import euler_from_quat
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What the controller sees: world ENU, body FLU."""
+
+    vehicle_time_s: float
+    received_s: float
+    position_enu_m: np.ndarray
+    velocity_enu_mps: np.ndarray
+    q_body_to_enu: np.ndarray
+    omega_body_flu_radps: np.ndarray
+    attitude_vehicle_time_s: float
+
+    @property
+    def euler_rad(self) -> tuple[float, float, float]:
+        return euler_from_quat(self.q_body_to_enu)
+
+    @property
+    def yaw_rad(self) -> float:
+        return self.euler_rad[2]
