@@ -20,12 +20,8 @@ from offboard.mavlink.dialect import (
     mavlink_dialect,
     new_mavlink,
 )
-from offboard.mavlink.endpoint import (
-    EndpointStats,
-    MavlinkEndpoint,
-    SigningConfig,
-    signing_timestamp_now,
-)
+from offboard.mavlink.endpoint import EndpointStats, MavlinkEndpoint
+from offboard.mavlink.signing import SigningConfig, signing_timestamp_now
 from offboard.mavlink.tlog import TlogWriter, read_tlog
 from offboard.mavlink.urls import ConnectionSpec, parse_connection_url
 

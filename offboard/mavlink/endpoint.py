@@ -19,18 +19,14 @@ identified). From then on ``send`` goes only to the pinned peer, and valid
 frames from any other address are counted (``stats.foreign``) and handed only
 to the foreign-frame handlers, never to the telemetry handlers or queues.
 
-Signing: every peer's parser shares one signing state, so replay protection
-holds per link and key (a frame replayed from a new source port meets the same
-stream timestamps), and a stream's timestamp only moves once the signature
-checked out (a forged frame cannot push it into the future).
+Signing (:mod:`offboard.mavlink.signing`): every peer's parser shares one
+signing state, so replay protection holds per link and key.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import hashlib
-import hmac
 import logging
 import math
 import os
@@ -41,68 +37,17 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from offboard.mavlink.dialect import mavlink_dialect, new_mavlink
+from offboard.mavlink.signing import SigningConfig, share_receive_state
 from offboard.mavlink.tlog import TlogWriter
 from offboard.mavlink.urls import ConnectionSpec, parse_connection_url
 
 logger = logging.getLogger(__name__)
 
-# MAVLink signing timestamps count 10 us ticks since 2015-01-01 00:00:00 UTC.
-_SIGNING_EPOCH_UNIX_S = 1420070400
-# MAVLink 2 signing spec: a new stream is accepted up to one minute behind our clock
-_NEW_STREAM_WINDOW_TICKS = 60 * 100_000
 MAX_PEERS = 32
 # a listening endpoint forgets a peer that has been silent this long (send_all)
 PEER_TIMEOUT_S = 10.0
 
 MessageHandler = Callable[[Any], None]
-
-
-def signing_timestamp_now() -> int:
-    return int((time.time() - _SIGNING_EPOCH_UNIX_S) * 100_000)
-
-
-@dataclass(frozen=True)
-class SigningConfig:
-    """MAVLink 2 message signing.
-
-    ``secret_key`` 32 bytes shared with the other side; ``link_id`` tags our
-    outgoing stream; ``accept_unsigned`` decides about unsigned (or badly
-    signed) incoming messages: False rejects all, True accepts all, or a
-    callable ``(msg_id) -> bool`` (e.g. accept only RADIO_STATUS, as
-    ArduPilot does).
-    """
-
-    secret_key: bytes
-    link_id: int = 0
-    sign_outgoing: bool = True
-    accept_unsigned: bool | Callable[[int], bool] = False
-
-    def __post_init__(self) -> None:
-        if len(self.secret_key) != 32:
-            raise ValueError(f"signing secret_key must be 32 bytes, got {len(self.secret_key)}")
-        if not 0 <= self.link_id <= 255:
-            raise ValueError(f"signing link_id must be 0..255, got {self.link_id}")
-
-    def apply(self, mav: Any, outgoing: bool, shared: Any = None) -> None:
-        """Configure ``mav``'s signing; ``shared``: an existing signing state to use."""
-        if shared is not None:
-            mav.signing = shared
-            mav.check_signature = lambda buf, sys_id, comp_id: _check_signature(
-                mav, buf, sys_id, comp_id
-            )
-            return
-        signing = mav.signing
-        signing.secret_key = self.secret_key
-        signing.link_id = self.link_id
-        signing.timestamp = max(signing.timestamp, signing_timestamp_now())
-        signing.sign_outgoing = self.sign_outgoing and outgoing
-        policy = self.accept_unsigned
-        if policy is True:
-            signing.allow_unsigned_callback = lambda _mav, _msg_id: True
-        elif policy is False:
-            signing.allow_unsigned_callback = None
-        else:
-            signing.allow_unsigned_callback = lambda _mav, msg_id: bool(policy(msg_id))
 
 
 @dataclass
@@ -244,7 +189,7 @@ class MavlinkEndpoint:
         # the packer: its seq, sysid/compid and outgoing signing state
         self.mav = new_mavlink(source_system, source_component)
         if signing is not None:
-            signing.apply(self.mav, outgoing=True)
+            signing.configure_packer(self.mav)
         self._peers: dict[Any, _Peer] = {}
         self._last_peer: _Peer | None = None
         self._pinned: _Peer | None = None
@@ -373,9 +318,9 @@ class MavlinkEndpoint:
         parser = new_mavlink()
         if self.signing is not None:
             if self._rx_signing is None:
-                self.signing.apply(parser, outgoing=False)
-                self._rx_signing = parser.signing
-            self.signing.apply(parser, outgoing=False, shared=self._rx_signing)
+                # made with the first parser: a new stream's one-minute window counts from then
+                self._rx_signing = self.signing.new_receive_state()
+            share_receive_state(parser, self._rx_signing)
         return parser
 
     def _udp_writer(self, addr: Any) -> Callable[[bytes], None]:
@@ -768,29 +713,6 @@ def _put_dropping_oldest(queue: asyncio.Queue[Any], item: Any, stats: EndpointSt
             stats.dropped += 1
         with contextlib.suppress(asyncio.QueueFull):
             queue.put_nowait(item)
-
-
-def _check_signature(parser: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-    """pymavlink's check, with the stream timestamp moved only by a valid signature."""
-    signing = parser.signing
-    if signing.secret_key is None or len(msgbuf) < 13:
-        return False
-    link_id = msgbuf[-13]
-    tlow, thigh = parser.mav_sign_unpacker.unpack(bytes(msgbuf[-12:-6]))
-    timestamp = tlow + (thigh << 32)
-    stream_key = (link_id, src_system, src_component)
-    last = signing.stream_timestamps.get(stream_key)
-    if last is not None:
-        if timestamp <= last:
-            return False  # a replay, or an old frame
-    elif timestamp + _NEW_STREAM_WINDOW_TICKS < signing.timestamp:
-        return False  # a new stream more than a minute behind our clock
-    digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
-    if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
-        return False
-    signing.stream_timestamps[stream_key] = timestamp
-    signing.timestamp = max(signing.timestamp, timestamp)
-    return True
 
 
 def _reset_parser(parser: Any) -> None:
