@@ -1,11 +1,11 @@
-"""An asyncio MAVLink endpoint: transports feeding pymavlink's parser.
+"""An asyncio MAVLink endpoint: a transport feeding pymavlink's parser.
 
-No threads and no blocking ``recv_match`` loops: UDP uses a
-``DatagramProtocol``, TCP a stream ``Protocol``, a serial port its file
-descriptor with ``loop.add_reader``. Every peer has its own parser, so bytes
-from two senders never mix. Received messages are delivered to synchronous
-handlers (lowest latency, run inside the transport callback) and to
-per-subscription ``asyncio.Queue``s (``subscribe`` / ``messages``).
+No threads and no blocking ``recv_match`` loops: the transports
+(:mod:`offboard.mavlink.transports`: UDP, TCP, serial) hand bytes to the
+endpoint inside their asyncio callbacks. Every peer has its own parser, so
+bytes from two senders never mix. Received messages are delivered to
+synchronous handlers (lowest latency, run inside the transport callback) and
+to per-subscription ``asyncio.Queue``s (``subscribe`` / ``messages``).
 
 Malformed input — bad CRC, bad signature, truncated frames, random bytes,
 unknown message ids, exceptions inside pymavlink — is counted in
@@ -30,15 +30,16 @@ import contextlib
 import logging
 import math
 import os
-import socket
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from offboard.mavlink.dialect import mavlink_dialect, new_mavlink
+from offboard.mavlink.peers import Peer, Writer
 from offboard.mavlink.signing import SigningConfig, share_receive_state
 from offboard.mavlink.tlog import TlogWriter
+from offboard.mavlink.transports import DatagramLink, Link, LinkCallbacks, link_for
 from offboard.mavlink.urls import ConnectionSpec, parse_connection_url
 
 logger = logging.getLogger(__name__)
@@ -92,18 +93,6 @@ class EndpointStats:
         return out
 
 
-class _Peer:
-    __slots__ = ("key", "last_heard_s", "last_seq", "parser", "write")
-
-    def __init__(self, key: Any, parser: Any, write: Callable[[bytes], None]) -> None:
-        self.key = key
-        self.parser = parser
-        self.write = write
-        self.last_heard_s = 0.0
-        # (system, component) -> last sequence number: the loss estimate of the link
-        self.last_seq: dict[tuple[int, int], int] = {}
-
-
 class _Closed:
     """Sentinel put into subscriber queues on close."""
 
@@ -117,53 +106,6 @@ class _Subscription:
     def __init__(self, names: frozenset[str] | None, queue: asyncio.Queue[Any]) -> None:
         self.names = names
         self.queue = queue
-
-
-class _DatagramProtocol(asyncio.DatagramProtocol):
-    def __init__(self, endpoint: MavlinkEndpoint) -> None:
-        self.endpoint = endpoint
-
-    def datagram_received(self, data: bytes, addr: Any) -> None:
-        self.endpoint._on_datagram(data, addr)
-
-    def error_received(self, exc: Exception) -> None:
-        self.endpoint.stats.transport_errors += 1
-
-
-class _StreamProtocol(asyncio.Protocol):
-    def __init__(self, endpoint: MavlinkEndpoint) -> None:
-        self.endpoint = endpoint
-        self.transport: asyncio.Transport | None = None
-        self.peer: _Peer | None = None
-
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.transport = transport
-        key = transport.get_extra_info("peername")
-        self.peer = self.endpoint._add_stream_peer(key, transport)
-
-    def data_received(self, data: bytes) -> None:
-        if self.peer is not None:
-            self.endpoint._on_stream_data(self.peer, data)
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        if self.peer is not None:
-            self.endpoint._remove_peer(self.peer)
-        self.peer = None
-
-
-# An autopilot streams a few hundred frames a second; the kernel's default UDP buffer
-# (~200 kB) overflows when a busy companion computer deschedules this process for a
-# few tens of milliseconds, and every overflow reads as link loss.
-UDP_RECEIVE_BUFFER_BYTES = 1 << 21
-
-
-def _widen_receive_buffer(transport: asyncio.BaseTransport) -> None:
-    sock = transport.get_extra_info("socket")
-    if sock is None:
-        return
-    with contextlib.suppress(OSError):  # capped by net.core.rmem_max, never refused
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
 
 
 class MavlinkEndpoint:
@@ -190,22 +132,17 @@ class MavlinkEndpoint:
         self.mav = new_mavlink(source_system, source_component)
         if signing is not None:
             signing.configure_packer(self.mav)
-        self._peers: dict[Any, _Peer] = {}
-        self._last_peer: _Peer | None = None
-        self._pinned: _Peer | None = None
+        self._peers: dict[Any, Peer] = {}
+        self._last_peer: Peer | None = None
+        self._pinned: Peer | None = None
         self._foreign_handlers: list[MessageHandler] = []
         self._rx_signing: Any = None  # one signing state for every peer's parser
-        self._fixed_peer: _Peer | None = None  # udpout / tcpout / serial remote
+        self._fixed_peer: Peer | None = None  # udpout / tcpout / serial remote
         self._handlers: list[tuple[frozenset[str] | None, MessageHandler]] = []
         self._subscriptions: list[_Subscription] = []
-        self._transport: Any = None
-        self._server: asyncio.base_events.Server | None = None
-        self._serial: Any = None
-        self._reconnect_task: asyncio.Task[None] | None = None
+        self._link: Link | None = None
         self._closed = False
-        self._local_address: tuple[str, int] | None = None
         self._owns_tlog = False  # a tlog opened from a path is closed with the endpoint
-        self._stream_transports: set[asyncio.Transport] = set()
         self.opened_monotonic_s = time.monotonic()
 
     # --- construction -----------------------------------------------------------------
@@ -249,70 +186,20 @@ class MavlinkEndpoint:
         return endpoint
 
     async def _start(self, connect_timeout_s: float) -> None:
-        loop = asyncio.get_running_loop()
-        spec = self.spec
-        if spec.kind == "udpin":
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _DatagramProtocol(self), local_addr=(spec.host, spec.port)
-            )
-            self._transport = transport
-            self._local_address = transport.get_extra_info("sockname")[:2]
-            _widen_receive_buffer(transport)
-        elif spec.kind == "udpout":
-            family_host = "::" if ":" in spec.host else "0.0.0.0"
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _DatagramProtocol(self), local_addr=(family_host, 0)
-            )
-            self._transport = transport
-            self._local_address = transport.get_extra_info("sockname")[:2]
-            _widen_receive_buffer(transport)
-            target = (_resolve_loopback(spec.host), spec.port)
-            self._fixed_peer = _Peer(target, self._new_parser(), self._udp_writer(target))
+        callbacks = LinkCallbacks(
+            datagram=self._on_datagram,
+            stream_opened=self._add_stream_peer,
+            stream_data=self._on_stream_data,
+            stream_closed=self._remove_peer,
+            transport_error=self._count_transport_error,
+        )
+        # held before it opens, so that every callback of the transport finds it
+        self._link = link = link_for(self.spec)
+        if isinstance(link, DatagramLink) and self.spec.kind == "udpout":
+            target = (_resolve_loopback(self.spec.host), self.spec.port)
+            self._fixed_peer = Peer(target, self._new_parser(), link.writer_to(target))
             self._peers[target] = self._fixed_peer
-        elif spec.kind == "tcpin":
-            self._server = await loop.create_server(
-                lambda: _StreamProtocol(self), host=spec.host, port=spec.port
-            )
-            self._local_address = self._server.sockets[0].getsockname()[:2]
-        elif spec.kind == "tcpout":
-            await asyncio.wait_for(
-                loop.create_connection(lambda: _StreamProtocol(self), spec.host, spec.port),
-                connect_timeout_s,
-            )
-        elif spec.kind == "serial":
-            self._open_serial(loop)
-        else:  # pragma: no cover - ConnectionSpec.kind is a Literal
-            raise ValueError(f"unsupported link kind {spec.kind}")
-
-    def _open_serial(self, loop: asyncio.AbstractEventLoop) -> None:
-        import serial  # pyserial; only needed for serial links
-
-        port = serial.Serial(self.spec.device, self.spec.baud, timeout=0, write_timeout=0)
-        self._serial = port
-        fd = port.fileno()
-
-        def write(data: bytes) -> None:
-            try:
-                os.write(fd, data)
-            except (BlockingIOError, OSError):
-                self.stats.send_failures += 1
-
-        self._fixed_peer = _Peer(self.spec.device, self._new_parser(), write)
-        self._peers[self.spec.device] = self._fixed_peer
-
-        def readable() -> None:
-            try:
-                data = os.read(fd, 4096)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self.stats.transport_errors += 1
-                loop.remove_reader(fd)
-                return
-            if data and self._fixed_peer is not None:
-                self._on_stream_data(self._fixed_peer, data)
-
-        loop.add_reader(fd, readable)
+        await link.open(callbacks, connect_timeout_s)
 
     def _new_parser(self) -> Any:
         parser = new_mavlink()
@@ -322,13 +209,6 @@ class MavlinkEndpoint:
                 self._rx_signing = self.signing.new_receive_state()
             share_receive_state(parser, self._rx_signing)
         return parser
-
-    def _udp_writer(self, addr: Any) -> Callable[[bytes], None]:
-        def write(data: bytes) -> None:
-            if self._transport is not None and not self._transport.is_closing():
-                self._transport.sendto(data, addr)
-
-        return write
 
     # --- receiving --------------------------------------------------------------------
 
@@ -350,7 +230,7 @@ class MavlinkEndpoint:
         if got_valid and self.spec.kind == "udpin":
             self._last_peer = peer
 
-    def _admit_udp_peer(self, addr: Any) -> _Peer:
+    def _admit_udp_peer(self, addr: Any) -> Peer:
         if len(self._peers) >= MAX_PEERS:
             # forget the peer silent the longest (a flood of new source ports cannot
             # grow memory without bound); never the pinned or the fixed one
@@ -358,53 +238,37 @@ class MavlinkEndpoint:
             candidates = [p for p in self._peers.values() if p not in keep]
             if candidates:
                 self._remove_peer(min(candidates, key=lambda p: p.last_heard_s))
-        peer = _Peer(addr, self._new_parser(), self._udp_writer(addr))
+        assert isinstance(self._link, DatagramLink)  # datagrams come from nowhere else
+        peer = Peer(addr, self._new_parser(), self._link.writer_to(addr))
         self._peers[addr] = peer
         return peer
 
-    def _add_stream_peer(self, key: Any, transport: asyncio.Transport) -> _Peer:
-        self._stream_transports.add(transport)
-
-        def write(data: bytes) -> None:
-            if not transport.is_closing():
-                transport.write(data)
-
-        peer = _Peer(key, self._new_parser(), write)
+    def _add_stream_peer(self, key: Any, write: Writer) -> Peer:
+        peer = Peer(key, self._new_parser(), write)
         self._peers[key] = peer
-        if self.spec.kind == "tcpout":
+        if self.spec.kind in ("tcpout", "serial"):
             self._fixed_peer = peer
         return peer
 
-    def _remove_peer(self, peer: _Peer) -> None:
+    def _remove_peer(self, peer: Peer) -> None:
         self._peers.pop(peer.key, None)
-        self._stream_transports = {t for t in self._stream_transports if not t.is_closing()}
         if self._last_peer is peer:
             self._last_peer = None
         if self._pinned is peer:
             self._pinned = None  # a stream connection that closed: identify it again
-        if self._fixed_peer is peer and self.spec.kind == "tcpout":
-            self._fixed_peer = None
-            if not self._closed:
-                self._reconnect_task = asyncio.get_running_loop().create_task(self._reconnect())
+        if self._fixed_peer is peer:
+            self._fixed_peer = None  # tcpout: the transport connects again
 
-    async def _reconnect(self) -> None:
-        loop = asyncio.get_running_loop()
-        while not self._closed and self._fixed_peer is None:
-            try:
-                await loop.create_connection(
-                    lambda: _StreamProtocol(self), self.spec.host, self.spec.port
-                )
-                return
-            except OSError:
-                await asyncio.sleep(1.0)
+    def _count_transport_error(self) -> None:
+        self.stats.transport_errors += 1
 
-    def _on_stream_data(self, peer: _Peer, data: bytes) -> None:
+    def _on_stream_data(self, peer: Peer, data: bytes) -> None:
         self.stats.bytes_received += len(data)
         self.stats.datagrams += 1
         if self._feed(peer, data):
             self._last_peer = peer
 
-    def _feed(self, peer: _Peer, data: bytes) -> bool:
+    def _feed(self, peer: Peer, data: bytes) -> bool:
         """Parse ``data``; dispatch valid messages; True if any was valid."""
         try:
             messages = peer.parser.parse_buffer(data) or ()
@@ -437,18 +301,9 @@ class MavlinkEndpoint:
             self._dispatch(message)
         return got_valid
 
-    def _count_sequence(self, peer: _Peer, message: Any) -> None:
-        if self._pinned is None:
-            return
-        source = (message.get_srcSystem(), message.get_srcComponent())
-        seq = int(message.get_seq())
-        last = peer.last_seq.get(source)
-        peer.last_seq[source] = seq
-        if last is not None:
-            gap = (seq - last - 1) % 256
-            # a large "gap" is a reordered or duplicated frame, not 200 lost ones
-            if gap < 128:
-                self.stats.sequence_lost += gap
+    def _count_sequence(self, peer: Peer, message: Any) -> None:
+        if self._pinned is not None:
+            self.stats.sequence_lost += peer.frames_lost_before(message)
 
     def _dispatch_foreign(self, message: Any) -> None:
         self.stats.foreign += 1
@@ -482,7 +337,7 @@ class MavlinkEndpoint:
     @property
     def local_address(self) -> tuple[str, int] | None:
         """The bound (host, port) — the port the OS picked when the URL said 0."""
-        return self._local_address
+        return None if self._link is None else self._link.local_address
 
     @property
     def peers(self) -> list[Any]:
@@ -635,7 +490,7 @@ class MavlinkEndpoint:
             return False
         return self._write(target, data)
 
-    def _default_target(self) -> _Peer | None:
+    def _default_target(self) -> Peer | None:
         if self._fixed_peer is not None:
             return self._fixed_peer
         if self._pinned is not None:
@@ -658,7 +513,7 @@ class MavlinkEndpoint:
         except Exception:
             self.stats.tlog_errors += 1
 
-    def _write(self, peer: _Peer, frame: bytes) -> bool:
+    def _write(self, peer: Peer, frame: bytes) -> bool:
         try:
             peer.write(frame)
         except (OSError, RuntimeError):
@@ -671,21 +526,8 @@ class MavlinkEndpoint:
         if self._closed:
             return
         self._closed = True
-        if self._reconnect_task is not None:
-            self._reconnect_task.cancel()
-        if self._transport is not None:
-            self._transport.close()
-        for transport in list(self._stream_transports):
-            transport.close()
-        self._stream_transports.clear()
-        if self._server is not None:
-            self._server.close()
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(self._server.wait_closed(), 1.0)
-        if self._serial is not None:
-            with contextlib.suppress(Exception):
-                asyncio.get_running_loop().remove_reader(self._serial.fileno())
-            self._serial.close()
+        if self._link is not None:
+            await self._link.close()
         for subscription in self._subscriptions:
             _put_dropping_oldest(subscription.queue, _CLOSED, None)
         if self.tlog is not None:
