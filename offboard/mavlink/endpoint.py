@@ -284,6 +284,8 @@ class MavlinkEndpoint:
                 if "CRC" in reason:
                     self.stats.bad_crc += 1
                 elif "signature" in reason:
+                    # counted here: pymavlink's signing counters skip an unsigned frame
+                    # rejected without an allow_unsigned_callback
                     self.stats.bad_signature += 1
                 else:
                     self.stats.bad_data += 1
