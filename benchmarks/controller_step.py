@@ -4,7 +4,7 @@ other controllers for comparison.
     python benchmarks/controller_step.py [--steps N] [--json OUT.json]
 
 Each controller runs a short closed loop on a double-integrator stand-in (so its
-internal states move as in flight); only the ``update`` call is timed.
+internal states move as in flight); only the ``step`` call is timed.
 """
 
 from __future__ import annotations
@@ -16,7 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from offboard.control import AipiSmc, AipiSmcGains, Channels, PidController, PidGains
+from offboard.control import (
+    AipiSmc,
+    AipiSmcGains,
+    Channels,
+    ControlInput,
+    PidController,
+    PidGains,
+)
 from vehicle_mock.autopilot.cascade import CascadeGains, Px4CascadeController
 from vehicle_mock.study.reference_controller import ReferenceController, TrueDisturbance
 
@@ -38,7 +45,7 @@ def time_controller(
     samples = np.empty(steps)
     for k in range(steps + 200):  # the first 200 warm up (JIT, caches)
         start = time.perf_counter()
-        u = controller.update(DT_S, xi, xi_ref, accel_ref, MASS_KG, -0.02, inertia)
+        u = controller.step(ControlInput(DT_S, xi, xi_ref, accel_ref, MASS_KG, -0.02, inertia))
         elapsed = time.perf_counter() - start
         if k >= 200:
             samples[k - 200] = elapsed

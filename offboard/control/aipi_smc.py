@@ -3,7 +3,7 @@ nonlinear disturbance observer and an adaptive PI nominal controller (the paper'
 section 4; where its printed equations contradict each other or the stability proof,
 the corrected form is used and named below, ``docs/control.md`` gives the reasons).
 
-Per step (``AipiSmc.update``), with ``z = xi - y_r`` and ``g = diag(1/M, .., 1/I)``:
+Per step (``AipiSmc.step``), with ``z = xi - y_r`` and ``g = diag(1/M, .., 1/I)``:
 
 * NN identifier (eq. 20): ``Delta ~ W^T phi(xi)``, ``phi_j = 2/(1+exp(-V_j xi)) - 1``,
   ``V`` fixed, ``W_dot = Gamma_n (phi S^T Xi1 - n1 W)`` (eq. 30 with the leakage sign
@@ -285,7 +285,7 @@ class AipiSmcGains(StrictModel):
 class AipiSmc:
     """The composite controller of eq. 43 on 3 (translational) or 6 channels.
 
-    ``update`` returns the world ENU force (N, gravity included) and, on
+    ``step`` returns the world ENU force (N, gravity included) and, on
     ``Channels.ALL``, the body torques (N m). The mass and mass rate come from the
     caller's estimate. On ``Channels.ALL`` the roll and pitch references (``xi_ref``
     rows 6-9) may be NaN: they are then computed from the previous step's translational
@@ -391,35 +391,6 @@ class AipiSmc:
         self._u[:] = 0.0
         self._attitude_ref_prev: np.ndarray | None = None
         self._attitude_rate_ref = np.zeros(2)
-
-    def update(
-        self,
-        dt_s: float,
-        xi: np.ndarray,
-        xi_ref: np.ndarray,
-        accel_ref: np.ndarray,
-        mass_kg: float,
-        mass_rate_kgps: float,
-        inertia_diag_kgm2: np.ndarray | None = None,
-        inertia_rate_diag_kgm2ps: np.ndarray | None = None,
-        applied_input_prev: np.ndarray | None = None,
-        fill_fraction: float | None = None,
-    ) -> np.ndarray:
-        """:meth:`step` with the :class:`ControlInput` fields as arguments."""
-        return self.step(
-            ControlInput(
-                dt_s,
-                xi,
-                xi_ref,
-                accel_ref,
-                mass_kg,
-                mass_rate_kgps,
-                inertia_diag_kgm2,
-                inertia_rate_diag_kgm2ps,
-                applied_input_prev,
-                fill_fraction,
-            )
-        )
 
     def step(self, inp: ControlInput) -> np.ndarray:
         """One control step; returns a new array ``u`` (3 or 6 entries).

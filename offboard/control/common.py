@@ -103,25 +103,19 @@ class ControlInput:
 
 @runtime_checkable
 class Controller(Protocol):
-    """What every controller shares: ``step`` on a :class:`ControlInput`, and
-    ``update``, the same step with the input's fields as arguments."""
+    """What every controller shares, in the shape of PX4's PositionControl: the
+    inputs in (one :class:`ControlInput`), one call, the output.
+
+    ``step`` advances the controller's internal state by ``inp.dt_s`` and returns
+    ``u`` (one entry per channel, a new array); ``reset`` returns it to its state
+    before the first step; ``diagnostics`` are copies of the last step's internal
+    signals."""
 
     channels: Channels
 
     def reset(self) -> None: ...
 
     def step(self, inp: ControlInput) -> np.ndarray: ...
-
-    def update(
-        self,
-        dt_s: float,
-        xi: np.ndarray,
-        xi_ref: np.ndarray,
-        accel_ref: np.ndarray,
-        mass_kg: float,
-        mass_rate_kgps: float,
-        inertia_diag_kgm2: np.ndarray | None = None,
-    ) -> np.ndarray: ...
 
     @property
     def diagnostics(self) -> dict[str, np.ndarray]: ...
@@ -181,7 +175,7 @@ def checked_inputs(
     inertia_diag_kgm2: object | None,
     default_inertia_diag_kgm2: tuple[float, float, float] | None,
 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, float, float, np.ndarray]:
-    """Validate the common update arguments; returns them as floats / float arrays.
+    """Validate the fields of a :class:`ControlInput`; returns them as floats / float arrays.
 
     The inertia is needed only on ``Channels.ALL``; it falls back to the gains' default.
     ``xi_ref`` may carry NaN in the roll/pitch rows (see AipiSmc) — it is checked by

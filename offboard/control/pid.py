@@ -48,7 +48,7 @@ class PidGains(StrictModel):
 
 
 class PidController:
-    """Well-tuned PID baseline with the library's common update signature."""
+    """Well-tuned PID baseline; one :meth:`step` per control period."""
 
     def __init__(self, gains: PidGains | None = None, channels: Channels = Channels.ALL):
         self.gains = gains or PidGains()
@@ -63,7 +63,10 @@ class PidController:
 
     def reset(self) -> None:
         self.integral = np.zeros(self.channels.count)
+        # what the last step cancelled and scaled by, for a law built on this one
+        # (PID + DOB): the known drift f and g^-1
         self.drift_acceleration = np.zeros(self.channels.count)
+        self.gain_inverse = np.ones(self.channels.count)
         self._diagnostics: dict[str, np.ndarray] = {}
 
     @property
@@ -71,9 +74,11 @@ class PidController:
         return dict(self._diagnostics)
 
     def step(self, inp: ControlInput) -> np.ndarray:
-        """One step on a :class:`ControlInput`; the applied input is not used (a PID
-        has no observer that integrates it)."""
-        return self.update(
+        """One step; returns ``u`` (3 or 6 entries). ``inp.applied_input_prev`` and
+        ``inp.fill_fraction`` are not used: a PID has no observer that integrates the
+        input, and no NN."""
+        dt, state, reference, accel, mass, mass_rate, inertia = checked_inputs(
+            self.channels,
             inp.dt_s,
             inp.xi,
             inp.xi_ref,
@@ -81,37 +86,14 @@ class PidController:
             inp.mass_kg,
             inp.mass_rate_kgps,
             inp.inertia_diag_kgm2,
-            inp.inertia_rate_diag_kgm2ps,
-        )
-
-    def update(
-        self,
-        dt_s: float,
-        xi: np.ndarray,
-        xi_ref: np.ndarray,
-        accel_ref: np.ndarray,
-        mass_kg: float,
-        mass_rate_kgps: float,
-        inertia_diag_kgm2: np.ndarray | None = None,
-        inertia_rate_diag_kgm2ps: np.ndarray | None = None,
-    ) -> np.ndarray:
-        dt, state, reference, accel, mass, mass_rate, inertia = checked_inputs(
-            self.channels,
-            dt_s,
-            xi,
-            xi_ref,
-            accel_ref,
-            mass_kg,
-            mass_rate_kgps,
-            inertia_diag_kgm2,
             self.gains.inertia_diag_kgm2,
         )
         if not np.all(np.isfinite(reference)):
             raise NonFiniteInputError(f"xi_ref is not finite: {reference!r}")
         inertia_rate = (
             np.zeros(3)
-            if inertia_rate_diag_kgm2ps is None
-            else np.asarray(inertia_rate_diag_kgm2ps, dtype=float)
+            if inp.inertia_rate_diag_kgm2ps is None
+            else np.asarray(inp.inertia_rate_diag_kgm2ps, dtype=float)
         )
         error = reference[0::2] - state[0::2]
         if self.channels is Channels.ALL:
@@ -139,6 +121,7 @@ class PidController:
             drift = np.zeros(self.channels.count)
             drift[2] = -self.gains.gravity_mps2
         self.drift_acceleration = drift
+        self.gain_inverse = ginv
         u: np.ndarray = ginv * (accel + limited - drift)
         self._diagnostics = {"integral": self.integral.copy(), "feedback": limited, "u": u.copy()}
         return u

@@ -84,7 +84,8 @@ class PidDobController:
     def step(self, inp: ControlInput) -> np.ndarray:
         """One step; ``inp.applied_input_prev`` (3 force entries or one per channel)
         replaces the previous command in the observer where it is given."""
-        return self.update(
+        dt, state, _, _, mass, _, inertia = checked_inputs(
+            self.channels,
             inp.dt_s,
             inp.xi,
             inp.xi_ref,
@@ -92,45 +93,11 @@ class PidDobController:
             inp.mass_kg,
             inp.mass_rate_kgps,
             inp.inertia_diag_kgm2,
-            inp.inertia_rate_diag_kgm2ps,
-            inp.applied_input_prev,
-        )
-
-    def update(
-        self,
-        dt_s: float,
-        xi: np.ndarray,
-        xi_ref: np.ndarray,
-        accel_ref: np.ndarray,
-        mass_kg: float,
-        mass_rate_kgps: float,
-        inertia_diag_kgm2: np.ndarray | None = None,
-        inertia_rate_diag_kgm2ps: np.ndarray | None = None,
-        applied_input_prev: np.ndarray | None = None,
-    ) -> np.ndarray:
-        dt, state, _, _, mass, _, inertia = checked_inputs(
-            self.channels,
-            dt_s,
-            xi,
-            xi_ref,
-            accel_ref,
-            mass_kg,
-            mass_rate_kgps,
-            inertia_diag_kgm2,
             self.gains.inertia_diag_kgm2,
         )
-        applied = self._applied(applied_input_prev)
+        applied = self._applied(inp.applied_input_prev)
         # the PID validates the rest (xi_ref) and raises before any state here moves
-        u_pid = self.pid.update(
-            dt_s,
-            xi,
-            xi_ref,
-            accel_ref,
-            mass_kg,
-            mass_rate_kgps,
-            inertia_diag_kgm2,
-            inertia_rate_diag_kgm2ps,
-        )
+        u_pid = self.pid.step(inp)
         rate = state[1::2].copy()
         estimate = self.disturbance_estimate
         frozen = np.zeros(self.channels.count, dtype=bool)

@@ -207,7 +207,7 @@ def test_paper_variant_is_the_printed_form():
     xi = np.array([12.0, 0.3, -7.0, -0.2, 3.0, 0.1])
     ref = np.array([11.5, 0.0, -7.2, 0.0, 3.0, 0.0])
     controller = AipiSmc(gains, Channels.TRANSLATIONAL)
-    controller.update(DT, xi, ref, np.zeros(3), 17.0, 0.0)
+    controller.step(ControlInput(DT, xi, ref, np.zeros(3), 17.0, 0.0))
     # the NN sees the absolute state, as printed
     np.testing.assert_allclose(
         controller.diagnostics["slosh_estimate"], _paper_nn_reference(gains, xi)
@@ -215,7 +215,7 @@ def test_paper_variant_is_the_printed_form():
     # R_hat is driven by Xi1^T S = S_rate / M (eq. 29 with R_hat(0) = 0)
     for _ in range(2):
         xi = xi + 0.01 * np.array([0.3, 0.0, -0.2, 0.0, 0.1, 0.0])
-        controller.update(DT, xi, ref, np.zeros(3), 17.0, 0.0)
+        controller.step(ControlInput(DT, xi, ref, np.zeros(3), 17.0, 0.0))
     diag = controller.diagnostics
     np.testing.assert_allclose(diag["adaptation_drive"], diag["S"][1::2] / 17.0)
     # the paper gains with the new fields spelt out give the same output, step by step
@@ -227,6 +227,6 @@ def test_paper_variant_is_the_printed_form():
     for _ in range(50):
         state = ref + 0.2 * rng.normal(size=6)
         np.testing.assert_array_equal(
-            a.update(DT, state, ref, np.zeros(3), 17.0, -0.01),
-            b.update(DT, state, ref, np.zeros(3), 17.0, -0.01),
+            a.step(ControlInput(DT, state, ref, np.zeros(3), 17.0, -0.01)),
+            b.step(ControlInput(DT, state, ref, np.zeros(3), 17.0, -0.01)),
         )

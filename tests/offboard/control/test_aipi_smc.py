@@ -11,6 +11,7 @@ from offboard.control import (
     AipiSmc,
     AipiSmcGains,
     Channels,
+    ControlInput,
     NonFiniteInputError,
 )
 from offboard.frames import quat_from_euler, quat_to_rotation_matrix
@@ -53,7 +54,9 @@ def run_translational(controller, duration_s, dt_s, disturbance_at, reference_at
     for k in range(round(duration_s / dt_s)):
         t = k * dt_s
         xi_ref = reference_at(t)
-        u = controller.update(dt_s, plant.xi, xi_ref, np.zeros(3), plant.mass, plant.mass_rate)
+        u = controller.step(
+            ControlInput(dt_s, plant.xi, xi_ref, np.zeros(3), plant.mass, plant.mass_rate)
+        )
         plant.step(dt_s, u, disturbance_at(t))
         log.append((t, plant.xi.copy(), controller.diagnostics))
     return plant, log
@@ -141,11 +144,11 @@ def test_mass_rate_term_sign():
     """f = -(mdot/M) v (eq. 15): feeding it forward changes u by exactly mdot * v."""
     xi = translational_state([0.0, 0.0, 5.0], [3.0, -1.0, 0.5])
     mdot = -0.4
-    u_draining = AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).update(
-        0.01, xi, xi, np.zeros(3), MASS, mdot
+    u_draining = AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).step(
+        ControlInput(0.01, xi, xi, np.zeros(3), MASS, mdot)
     )
-    u_constant = AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).update(
-        0.01, xi, xi, np.zeros(3), MASS, 0.0
+    u_constant = AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).step(
+        ControlInput(0.01, xi, xi, np.zeros(3), MASS, 0.0)
     )
     np.testing.assert_allclose(u_draining - u_constant, mdot * xi[1::2], atol=1e-12)
 
@@ -165,7 +168,9 @@ def test_known_mass_rate_is_not_mistaken_for_a_disturbance():
         controller = AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL)
         for k in range(400):
             t = k * 0.005
-            u = controller.update(0.005, plant.xi, cruise(t), np.zeros(3), plant.mass, told)
+            u = controller.step(
+                ControlInput(0.005, plant.xi, cruise(t), np.zeros(3), plant.mass, told)
+            )
             plant.step(0.005, u, np.zeros(3))
         d = controller.diagnostics
         estimates[told] = d["disturbance_force_estimate"] + d["slosh_estimate"]
@@ -210,7 +215,7 @@ def test_all_channels_fly_the_paper_architecture():
     torque_dist = np.array([0.3, -0.5, 0.2])
     dt = 0.002
     for _ in range(int(15.0 / dt)):
-        u = controller.update(dt, vehicle.xi.copy(), reference, np.zeros(6), MASS, 0.0)
+        u = controller.step(ControlInput(dt, vehicle.xi.copy(), reference, np.zeros(6), MASS, 0.0))
         vehicle.step(dt, u, force_dist, torque_dist)
     np.testing.assert_allclose(vehicle.xi[[0, 2, 4]], [1.0, -1.0, 2.0], atol=0.02)
     assert vehicle.xi[10] == pytest.approx(0.5, abs=0.01)
@@ -243,31 +248,33 @@ def test_non_finite_input_raises(field, value):
         "mass_kg": MASS,
         "mass_rate_kgps": 0.0,
     }
-    controller.update(**args)
+    controller.step(ControlInput(**args))
     if isinstance(args[field], np.ndarray):
         args[field] = args[field].copy()
         args[field][1] = value
     else:
         args[field] = value
     with pytest.raises(NonFiniteInputError):
-        controller.update(**args)
+        controller.step(ControlInput(**args))
     # the controller is still usable afterwards
     assert np.all(
-        np.isfinite(controller.update(0.01, np.zeros(12), np.zeros(12), np.zeros(6), MASS, 0.0))
+        np.isfinite(
+            controller.step(ControlInput(0.01, np.zeros(12), np.zeros(12), np.zeros(6), MASS, 0.0))
+        )
     )
 
 
 def test_bad_shapes_and_missing_inertia():
     controller = AipiSmc(AipiSmcGains(), Channels.ALL)
     with pytest.raises(ValueError, match="inertia"):
-        controller.update(0.01, np.zeros(12), np.zeros(12), np.zeros(6), MASS, 0.0)
+        controller.step(ControlInput(0.01, np.zeros(12), np.zeros(12), np.zeros(6), MASS, 0.0))
     with pytest.raises(ValueError, match="xi"):
-        AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).update(
-            0.01, np.zeros(12), np.zeros(6), np.zeros(3), MASS, 0.0
+        AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).step(
+            ControlInput(0.01, np.zeros(12), np.zeros(6), np.zeros(3), MASS, 0.0)
         )
     with pytest.raises(ValueError, match="mass"):
-        AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).update(
-            0.01, np.zeros(6), np.zeros(6), np.zeros(3), 0.0, 0.0
+        AipiSmc(AipiSmcGains(), Channels.TRANSLATIONAL).step(
+            ControlInput(0.01, np.zeros(6), np.zeros(6), np.zeros(3), 0.0, 0.0)
         )
 
 
@@ -342,7 +349,7 @@ def test_output_limits_without_windup():
     heights = []
     for k in range(int(20.0 / dt)):
         t = k * dt
-        u = controller.update(dt, plant.xi, hover, np.zeros(3), MASS, 0.0)
+        u = controller.step(ControlInput(dt, plant.xi, hover, np.zeros(3), MASS, 0.0))
         assert limits.thrust_min_n - 1e-9 <= u[2] <= limits.thrust_max_n + 1e-9
         plant.step(dt, u, push if t < 2.0 else np.zeros(3))
         heights.append(plant.position[2])

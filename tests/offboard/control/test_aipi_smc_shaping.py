@@ -3,7 +3,7 @@ the applied input, against a point mass (not the project's plant)."""
 
 import numpy as np
 
-from offboard.control import GRAVITY_MPS2, AipiSmc, AipiSmcGains, Channels
+from offboard.control import GRAVITY_MPS2, AipiSmc, AipiSmcGains, Channels, ControlInput
 
 MASS = 17.0
 E3 = np.array([0.0, 0.0, 1.0])
@@ -25,7 +25,9 @@ def fly_step(gains, step_m=1.0, duration_s=15.0, dt_s=0.01, push_n=(0.0, 0.0, 0.
     for k in range(round(duration_s / dt_s)):
         t = k * dt_s
         ref = xi_of([0.0, step_m if t >= 5.0 else 0.0, 0.0], np.zeros(3))
-        u = controller.update(dt_s, xi_of(position, velocity), ref, np.zeros(3), MASS, 0.0)
+        u = controller.step(
+            ControlInput(dt_s, xi_of(position, velocity), ref, np.zeros(3), MASS, 0.0)
+        )
         accel = (u + push) / MASS - GRAVITY_MPS2 * E3
         velocity = velocity + accel * dt_s
         position = position + velocity * dt_s
@@ -59,7 +61,9 @@ def _alternating_velocity_error_switching(filter_s):
     switching = []
     for k in range(400):
         velocity = np.array([0.0, 0.0, 0.02 if k % 2 else -0.02])  # sign every sample
-        u = controller.update(0.005, xi_of(np.zeros(3), velocity), ref, np.zeros(3), MASS, 0.0)
+        u = controller.step(
+            ControlInput(0.005, xi_of(np.zeros(3), velocity), ref, np.zeros(3), MASS, 0.0)
+        )
         assert np.all(np.isfinite(u))
         d = controller.diagnostics
         # u_s minus its other terms = - R_hat sgn (filtered)
@@ -89,10 +93,11 @@ def test_short_applied_input_holds_switching_gain_growth():
         position, velocity = np.zeros(3), np.zeros(3)
         applied = None
         for _ in range(200):
-            u = controller.update(
+            inp = ControlInput(
                 0.01, xi_of(position, velocity), ref, np.zeros(3), MASS, 0.0,
                 applied_input_prev=applied,
             )  # fmt: skip
+            u = controller.step(inp)
             applied = np.array([u[0], u[1], 0.5 * u[2]])  # half the thrust arrives
             accel = applied / MASS - GRAVITY_MPS2 * E3
             velocity = velocity + accel * 0.01

@@ -1,4 +1,4 @@
-"""The typed controller input: ``step(ControlInput)`` and ``update(...)`` are one step,
+"""The controller API: one ``step(ControlInput)`` per period and ``reset`` to start over,
 the applied input reaches AIPI-SMC's observer, and ``state_vector`` lays out xi."""
 
 import numpy as np
@@ -11,6 +11,8 @@ from offboard.control import (
     ControlInput,
     Controller,
     PidController,
+    PidDobController,
+    PidDobGains,
     PidGains,
     state_vector,
 )
@@ -40,22 +42,26 @@ def inputs(channels, steps=40, applied=None):
 def make(kind, channels):
     if kind == "aipi_smc":
         return AipiSmc(AipiSmcGains(inertia_diag_kgm2=tuple(INERTIA)), channels)
+    if kind == "pid_dob":
+        return PidDobController(PidDobGains(inertia_diag_kgm2=tuple(INERTIA)), channels)
     return PidController(PidGains(inertia_diag_kgm2=tuple(INERTIA)), channels)
 
 
-@pytest.mark.parametrize("kind", ["aipi_smc", "pid"])
+@pytest.mark.parametrize("kind", ["aipi_smc", "pid", "pid_dob"])
 @pytest.mark.parametrize("channels", [Channels.TRANSLATIONAL, Channels.ALL])
-def test_step_and_update_are_the_same_step(kind, channels):
-    by_step, by_update = make(kind, channels), make(kind, channels)
-    assert isinstance(by_step, Controller)
-    for inp in inputs(channels):
-        u_step = by_step.step(inp)
-        u_update = by_update.update(
-            inp.dt_s, inp.xi, inp.xi_ref, inp.accel_ref, inp.mass_kg, inp.mass_rate_kgps,
-            inp.inertia_diag_kgm2,
-        )  # fmt: skip
-        np.testing.assert_array_equal(u_step, u_update)
-        assert np.all(np.isfinite(u_step))
+def test_reset_starts_the_same_steps_over(kind, channels):
+    controller = make(kind, channels)
+    assert isinstance(controller, Controller)
+    assert not hasattr(controller, "update")  # one way in: step
+    applied = np.concatenate([[0.0, 0.0, 160.0], np.zeros(channels.count - 3)])
+    first = [controller.step(inp) for inp in inputs(channels, applied=lambda k: applied)]
+    controller.reset()
+    again = [controller.step(inp) for inp in inputs(channels, applied=lambda k: applied)]
+    for u_first, u_again in zip(first, again, strict=True):
+        np.testing.assert_array_equal(u_first, u_again)
+        assert np.all(np.isfinite(u_first))
+    # the internal state moved between the steps (each output is its own array)
+    assert not np.array_equal(first[1], first[-1])
 
 
 def test_the_applied_input_reaches_the_observer_and_the_pid_ignores_it():
