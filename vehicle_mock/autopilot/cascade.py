@@ -475,7 +475,7 @@ class RateControl:
 
 
 class Px4CascadeController:
-    """The PX4-style cascade as a full controller with the library's update signature.
+    """The PX4-style cascade as a full controller of the library's ``Controller`` protocol.
 
     Position -> velocity -> acceleration -> world force ``M (acc + g e3)`` (estimated
     mass). On ``Channels.ALL`` also force -> attitude setpoint (exact inversion, yaw
@@ -508,36 +508,16 @@ class Px4CascadeController:
         return dict(self._diagnostics)
 
     def step(self, inp: ControlInput) -> np.ndarray:
-        """One step on a :class:`ControlInput` (PX4's cascade has no use for the
-        applied input: its loops close on the measured state)."""
-        return self.update(
+        """One step (PX4's cascade has no use for the applied input: its loops close
+        on the measured state)."""
+        dt, state, reference, accel, mass, _, _ = checked_inputs(
+            self.channels,
             inp.dt_s,
             inp.xi,
             inp.xi_ref,
             inp.accel_ref,
             inp.mass_kg,
             inp.mass_rate_kgps,
-            inp.inertia_diag_kgm2,
-        )
-
-    def update(
-        self,
-        dt_s: float,
-        xi: np.ndarray,
-        xi_ref: np.ndarray,
-        accel_ref: np.ndarray,
-        mass_kg: float,
-        mass_rate_kgps: float,
-        inertia_diag_kgm2: np.ndarray | None = None,
-    ) -> np.ndarray:
-        dt, state, reference, accel, mass, _, _ = checked_inputs(
-            self.channels,
-            dt_s,
-            xi,
-            xi_ref,
-            accel_ref,
-            mass_kg,
-            mass_rate_kgps,
             np.ones(3),
             (1.0, 1.0, 1.0),
         )

@@ -7,7 +7,7 @@ attitude command and output body torques; the plant's mixer turns thrust and tor
 into rotor speeds.
 
 The attitude command of step ``k`` is formed from the force of step ``k``, but the
-rotational channels of step ``k`` run in the same ``update`` call, so they track the
+rotational channels of step ``k`` run in the same ``step`` call, so they track the
 command of step ``k - 1`` (one control period, 4 ms at 250 Hz), smoothed by a
 critically damped second-order reference model (:class:`AttitudeCommandShaper`, 20
 rad/s by default) that also gives the rate and acceleration references — unless the

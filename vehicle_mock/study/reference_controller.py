@@ -81,8 +81,8 @@ class ReferenceGains(StrictModel):
 
 
 class ReferenceController:
-    """Exact disturbance cancellation + PID. Pass ``true_disturbance`` each step (or set
-    it with :meth:`set_true_disturbance` when calling through the common signature).
+    """Exact disturbance cancellation + PID. Hand it the truth with
+    :meth:`set_true_disturbance` before each :meth:`step`.
 
     ``limits`` / ``torque_limit_nm``: the vehicle's output limits; the returned input
     respects them and the integrator of a clamped channel is held (anti-windup).
@@ -137,46 +137,27 @@ class ReferenceController:
         return out
 
     def step(self, inp: ControlInput) -> np.ndarray:
-        """One step on a :class:`ControlInput`, with the truth last handed to
-        :meth:`set_true_disturbance` (the applied input is not needed: the truth is)."""
-        return self.update(
+        """One step with the truth last handed to :meth:`set_true_disturbance` (the
+        applied input is not needed: the truth is)."""
+        # The estimate is not used (the truth is), but bad input is still bad input.
+        checked_scalar("mass_kg", inp.mass_kg)
+        checked_scalar("mass_rate_kgps", inp.mass_rate_kgps)
+        truth = self._truth
+        if truth is None:
+            raise ValueError(
+                "ReferenceController needs the plant's truth (set_true_disturbance first)"
+            )
+        inertia_arg = (
+            truth.inertia_diag_kgm2
+            if truth.inertia_diag_kgm2 is not None
+            else inp.inertia_diag_kgm2
+        )
+        dt, state, reference, accel, mass, _, inertia = checked_inputs(
+            self.channels,
             inp.dt_s,
             inp.xi,
             inp.xi_ref,
             inp.accel_ref,
-            inp.mass_kg,
-            inp.mass_rate_kgps,
-            inp.inertia_diag_kgm2,
-            inp.inertia_rate_diag_kgm2ps,
-        )
-
-    def update(
-        self,
-        dt_s: float,
-        xi: np.ndarray,
-        xi_ref: np.ndarray,
-        accel_ref: np.ndarray,
-        mass_kg: float,
-        mass_rate_kgps: float,
-        inertia_diag_kgm2: np.ndarray | None = None,
-        inertia_rate_diag_kgm2ps: np.ndarray | None = None,
-        true_disturbance: TrueDisturbance | None = None,
-    ) -> np.ndarray:
-        # The estimate is not used (the truth is), but bad input is still bad input.
-        checked_scalar("mass_kg", mass_kg)
-        checked_scalar("mass_rate_kgps", mass_rate_kgps)
-        truth = true_disturbance if true_disturbance is not None else self._truth
-        if truth is None:
-            raise ValueError("ReferenceController needs true_disturbance (the plant's truth)")
-        inertia_arg = (
-            truth.inertia_diag_kgm2 if truth.inertia_diag_kgm2 is not None else inertia_diag_kgm2
-        )
-        dt, state, reference, accel, mass, _, inertia = checked_inputs(
-            self.channels,
-            dt_s,
-            xi,
-            xi_ref,
-            accel_ref,
             truth.mass_kg,
             0.0 if truth.mass_rate_kgps is None else truth.mass_rate_kgps,
             inertia_arg,

@@ -38,18 +38,13 @@ class HoverPd:
         pass
 
     def step(self, inp):
-        return self.update(
-            inp.dt_s, inp.xi, inp.xi_ref, inp.accel_ref, inp.mass_kg, inp.mass_rate_kgps
-        )
-
-    def update(self, dt_s, xi, xi_ref, accel_ref, mass_kg, mass_rate_kgps, inertia_diag_kgm2=None):
-        e = xi_ref - xi
-        acc = 2.0 * e[0::2] + 3.0 * e[1::2] + accel_ref + np.array([0, 0, GRAVITY_MPS2])
-        return mass_kg * acc
+        e = inp.xi_ref - inp.xi
+        acc = 2.0 * e[0::2] + 3.0 * e[1::2] + inp.accel_ref + np.array([0, 0, GRAVITY_MPS2])
+        return inp.mass_kg * acc
 
 
 class Broken(HoverPd):
-    def update(self, *args, **kwargs):
+    def step(self, inp):
         return np.array([np.nan, 0.0, 300.0])
 
 

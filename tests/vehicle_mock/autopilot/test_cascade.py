@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from offboard.control import Channels, NonFiniteInputError
+from offboard.control import Channels, ControlInput, NonFiniteInputError
 from offboard.frames import quat_from_euler, quat_multiply, quat_normalize
 from vehicle_mock.autopilot.cascade import (
     AttitudeControl,
@@ -152,14 +152,14 @@ def test_full_cascade_controller_hover_and_bad_input():
     controller = Px4CascadeController(channels=Channels.ALL, torque_scale_nm=np.array([5, 5, 2]))
     xi = np.zeros(12)
     xi[4] = 2.0
-    u = controller.update(0.01, xi, xi.copy(), np.zeros(6), 3.0, 0.0)
+    u = controller.step(ControlInput(0.01, xi, xi.copy(), np.zeros(6), 3.0, 0.0))
     np.testing.assert_allclose(u, [0, 0, 3.0 * G.gravity_mps2, 0, 0, 0], atol=1e-9)
     bad = xi.copy()
     bad[1] = math.nan
     with pytest.raises(NonFiniteInputError):
-        controller.update(0.01, bad, xi, np.zeros(6), 3.0, 0.0)
+        controller.step(ControlInput(0.01, bad, xi, np.zeros(6), 3.0, 0.0))
     with pytest.raises(NonFiniteInputError):
-        controller.update(0.01, xi, xi, np.zeros(6), math.inf, 0.0)
+        controller.step(ControlInput(0.01, xi, xi, np.zeros(6), math.inf, 0.0))
 
 
 def test_attitude_control_with_full_yaw_weight_is_plain_quaternion_control():

@@ -12,6 +12,7 @@ from offboard.control import (
     AipiSmc,
     AipiSmcGains,
     Channels,
+    ControlInput,
     Controller,
     NonFiniteInputError,
     PidController,
@@ -32,10 +33,9 @@ def fly(controller, duration_s, disturbance, target, dt=0.01, truth=False):
     for _ in range(int(duration_s / dt)):
         xi = np.zeros(6)
         xi[0::2], xi[1::2] = position, velocity
-        kwargs = {}
         if truth:
-            kwargs["true_disturbance"] = TrueDisturbance(disturbance, np.zeros(3), MASS)
-        u = controller.update(dt, xi, xi_ref, np.zeros(3), MASS, 0.0, **kwargs)
+            controller.set_true_disturbance(TrueDisturbance(disturbance, np.zeros(3), MASS))
+        u = controller.step(ControlInput(dt, xi, xi_ref, np.zeros(3), MASS, 0.0))
         accel = (u + disturbance) / MASS - GRAVITY_MPS2 * E3
         velocity = velocity + accel * dt
         position = position + velocity * dt
@@ -70,7 +70,8 @@ def test_reference_controller_cancels_acceleration_dependent_force_at_the_comman
         xi = np.zeros(6)
         xi[0::2], xi[1::2] = position, velocity
         truth = TrueDisturbance(d0, np.zeros(3), MASS, force_per_accel_world_kg=coupling)
-        u = controller.update(dt, xi, xi_ref, np.zeros(3), MASS, 0.0, true_disturbance=truth)
+        controller.set_true_disturbance(truth)
+        u = controller.step(ControlInput(dt, xi, xi_ref, np.zeros(3), MASS, 0.0))
         # M a = u - M g e3 + d0 + C a, solved for a
         accel = np.linalg.solve(MASS * np.eye(3) - coupling, u + d0 - MASS * GRAVITY_MPS2 * E3)
         velocity = velocity + accel * dt
@@ -93,9 +94,9 @@ def test_reference_controller_respects_limits_without_windup():
     xi_ref = np.zeros(12)
     xi_ref[0] = 50.0  # far away: the tilt limit bites
     xi_ref[6] = 1.0  # large roll error: the torque limit bites
+    controller.set_true_disturbance(truth)
     for _ in range(300):
-        u = controller.update(0.01, np.zeros(12), xi_ref, np.zeros(6), MASS, 0.0,
-                              true_disturbance=truth)  # fmt: skip
+        u = controller.step(ControlInput(0.01, np.zeros(12), xi_ref, np.zeros(6), MASS, 0.0))
     horizontal = math.hypot(u[0], u[1])
     assert horizontal <= u[2] * math.tan(limits.tilt_max_rad) * (1 + 1e-9)
     assert abs(u[3]) <= 0.5 + 1e-12
@@ -104,9 +105,9 @@ def test_reference_controller_respects_limits_without_windup():
 
 
 def test_reference_controller_needs_truth():
-    with pytest.raises(ValueError, match="true_disturbance"):
-        ReferenceController(channels=Channels.TRANSLATIONAL).update(
-            0.01, np.zeros(6), np.zeros(6), np.zeros(3), MASS, 0.0
+    with pytest.raises(ValueError, match="set_true_disturbance"):
+        ReferenceController(channels=Channels.TRANSLATIONAL).step(
+            ControlInput(0.01, np.zeros(6), np.zeros(6), np.zeros(3), MASS, 0.0)
         )
 
 
@@ -134,7 +135,7 @@ def test_every_controller_shares_the_protocol_and_rejects_non_finite(channels):
     xi[4] = 1.0
     for controller in all_controllers(channels):
         assert isinstance(controller, Controller)
-        u = controller.update(0.01, xi, xi, np.zeros(p), MASS, 0.0)
+        u = controller.step(ControlInput(0.01, xi, xi, np.zeros(p), MASS, 0.0))
         assert u.shape == (p,) and np.all(np.isfinite(u))
         assert u[2] == pytest.approx(MASS * GRAVITY_MPS2, rel=0.2)
         assert isinstance(controller.diagnostics, dict)
@@ -142,9 +143,9 @@ def test_every_controller_shares_the_protocol_and_rejects_non_finite(channels):
             broken = xi.copy()
             broken[n - 1] = bad
             with pytest.raises(NonFiniteInputError):
-                controller.update(0.01, broken, xi, np.zeros(p), MASS, 0.0)
+                controller.step(ControlInput(0.01, broken, xi, np.zeros(p), MASS, 0.0))
             with pytest.raises(NonFiniteInputError):
-                controller.update(0.01, xi, xi, np.zeros(p), bad, 0.0)
+                controller.step(ControlInput(0.01, xi, xi, np.zeros(p), bad, 0.0))
         controller.reset()
 
 
