@@ -15,7 +15,8 @@ model ``rate_dot = g u + f + d`` (``g = 1/M`` or ``1/I``, ``f`` the known drift 
   an interval in which the vehicle did not get its command (saturation: the applied
   force's magnitude, or a torque, differs from the command by more than
   ``saturation_tolerance``).
-* Output: ``u = u_PID - g^-1 d_hat`` (the PID law of :class:`PidController`, reused).
+* Output: ``u = u_PID - g^-1 d_hat``, ``u_PID``, ``g^-1`` and ``f`` those of the
+  :class:`PidController` it holds (one PID step per step; nothing of it repeated here).
 
 ``L = 0`` on every channel gives exactly the PID.
 """
@@ -32,8 +33,6 @@ from offboard.control.common import (
     NonFiniteOutputError,
     SixNonNegative,
     SixPositive,
-    checked_inputs,
-    input_gain_inverse,
 )
 from offboard.control.pid import PidController, PidGains
 
@@ -52,7 +51,9 @@ class PidDobGains(PidGains):
 
 
 class PidDobController:
-    """:class:`PidController` with a first-order disturbance observer subtracted."""
+    """A :class:`PidController` (``self.pid``) with a first-order disturbance observer
+    on top: the PID's output, its ``g^-1`` and its known drift are used as they are,
+    the observer's estimate is subtracted."""
 
     def __init__(self, gains: PidDobGains | None = None, channels: Channels = Channels.ALL):
         self.gains = gains or PidDobGains()
@@ -84,21 +85,14 @@ class PidDobController:
     def step(self, inp: ControlInput) -> np.ndarray:
         """One step; ``inp.applied_input_prev`` (3 force entries or one per channel)
         replaces the previous command in the observer where it is given."""
-        dt, state, _, _, mass, _, inertia = checked_inputs(
-            self.channels,
-            inp.dt_s,
-            inp.xi,
-            inp.xi_ref,
-            inp.accel_ref,
-            inp.mass_kg,
-            inp.mass_rate_kgps,
-            inp.inertia_diag_kgm2,
-            self.gains.inertia_diag_kgm2,
-        )
+        # the observer's own input first: a bad one leaves the PID's integrator alone
         applied = self._applied(inp.applied_input_prev)
-        # the PID validates the rest (xi_ref) and raises before any state here moves
+        # the PID validates the rest and raises before any state here moves; it also
+        # gives the g^-1 and the known drift f of this step
         u_pid = self.pid.step(inp)
-        rate = state[1::2].copy()
+        ginv = self.pid.gain_inverse
+        dt = float(inp.dt_s)
+        rate = np.asarray(inp.xi, dtype=float).reshape(-1)[1::2].copy()
         estimate = self.disturbance_estimate
         frozen = np.zeros(self.channels.count, dtype=bool)
         if self._rate_prev is not None and self._u_prev is not None:
@@ -111,7 +105,6 @@ class PidDobController:
             blend = 1.0 - np.exp(-self._lam * dt)
             estimate = np.where(frozen, estimate, estimate + blend * (seen - estimate))
             estimate = np.clip(estimate, -self._limit, self._limit)
-        ginv = input_gain_inverse(self.channels, mass, inertia)
         u: np.ndarray = u_pid - ginv * estimate
         if not np.all(np.isfinite(u)):
             raise NonFiniteOutputError(f"PID + DOB produced a non-finite output {u!r}")

@@ -69,6 +69,30 @@ def test_zero_observer_gain_is_the_pid():
     assert not np.any(estimates)
 
 
+@pytest.mark.parametrize("channels", [Channels.TRANSLATIONAL, Channels.ALL])
+def test_output_is_the_held_pid_minus_the_estimated_force(channels):
+    """The observer sits on top of a PID stepped on the same input: the output is that
+    PID's output less the estimated disturbance force, and the PID's integrator is
+    the one a PID alone would have."""
+    gains = PidDobGains(inertia_diag_kgm2=(1.5, 1.5, 3.0))
+    dob = PidDobController(gains, channels)
+    alone = PidController(PidGains(**gains.model_dump(include=set(PidGains.model_fields))),
+                          channels)  # fmt: skip
+    n, p = channels.state_size, channels.count
+    xi_ref = np.zeros(n)
+    xi_ref[0:6:2] = [1.0, -0.5, 2.0]
+    for k in range(60):
+        xi = 0.2 * np.sin(0.1 * k + np.arange(n))
+        inertia = np.array([1.5, 1.5, 3.0]) if channels is Channels.ALL else None
+        inp = ControlInput(DT, xi, xi_ref, np.zeros(p), MASS, -0.01, inertia_diag_kgm2=inertia)
+        u = dob.step(inp)
+        np.testing.assert_array_equal(
+            u, alone.step(inp) - dob.diagnostics["disturbance_force_estimate"]
+        )
+        np.testing.assert_array_equal(dob.integral, alone.integral)
+    assert np.any(dob.diagnostics["disturbance_force_estimate"] != 0.0)
+
+
 def test_estimate_converges_to_force_over_mass_with_the_observer_time_constant():
     lam = 4.0
     gains = PidDobGains(observer_gain=(lam,) * 6)
