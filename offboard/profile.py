@@ -27,10 +27,10 @@ from offboard.configuration import (
     load_config,
     resolve_config_path,
 )
+from offboard.connection_url import parse_connection_url
 from offboard.estimation import HoverThrustConfig, TankEstimatorConfig
 from offboard.estimation.slosh_mode import TankGeometry
 from offboard.frames import GRAVITY_MPS2
-from offboard.mavlink.urls import parse_connection_url
 from offboard.missions import SprayPassConfig
 
 HandBackAction = Literal["hold", "land", "return"]

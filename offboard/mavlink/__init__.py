@@ -11,6 +11,7 @@ ep.stats.as_dict() ; await ep.close()
 ```
 """
 
+from offboard.connection_url import ConnectionSpec, parse_connection_url
 from offboard.mavlink.dialect import (
     MAV_FUEL_TYPE_GAS,
     MAV_FUEL_TYPE_LIQUID,
@@ -23,7 +24,6 @@ from offboard.mavlink.dialect import (
 from offboard.mavlink.endpoint import EndpointStats, MavlinkEndpoint
 from offboard.mavlink.signing import SigningConfig, signing_timestamp_now
 from offboard.mavlink.tlog import TlogWriter, read_tlog
-from offboard.mavlink.urls import ConnectionSpec, parse_connection_url
 
 __all__ = [
     "MAVLINK_MSG_ID_FUEL_STATUS",

@@ -35,12 +35,12 @@ from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from offboard.connection_url import ConnectionSpec, parse_connection_url
 from offboard.mavlink.dialect import mavlink_dialect, new_mavlink
 from offboard.mavlink.peers import Peer, Writer
 from offboard.mavlink.signing import SigningConfig, share_receive_state
 from offboard.mavlink.tlog import TlogWriter
 from offboard.mavlink.transports import DatagramLink, Link, LinkCallbacks, link_for
-from offboard.mavlink.urls import ConnectionSpec, parse_connection_url
 
 logger = logging.getLogger(__name__)
 
@@ -159,7 +159,7 @@ class MavlinkEndpoint:
         queue_size: int = 256,
         connect_timeout_s: float = 5.0,
     ) -> MavlinkEndpoint:
-        """Open a link. ``url`` as in :mod:`offboard.mavlink.urls`.
+        """Open a link. ``url`` as in :mod:`offboard.connection_url`.
 
         ``source_system``/``source_component`` stamp outgoing frames (a GCS is
         255/190, an onboard computer 1/191, an autopilot 1/1). ``tlog`` is a

@@ -17,8 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from offboard.connection_url import ConnectionSpec
 from offboard.mavlink.peers import Peer, Writer
-from offboard.mavlink.urls import ConnectionSpec
 
 # An autopilot streams a few hundred frames a second; the kernel's default UDP buffer
 # (~200 kB) overflows when a busy companion computer deschedules this process for a
