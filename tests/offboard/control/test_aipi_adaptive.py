@@ -138,13 +138,19 @@ def test_fill_level_is_an_nn_input():
     assert not np.allclose(outputs[0.0]["slosh_estimate"], outputs[1.0]["slosh_estimate"])
 
 
-def test_fill_level_from_the_mass_estimate():
-    from offboard.app.step import fill_level
-    from offboard.estimation import MassEstimate
+def test_fill_fraction_is_liquid_over_capacity():
+    from offboard.estimation import MassEstimate, TankEstimatorConfig, TankMassEstimator
     from offboard.estimation.liquid_mass import TankFault
 
-    estimate = MassEstimate(12.0, -0.1, 30.0, True, TankFault.NONE, 12.0, 0.1, 6.0, 0.0, 3, 0)
-    assert fill_level(estimate) == pytest.approx(0.4)
+    # 12 L in a 16 L tank is 3/4 full, whatever the dry mass (not 12 kg / 30 kg = 0.4)
+    estimate = MassEstimate(
+        12.0, -0.1, 30.0, True, TankFault.NONE, 12.0, 0.1, 6.0, 0.0, 3, 0, tank_capacity_l=16.0
+    )
+    assert estimate.fill_fraction == pytest.approx(0.75)
+    unknown = MassEstimate(12.0, -0.1, 30.0, True, TankFault.NONE, 12.0, 0.1, 6.0, 0.0, 3, 0)
+    assert unknown.fill_fraction is None
+    cfg = TankEstimatorConfig(dry_mass_kg=18.0, capacity_l=20.0, initial_volume_l=5.0)
+    assert TankMassEstimator(cfg).estimate.fill_fraction == pytest.approx(0.25)
 
 
 @pytest.mark.parametrize(
