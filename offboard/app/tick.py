@@ -137,6 +137,7 @@ class FlightTick:
         self._last_now: float | None = None
         self._q_idle: np.ndarray | None = None
         self._stalled = False
+        self._tank_ran_dry = False
 
     def _profile_pump_flow(self, on: bool, ground_speed_mps: float) -> float:
         return self.profile.tank.pump_flow_lpm if on else 0.0
@@ -306,7 +307,10 @@ class FlightTick:
         self, out: TickOutput, ref: ReferenceSample, mass: MassEstimate, airborne: bool
     ) -> None:
         """On over the field, off in turns and on the ground, and off for good once empty."""
-        want = ref.pump_on and mass.liquid_volume_l > EMPTY_TANK_L and airborne
+        if mass.liquid_volume_l <= EMPTY_TANK_L:
+            # the level sloshes about empty: a pump that has run dry stays off
+            self._tank_ran_dry = True
+        want = ref.pump_on and not self._tank_ran_dry and airborne
         if want == self.pump_on:
             return
         self.pump_on = want
@@ -350,6 +354,7 @@ class FlightTick:
         self, action: str | None, reason: str, out: TickOutput | None = None
     ) -> TickOutput:
         decision = self.supervisor.hand_back(action, reason)
+        self.pump_on = False  # the edge switches it off with the hand-back, whatever it believes
         if out is None:
             return TickOutput(decision, self.flight_time_s, self.supervisor.phase.value)
         # what was decided for this tick is void: nothing is sent, the pump goes off

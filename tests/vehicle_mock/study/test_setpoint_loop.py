@@ -103,7 +103,10 @@ def test_the_setpoint_is_control_steps_command(sprayer):
         assert tick.command is not None
         np.testing.assert_array_equal(command.q_body_to_enu, tick.command.q_body_to_enu)
         assert command.thrust_norm == tick.command.thrust_norm
-    np.testing.assert_allclose(result.trace.q_sp_body_to_enu[-1], ticks[-1].command.q_body_to_enu)
+    # through the wire's frames and back: equal to rounding
+    np.testing.assert_allclose(
+        result.trace.q_sp_body_to_enu[-1], ticks[-1].command.q_body_to_enu, rtol=0, atol=1e-12
+    )
     thrust_max = result.autopilot.thrust_max_n
     assert result.trace.thrust_sp_n[-1] == pytest.approx(ticks[-1].command.thrust_norm * thrust_max)
 
