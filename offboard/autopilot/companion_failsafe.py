@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
 if TYPE_CHECKING:
-    from offboard.autopilot.drivers import PrepareReport
+    from offboard.autopilot.checks import PrepareReport
     from offboard.autopilot.link import VehicleLink
 
 CompanionLossAction = Literal["hold", "land", "return"]

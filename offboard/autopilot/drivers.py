@@ -16,8 +16,8 @@ stops, so even an unheard mode command ends in the autopilot's own failsafe.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
 
+from offboard.autopilot.checks import PreflightRefused, PrepareReport
 from offboard.autopilot.companion_failsafe import CompanionLossPolicy, check_companion_failsafe
 from offboard.autopilot.link import CommandResult, VehicleLink
 from offboard.autopilot.telemetry import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
@@ -46,33 +46,6 @@ ARDUPILOT_HAND_BACK_MODES = {
     "return": ArduCopterMode.RTL,
 }
 GUID_OPTIONS_THRUST_BIT = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
-
-
-class PreflightRefused(RuntimeError):
-    """The vehicle is not configured so that flying it would be safe."""
-
-
-@dataclass
-class Check:
-    name: str
-    ok: bool
-    detail: str
-    fatal: bool = True
-
-
-@dataclass
-class PrepareReport:
-    checks: list[Check] = field(default_factory=list)
-
-    def add(self, name: str, ok: bool, detail: str, fatal: bool = True) -> None:
-        self.checks.append(Check(name, ok, detail, fatal))
-        (logger.info if ok else logger.warning)(
-            "check %s: %s (%s)", name, "ok" if ok else "FAIL", detail
-        )
-
-    @property
-    def refused(self) -> list[Check]:
-        return [c for c in self.checks if not c.ok and c.fatal]
 
 
 class AutopilotDriver:

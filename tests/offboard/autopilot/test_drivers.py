@@ -7,7 +7,8 @@ import struct
 
 import pytest
 
-from offboard.autopilot.drivers import ArduPilotDriver, PrepareReport, Px4Driver
+from offboard.autopilot import PrepareReport
+from offboard.autopilot.drivers import ArduPilotDriver, Px4Driver
 from offboard.autopilot.link import CommandResult, VehicleLink
 from offboard.autopilot.telemetry import TelemetryDecoder
 from offboard.mavlink import mavlink_dialect as mav
