@@ -1,7 +1,7 @@
 """The MAVLink face of the mock: the vehicle that composes its services (synchronous core).
 
 :class:`MockVehicle` owns the plant and the autopilot personality and speaks
-MAVLink through :class:`~vehicle_mock.services.streams.Link` objects (one per
+MAVLink through :class:`~vehicle_mock.services.link.Link` objects (one per
 endpoint). It has no event loop of its own: ``handle(link, msg)`` is called for
 every received message and ``advance()`` steps simulated time (one tick, or in
 lockstep one lockstep period) and publishes the streams that are due.
@@ -34,10 +34,11 @@ from vehicle_mock.profile import MockProfile
 from vehicle_mock.services.commands import CommandService
 from vehicle_mock.services.context import VehicleStats
 from vehicle_mock.services.encoders import TelemetryEncoder
+from vehicle_mock.services.link import Link
 from vehicle_mock.services.microservices import MicroServices
 from vehicle_mock.services.parameters import ParameterService
 from vehicle_mock.services.setpoints import SetpointService
-from vehicle_mock.services.streams import Link, StreamScheduler
+from vehicle_mock.services.streams import StreamScheduler
 
 logger = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ from vehicle_mock.services.streams import ID_AUTOPILOT_VERSION, ONE_SHOT, STREAM
 
 if TYPE_CHECKING:
     from vehicle_mock.services.context import Vehicle
-    from vehicle_mock.services.streams import Link
+    from vehicle_mock.services.link import Link
 
 MSG = mavlink
 

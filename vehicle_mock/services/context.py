@@ -1,5 +1,6 @@
-"""What the services see of the vehicle that composes them (a Protocol, so the
-services depend on this and not on :mod:`vehicle_mock.vehicle`), and its counters."""
+"""What the services see of the vehicle that composes them (Protocols, so the
+services depend on this and not on :mod:`vehicle_mock.vehicle` nor on each other),
+and its counters."""
 
 from __future__ import annotations
 
@@ -12,11 +13,10 @@ import numpy as np
 
 if TYPE_CHECKING:
     from vehicle_mock.autopilot import Autopilot
-    from vehicle_mock.autopilot.types import Estimate
+    from vehicle_mock.autopilot.types import Estimate, StatusText
     from vehicle_mock.plant import QuadrotorPlant
     from vehicle_mock.profile import MockProfile
-    from vehicle_mock.services.encoders import TelemetryEncoder
-    from vehicle_mock.services.streams import Link, StreamScheduler
+    from vehicle_mock.services.link import Link
 
 SETPOINT_LOG = 8192
 
@@ -35,6 +35,24 @@ class VehicleStats:
     setpoint_applied_ms: deque = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))
 
 
+class Streams(Protocol):
+    """What the services ask of the stream schedule (``streams.StreamScheduler``)."""
+
+    def flush_events(self) -> None: ...
+
+    def set_message_interval(self, link: Link, msg_id_f: float, interval_us_f: float) -> int: ...
+
+    def message_interval(self, link: Link, msg_id_f: float) -> Any: ...
+
+
+class Encoders(Protocol):
+    """What the services ask of the telemetry encoders (``encoders.TelemetryEncoder``)."""
+
+    def build(self, msg_id: int, estimate: Estimate | None = None) -> list[Any]: ...
+
+    def statustext(self, text: StatusText) -> Any: ...
+
+
 class Vehicle(Protocol):
     ap: Autopilot
     plant: QuadrotorPlant
@@ -46,8 +64,12 @@ class Vehicle(Protocol):
     stats: VehicleStats
     on_setpoint: Callable[[], None] | None
     wall_clock: Callable[[], float]
-    streams: StreamScheduler
-    encoders: TelemetryEncoder
+
+    @property
+    def streams(self) -> Streams: ...
+
+    @property
+    def encoders(self) -> Encoders: ...
 
     @property
     def t_s(self) -> float: ...

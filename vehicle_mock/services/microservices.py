@@ -11,7 +11,7 @@ from offboard.mavlink import mavlink_dialect as mavlink
 
 if TYPE_CHECKING:
     from vehicle_mock.services.context import Vehicle
-    from vehicle_mock.services.streams import Link
+    from vehicle_mock.services.link import Link
 
 MSG = mavlink
 

@@ -11,7 +11,7 @@ from vehicle_mock.autopilot.parameter_table import ParamError
 
 if TYPE_CHECKING:
     from vehicle_mock.services.context import Vehicle
-    from vehicle_mock.services.streams import Link
+    from vehicle_mock.services.link import Link
 
 MSG = mavlink
 

@@ -13,7 +13,7 @@ from offboard.mavlink import mavlink_dialect as mavlink
 
 if TYPE_CHECKING:
     from vehicle_mock.services.context import Vehicle
-    from vehicle_mock.services.streams import Link
+    from vehicle_mock.services.link import Link
 
 MSG = mavlink
 ROLL_RATE_IGNORE = MSG.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE

@@ -8,11 +8,11 @@ runs after every step of simulated time and sends what has come due.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
+from vehicle_mock.services.link import Link
 
 if TYPE_CHECKING:
     from vehicle_mock.autopilot.types import Estimate
@@ -51,26 +51,6 @@ STREAMABLE = (
 ONE_SHOT = (ID_AUTOPILOT_VERSION,)
 # lockstep: these go out every lockstep period, whatever the intervals say
 LOCKSTEP_STREAMS = (ID_ATTITUDE, ID_ATTITUDE_QUATERNION, ID_LOCAL_POSITION_NED)
-
-
-@dataclass
-class Link:
-    """One MAVLink endpoint of the vehicle and its per-link stream state."""
-
-    endpoint: Any  # MavlinkEndpoint (or a test double with send/send_all/peers)
-    mode: str = "normal"
-    intervals_s: dict[int, float] = field(default_factory=dict)
-    next_due_s: dict[int, float] = field(default_factory=dict)
-    name: str = ""
-    forward: bool = False  # route other systems' messages to the other forwarding links
-
-    def send(self, message: Any, peer: Any = None) -> None:
-        if peer is not None:
-            self.endpoint.send(message, peer=peer)
-        elif getattr(self.endpoint.spec, "listens", False):
-            self.endpoint.send_all(message)
-        else:
-            self.endpoint.send(message)
 
 
 class StreamScheduler:
