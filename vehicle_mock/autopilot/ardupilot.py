@@ -271,7 +271,7 @@ class ArduPilotAutopilot(Autopilot):
             # Brake holds ArduCopter's stopping point, v / PSC_POSXY_P ahead (the position
             # controller's linear region), not the point where it was switched on
             ahead = self.estimate.velocity_enu_mps[:2] / self.params["PSC_POSXY_P"]
-            self.hold_position_enu_m[:2] = self.estimate.position_enu_m[:2] + ahead
+            self.navigator.hold_position_enu_m[:2] = self.estimate.position_enu_m[:2] + ahead
         return changed
 
     # --- the GCS failsafe -----------------------------------------------------------------
@@ -348,8 +348,8 @@ class ArduPilotAutopilot(Autopilot):
 
     def on_takeoff_complete(self) -> None:
         self.guided_takeoff = False
-        self.hold_position_enu_m = self.estimate.position_enu_m.copy()
-        self.hold_position_enu_m[2] = self.takeoff_target_z_m
+        self.navigator.hold_position_enu_m = self.estimate.position_enu_m.copy()
+        self.navigator.hold_position_enu_m[2] = self.navigator.takeoff_target_z_m
         self.setpoint = ExternalSetpoint(received_t_s=self.setpoint.received_t_s)
 
     def pump_flow_demand_lpm(self) -> float:
@@ -378,7 +378,7 @@ class ArduPilotAutopilot(Autopilot):
         if thrust is None:
             # throttle ignored: ArduCopter re-initialises guided (back to position hold)
             self.counters.count("attitude_target_throttle_ignored")
-            self.hold_position_enu_m = self.estimate.position_enu_m.copy()
+            self.navigator.hold_position_enu_m = self.estimate.position_enu_m.copy()
             self.setpoint = ExternalSetpoint(received_t_s=self.t_s)
             return False
         if not math.isfinite(thrust):
@@ -399,7 +399,7 @@ class ArduPilotAutopilot(Autopilot):
                 # GCS_Mavlink: body rates are all three or none; a partial set is
                 # ill-defined and re-initialises guided (back to position hold)
                 self.counters.count("attitude_target_rates_ill_defined")
-                self.hold_position_enu_m = self.estimate.position_enu_m.copy()
+                self.navigator.hold_position_enu_m = self.estimate.position_enu_m.copy()
                 self.setpoint = ExternalSetpoint(received_t_s=self.t_s)
                 return False
             elif not (
@@ -531,8 +531,8 @@ class ArduPilotAutopilot(Autopilot):
             altitude = p[6] if math.isfinite(p[6]) else 0.0
             if altitude <= 0.0:
                 return R.MAV_RESULT_FAILED
-            self.takeoff_target_z_m = self.home_enu_m[2] + altitude
-            self.hold_position_enu_m = self.estimate.position_enu_m.copy()
+            self.navigator.takeoff_target_z_m = self.home_enu_m[2] + altitude
+            self.navigator.hold_position_enu_m = self.estimate.position_enu_m.copy()
             self.guided_takeoff = True
             return R.MAV_RESULT_ACCEPTED
         if command == R.MAV_CMD_NAV_LAND:

@@ -97,15 +97,12 @@ class Autopilot:
         )
         self.idle_rotor_speed_radps = rotors.min_speed_radps
         state = plant.state
-        self.home_enu_m = state.position_enu_m.copy()
         # the estimator's local origin (LOCAL_POSITION_NED zero): where it booted
         self.home_origin_enu_m = state.position_enu_m.copy()
-        self.ground_z_m = float(state.position_enu_m[2])
-        self.hold_position_enu_m = self.home_enu_m.copy()
-        self.hold_yaw_rad = euler_from_quat(state.q_body_to_enu)[2]
-        self.takeoff_target_z_m = self.ground_z_m
         self.landed_detector = LandedDetector()
-        self.navigator = Navigator(self)
+        self.navigator = Navigator(
+            self, state.position_enu_m, euler_from_quat(state.q_body_to_enu)[2]
+        )
         self.last_thrust_n = 0.0
         self._last_q_sp = state.q_body_to_enu.copy()
         self._build_controllers()
@@ -196,6 +193,18 @@ class Autopilot:
         return self.t_s - self.boot_t_s
 
     @property
+    def home_enu_m(self) -> np.ndarray:
+        return self.navigator.home_enu_m
+
+    @property
+    def ground_z_m(self) -> float:
+        return self.navigator.ground_z_m
+
+    @property
+    def hold_position_enu_m(self) -> np.ndarray:
+        return self.navigator.hold_position_enu_m
+
+    @property
     def landed(self) -> bool:
         return self.landed_detector.landed
 
@@ -243,14 +252,10 @@ class Autopilot:
         self.custom_mode = custom_mode
         kind = self.mode.kind
         estimate = self.estimate
-        if kind in (ModeKind.HOLD, ModeKind.POSITION) or (
+        if kind in (ModeKind.HOLD, ModeKind.POSITION, ModeKind.TAKEOFF) or (
             kind is ModeKind.EXTERNAL and previous_kind is not ModeKind.EXTERNAL
         ):
-            self.hold_position_enu_m = estimate.position_enu_m.copy()
-            self.hold_yaw_rad = estimate.yaw_rad
-        if kind is ModeKind.TAKEOFF:
-            self.hold_position_enu_m = estimate.position_enu_m.copy()
-            self.hold_yaw_rad = estimate.yaw_rad
+            self.navigator.hold_here(estimate)
         if kind is ModeKind.RTL:
             self.navigator.rtl_phase = "start"
         if kind is not ModeKind.EXTERNAL:
@@ -269,9 +274,8 @@ class Autopilot:
             return False, "pre-arm checks not yet passing"
         self.armed = True
         self.landed_detector.on_arming(self.t_s)
-        self.home_enu_m = self.estimate.position_enu_m.copy()
-        self.hold_position_enu_m = self.estimate.position_enu_m.copy()
-        self.hold_yaw_rad = self.estimate.yaw_rad
+        self.navigator.home_enu_m = self.estimate.position_enu_m.copy()
+        self.navigator.hold_here(self.estimate)
         self.position_ctrl.reset()
         self.rate_ctrl.reset()
         self.heartbeat_due = True
@@ -385,7 +389,7 @@ class Autopilot:
             return np.zeros(4), 0.0
         if behaviour is Behaviour.IDLE:
             self._reset_loops()
-            self.hold_position_enu_m = estimate.position_enu_m.copy()
+            self.navigator.hold_position_enu_m = estimate.position_enu_m.copy()
             return np.full(4, self.idle_rotor_speed_radps), self.thrust_min_n
         try:
             q_sp, thrust_n, rate_sp, yaw_rate_ff = self.navigator.outer_loop(
@@ -407,7 +411,7 @@ class Autopilot:
         self.counters.count("controller_fault")
         self._reset_loops()
         self.setpoint = ExternalSetpoint(received_t_s=self.setpoint.received_t_s)
-        self.hold_position_enu_m = estimate.position_enu_m.copy()
+        self.navigator.hold_position_enu_m = estimate.position_enu_m.copy()
         hover_n = self.believed_mass_kg * GRAVITY_MPS2
         level = quat_from_euler(0.0, 0.0, estimate.yaw_rad)
         rate_sp = self.attitude_ctrl.update(estimate.q_body_to_enu, level, 0.0)

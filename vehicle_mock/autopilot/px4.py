@@ -401,7 +401,7 @@ class Px4Autopilot(Autopilot):
 
     def on_takeoff_complete(self) -> None:
         self.set_mode(HOLD)
-        self.hold_position_enu_m[2] = self.takeoff_target_z_m
+        self.navigator.hold_position_enu_m[2] = self.navigator.takeoff_target_z_m
 
     # --- commands ------------------------------------------------------------------------
 
@@ -431,7 +431,7 @@ class Px4Autopilot(Autopilot):
             # a mode change (PX4 accepts it disarmed too: the climb starts on arming)
             home_amsl = self.profile.home.altitude_amsl_m
             altitude = p[6] - home_amsl if math.isfinite(p[6]) else self.params["MIS_TAKEOFF_ALT"]
-            self.takeoff_target_z_m = self.home_enu_m[2] + max(altitude, 1.0)
+            self.navigator.takeoff_target_z_m = self.home_enu_m[2] + max(altitude, 1.0)
             self.set_mode(TAKEOFF)
             return R.MAV_RESULT_ACCEPTED
         if command == R.MAV_CMD_NAV_LAND:
@@ -459,7 +459,7 @@ class Px4Autopilot(Autopilot):
 
     def reposition(self, target_enu_m: np.ndarray) -> int:
         self.set_mode(HOLD)
-        self.hold_position_enu_m = np.asarray(target_enu_m, dtype=float).copy()
+        self.navigator.hold_position_enu_m = np.asarray(target_enu_m, dtype=float).copy()
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _do_set_mode(self, p: tuple[float, ...]) -> int:
@@ -487,7 +487,7 @@ class Px4Autopilot(Autopilot):
             self.say(R.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
             return R.MAV_RESULT_TEMPORARILY_REJECTED
         if custom == TAKEOFF:
-            self.takeoff_target_z_m = self.home_enu_m[2] + self.params["MIS_TAKEOFF_ALT"]
+            self.navigator.takeoff_target_z_m = self.home_enu_m[2] + self.params["MIS_TAKEOFF_ALT"]
         self.failsafe_active = False
         self.set_mode(custom)
         return R.MAV_RESULT_ACCEPTED
