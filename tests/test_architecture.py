@@ -134,3 +134,93 @@ def test_no_import_cycles_between_subpackages():
 
     for node in sorted(edges):
         visit(node, [])
+
+
+class _ModuleLevelImports(ast.NodeVisitor):
+    """The modules a file imports while it is being imported: its top level, class bodies
+    and ``if TYPE_CHECKING:`` blocks (a circle there is still one for the type checker),
+    not function bodies, which import only when called."""
+
+    def __init__(self, package: str, modules: set[str]) -> None:
+        self.package = package
+        self.modules = modules
+        self.found: set[str] = set()
+
+    def visit_FunctionDef(self, node: ast.FunctionDef) -> None:
+        pass
+
+    def visit_AsyncFunctionDef(self, node: ast.AsyncFunctionDef) -> None:
+        pass
+
+    def visit_Import(self, node: ast.Import) -> None:
+        for alias in node.names:
+            self._add(alias.name)
+
+    def visit_ImportFrom(self, node: ast.ImportFrom) -> None:
+        if node.level:
+            parts = self.package.split(".")
+            base = ".".join(parts[: len(parts) - node.level + 1])
+            source = f"{base}.{node.module}" if node.module else base
+        else:
+            source = node.module or ""
+        for alias in node.names:
+            # "from pkg import name": a submodule if there is one, else an attribute of pkg
+            submodule = f"{source}.{alias.name}"
+            self._add(submodule if submodule in self.modules else source)
+
+    def _add(self, name: str) -> None:
+        parts = name.split(".")
+        for cut in range(len(parts), 0, -1):
+            candidate = ".".join(parts[:cut])
+            if candidate in self.modules:
+                self.found.add(candidate)
+                return
+
+
+def module_level_import_graph() -> dict[str, set[str]]:
+    paths = {module_name(p): p for package in PACKAGES for p in python_files(package)}
+    graph: dict[str, set[str]] = {}
+    for name, path in paths.items():
+        package = ".".join(path.relative_to(ROOT).with_suffix("").parts[:-1])
+        visitor = _ModuleLevelImports(package, set(paths))
+        visitor.visit(ast.parse(path.read_text(), filename=str(path)))
+        graph[name] = visitor.found - {name}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One cycle (first module repeated at the end) per edge that closes one, in a
+    depth-first walk; empty when the graph is a DAG."""
+    cycles: list[list[str]] = []
+    on_trail: dict[str, int] = {}
+    done: set[str] = set()
+    trail: list[str] = []
+
+    def visit(node: str) -> None:
+        on_trail[node] = len(trail)
+        trail.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if nxt in on_trail:
+                cycles.append([*trail[on_trail[nxt] :], nxt])
+            elif nxt not in done:
+                visit(nxt)
+        trail.pop()
+        del on_trail[node]
+        done.add(node)
+
+    for node in sorted(graph):
+        if node not in done:
+            visit(node)
+    return cycles
+
+
+def test_import_cycles_are_found():
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set()}
+    assert import_cycles(graph) == [["a", "b", "c", "a"]]
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+
+
+def test_no_import_cycles_between_modules():
+    """No module of either package imports, at module level, a module that imports it back."""
+    cycles = import_cycles(module_level_import_graph())
+    assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
