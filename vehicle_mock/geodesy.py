@@ -38,4 +38,5 @@ def local_from_geodetic(
         * EARTH_RADIUS_M
         * math.cos(math.radians(home.latitude_deg))
     )
-    return origin_enu_m[:2] + np.array([east, north])
+    east_north: np.ndarray = origin_enu_m[:2] + np.array([east, north])
+    return east_north

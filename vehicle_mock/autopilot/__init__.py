@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
+from offboard.mavlink.modes import px4_custom_mode
 from vehicle_mock.autopilot.ardupilot import ArduPilotAutopilot, ardupilot_param_specs
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.parameter_table import ParamEncoding, ParameterStore
-from vehicle_mock.autopilot.px4 import Px4Autopilot, px4_custom_mode, px4_param_specs
+from vehicle_mock.autopilot.px4 import Px4Autopilot, px4_param_specs
 from vehicle_mock.autopilot.types import Behaviour, ModeKind, SetpointKind
 from vehicle_mock.plant import QuadrotorPlant
 from vehicle_mock.profile import MockProfile
@@ -34,7 +36,7 @@ def build_autopilot(
     plant: QuadrotorPlant,
     profile: MockProfile,
     sysid: int = 1,
-    params_path=None,
+    params_path: str | Path | None = None,
     rng: np.random.Generator | None = None,
 ) -> Autopilot:
     """Parameters (defaults from the vehicle, profile overrides, saved file) + personality."""

@@ -14,16 +14,26 @@ from offboard.mavlink.modes import ArduCopterMode, ardupilot_mode_name
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.cascade import CascadeGains
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
-from vehicle_mock.autopilot.parameter_table import INT8, INT16, INT32, REAL32, ParamSpec
+from vehicle_mock.autopilot.parameter_table import (
+    INT8,
+    INT16,
+    INT32,
+    REAL32,
+    ParameterStore,
+    ParamSpec,
+)
 from vehicle_mock.autopilot.types import (
     Behaviour,
     Estimate,
     ExternalSetpoint,
+    MavResult,
     ModeInfo,
     ModeKind,
     SetpointKind,
     within_setpoint_limits,
 )
+from vehicle_mock.plant import QuadrotorPlant
+from vehicle_mock.profile import MockProfile
 
 Mode = ArduCopterMode
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE, GUIDED_NOGPS = (
@@ -181,14 +191,20 @@ class ArduPilotAutopilot(Autopilot):
     flight_sw_version = (4 << 24) | (7 << 16) | (0 << 8) | 0  # 4.7.0-dev
     data_stream_groups = ARDUPILOT_STREAM_GROUPS
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(
+        self,
+        plant: QuadrotorPlant,
+        params: ParameterStore,
+        profile: MockProfile,
+        rng: np.random.Generator | None = None,
+    ) -> None:
         self.guided_takeoff = False
         self.sprayer_running = False
         self.guided_timeout_z_m: float | None = None  # the altitude held after GUID_TIMEOUT
         self.gcs_last_seen_t_s: float | None = None  # never heard: no GCS failsafe
         self.failsafe_gcs = False
         self._next_gcs_check_t_s = 0.0
-        super().__init__(*args, **kwargs)
+        super().__init__(plant, params, profile, rng)
 
     # --- hooks ------------------------------------------------------------------------
 
@@ -471,13 +487,14 @@ class ArduPilotAutopilot(Autopilot):
             # controller holds the altitude where it timed out; nothing holds the position
             if self.guided_timeout_z_m is None:
                 self.guided_timeout_z_m = float(estimate.position_enu_m[2])
-            q_sp = quat_from_euler(0.0, 0.0, estimate.yaw_rad)
+            level = quat_from_euler(0.0, 0.0, estimate.yaw_rad)
             position_sp = estimate.position_enu_m.copy()
             position_sp[2] = self.guided_timeout_z_m
             force = self.navigator.position_force(dt_s, estimate, position_sp, np.zeros(3))
-            return q_sp, float(force[2]), None, 0.0
+            return level, float(force[2]), None, 0.0
         self.guided_timeout_z_m = None
         q_sp = sp.q_body_to_enu
+        assert q_sp is not None  # GUIDED's attitude setpoints always carry one (clamp_lean)
         if sp.climb_rate_mps is not None:
             thrust = self.climb_rate_thrust_n(dt_s, estimate, sp.climb_rate_mps, q_sp)
         else:
@@ -489,13 +506,13 @@ class ArduPilotAutopilot(Autopilot):
 
     def reposition(self, target_enu_m: np.ndarray) -> int:
         if self.custom_mode != GUIDED:
-            return mavlink.MAV_RESULT_FAILED
+            return MavResult.FAILED
         self.setpoint = ExternalSetpoint(
             kind=SetpointKind.POSITION,
             received_t_s=self.t_s,
             position_enu_m=np.asarray(target_enu_m, dtype=float).copy(),
         )
-        return mavlink.MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     # --- commands ------------------------------------------------------------------------
 
@@ -506,48 +523,48 @@ class ArduPilotAutopilot(Autopilot):
             if p[0] > 0.5:
                 if self.mode.kind in (ModeKind.LAND, ModeKind.RTL) and not force:
                     self.say(R.MAV_SEVERITY_CRITICAL, f"Arm: Mode not armable ({self.mode.name})")
-                    return R.MAV_RESULT_FAILED
+                    return MavResult.FAILED
                 if self.failsafe_gcs and not force:
                     self.say(R.MAV_SEVERITY_CRITICAL, "PreArm: GCS failsafe on")
-                    return R.MAV_RESULT_FAILED
+                    return MavResult.FAILED
                 ok, why = self.arm(force)
                 if not ok:
                     self.say(R.MAV_SEVERITY_CRITICAL, f"PreArm: {why}")
-                    return R.MAV_RESULT_FAILED
-                return R.MAV_RESULT_ACCEPTED
+                    return MavResult.FAILED
+                return MavResult.ACCEPTED
             ok, _ = self.disarm(force)
-            return R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED
+            return MavResult.ACCEPTED if ok else MavResult.FAILED
         if command == R.MAV_CMD_DO_SET_MODE:
             mode = int(p[1]) if math.isfinite(p[1]) else -1
             if mode not in self.modes:
-                return R.MAV_RESULT_FAILED
+                return MavResult.FAILED
             if mode == LOITER and not self.ekf_uses_gps():
-                return R.MAV_RESULT_FAILED
+                return MavResult.FAILED
             self.set_mode(mode)
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_NAV_TAKEOFF:
             if self.custom_mode != GUIDED or not self.armed or not self.landed:
-                return R.MAV_RESULT_FAILED
+                return MavResult.FAILED
             altitude = p[6] if math.isfinite(p[6]) else 0.0
             if altitude <= 0.0:
-                return R.MAV_RESULT_FAILED
+                return MavResult.FAILED
             self.navigator.takeoff_target_z_m = self.home_enu_m[2] + altitude
             self.navigator.hold_position_enu_m = self.estimate.position_enu_m.copy()
             self.guided_takeoff = True
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_NAV_LAND:
             self.set_mode(LAND)
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.set_mode(RTL)
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_DO_FLIGHTTERMINATION:
             if p[0] > 0.5:
                 self.terminate()
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_DO_SPRAYER:
             if not self.params.int("SPRAY_ENABLE"):
-                return R.MAV_RESULT_FAILED
+                return MavResult.FAILED
             self.sprayer_running = p[0] > 0.5
-            return R.MAV_RESULT_ACCEPTED
-        return R.MAV_RESULT_UNSUPPORTED
+            return MavResult.ACCEPTED
+        return MavResult.UNSUPPORTED

@@ -37,6 +37,7 @@ from vehicle_mock.autopilot.types import (
     Counters,
     Estimate,
     ExternalSetpoint,
+    MavResult,
     ModeInfo,
     ModeKind,
     StatusText,
@@ -215,28 +216,28 @@ class Autopilot:
         return True
 
     def base_mode(self) -> int:
-        flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | self.mode.base_mode_flags
+        flags: int = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | self.mode.base_mode_flags
         if self.armed:
             flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         return flags
 
     def system_status(self) -> int:
         if self.terminated:
-            return mavlink.MAV_STATE_FLIGHT_TERMINATION
+            return int(mavlink.MAV_STATE_FLIGHT_TERMINATION)
         if self.failsafe_active:
-            return mavlink.MAV_STATE_CRITICAL
+            return int(mavlink.MAV_STATE_CRITICAL)
         if self.armed:
-            return mavlink.MAV_STATE_ACTIVE
-        return mavlink.MAV_STATE_STANDBY
+            return int(mavlink.MAV_STATE_ACTIVE)
+        return int(mavlink.MAV_STATE_STANDBY)
 
     def landed_state(self) -> int:
         if self.landed:
-            return mavlink.MAV_LANDED_STATE_ON_GROUND
+            return int(mavlink.MAV_LANDED_STATE_ON_GROUND)
         if self.behaviour is Behaviour.TAKEOFF:
-            return mavlink.MAV_LANDED_STATE_TAKEOFF
+            return int(mavlink.MAV_LANDED_STATE_TAKEOFF)
         if self.behaviour is Behaviour.LAND:
-            return mavlink.MAV_LANDED_STATE_LANDING
-        return mavlink.MAV_LANDED_STATE_IN_AIR
+            return int(mavlink.MAV_LANDED_STATE_LANDING)
+        return int(mavlink.MAV_LANDED_STATE_IN_AIR)
 
     def say(self, severity: int, text: str) -> None:
         self.statustexts.append(StatusText(severity, text[:50]))
@@ -298,10 +299,35 @@ class Autopilot:
         self.heartbeat_due = True
         self.say(mavlink.MAV_SEVERITY_CRITICAL, "Flight termination active")
 
-    # --- external setpoints -----------------------------------------------------------
+    # --- external setpoints and commands (the personality's reading) ----------------------
 
     def setpoint_age_s(self) -> float:
         return self.t_s - self.setpoint.received_t_s
+
+    def set_attitude_target(
+        self,
+        q_body_to_enu: np.ndarray | None,
+        rates_flu_radps: np.ndarray | None,
+        thrust: float | None,
+        thrust_body_z: float | None = None,
+    ) -> bool:
+        """SET_ATTITUDE_TARGET in ENU/FLU (None: an ignored field); True if accepted."""
+        raise NotImplementedError
+
+    def set_position_target(
+        self,
+        position_enu_m: np.ndarray | None,
+        velocity_enu_mps: np.ndarray | None,
+        accel_enu_mps2: np.ndarray | None,
+        yaw_rad: float | None,
+        yaw_rate_radps: float | None,
+    ) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED in ENU (None: an ignored field); True if accepted."""
+        raise NotImplementedError
+
+    def handle_command(self, command: int, p: tuple[float, ...]) -> int:
+        """MAV_RESULT for a COMMAND_LONG/INT already addressed to us."""
+        raise NotImplementedError
 
     # --- simulation ---------------------------------------------------------------------
 
@@ -439,7 +465,7 @@ class Autopilot:
 
     def reposition(self, target_enu_m: np.ndarray) -> int:
         """MAV_CMD_DO_REPOSITION to an ENU point; MAV_RESULT."""
-        return mavlink.MAV_RESULT_UNSUPPORTED
+        return MavResult.UNSUPPORTED
 
     # --- pump ------------------------------------------------------------------------
 

@@ -95,21 +95,22 @@ def _low_pass_alpha(dt_s: float, cutoff_hz: float) -> float:
 
 def _constrain_xy(v0: np.ndarray, v1: np.ndarray, max_norm: float) -> np.ndarray:
     """PX4 ``ControlMath::constrainXY``: limit ``|v0 + v1|``, giving ``v0`` priority."""
-    total = v0 + v1
+    total: np.ndarray = v0 + v1
     if np.linalg.norm(total) <= max_norm:
         return total
     norm0 = float(np.linalg.norm(v0))
-    if norm0 >= max_norm:
-        return v0 / norm0 * max_norm
-    if np.linalg.norm(v1 - v0) < 1e-3:
-        return v0 / norm0 * max_norm
-    if norm0 < 1e-3:
-        return v1 / float(np.linalg.norm(v1)) * max_norm
+    if norm0 >= max_norm or np.linalg.norm(v1 - v0) < 1e-3:
+        along_v0: np.ndarray = v0 / norm0 * max_norm
+        return along_v0
     u1 = v1 / float(np.linalg.norm(v1))
+    if norm0 < 1e-3:
+        along_v1: np.ndarray = u1 * max_norm
+        return along_v1
     m = float(u1 @ v0)
     c = float(v0 @ v0) - max_norm * max_norm
     s = -m + math.sqrt(m * m - c)
-    return v0 + u1 * s
+    on_limit: np.ndarray = v0 + u1 * s
+    return on_limit
 
 
 def _limit_tilt(body_z: np.ndarray, max_angle_rad: float) -> np.ndarray:
@@ -120,7 +121,10 @@ def _limit_tilt(body_z: np.ndarray, max_angle_rad: float) -> np.ndarray:
     norm = float(np.linalg.norm(rejection))
     if norm * norm < 1e-7:
         rejection, norm = np.array([1.0, 0.0, 0.0]), 1.0
-    return math.cos(angle) * np.array([0.0, 0.0, 1.0]) + math.sin(angle) * rejection / norm
+    limited: np.ndarray = (
+        math.cos(angle) * np.array([0.0, 0.0, 1.0]) + math.sin(angle) * rejection / norm
+    )
+    return limited
 
 
 class PositionCascade:
@@ -254,7 +258,8 @@ class PositionCascade:
         self.saturated = saturated or bool(
             np.linalg.norm(thrust - acc_sp - np.array([0.0, 0.0, gravity])) > 1e-9
         )
-        return thrust - np.array([0.0, 0.0, gravity])
+        acceleration: np.ndarray = thrust - np.array([0.0, 0.0, gravity])
+        return acceleration
 
 
 def quat_shortest_arc(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -338,7 +343,8 @@ class AttitudeControl:
                 [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)]
             )
             rate_sp = rate_sp + up_in_body * yaw_rate_ff
-        return np.clip(rate_sp, -self._rate_limit, self._rate_limit)
+        limited: np.ndarray = np.clip(rate_sp, -self._rate_limit, self._rate_limit)
+        return limited
 
 
 Quat = tuple[float, float, float, float]
@@ -471,7 +477,8 @@ class RateControl:
                 self.rate_integral,
             )
         self.torque_normalised = torque
-        return torque * self.torque_scale_nm
+        torque_nm: np.ndarray = torque * self.torque_scale_nm
+        return torque_nm
 
 
 class Px4CascadeController:
@@ -546,7 +553,7 @@ class Px4CascadeController:
         acc = self.position.update(
             dt, state[0:6:2], state[1:6:2], position_sp, velocity_ff, accel[:3]
         )
-        force = mass * (acc + np.array([0.0, 0.0, self.gains.gravity_mps2]))
+        force: np.ndarray = mass * (acc + np.array([0.0, 0.0, self.gains.gravity_mps2]))
         self._diagnostics = {
             "velocity_sp_enu_mps": self.position.velocity_sp_enu_mps.copy(),
             "velocity_integral": self.position.velocity_integral.copy(),

@@ -93,7 +93,8 @@ class Navigator:
             velocity_ff,
             accel_ff,
         )
-        return stack.believed_mass_kg * (acc + np.array([0.0, 0.0, GRAVITY_MPS2]))
+        force: np.ndarray = stack.believed_mass_kg * (acc + np.array([0.0, 0.0, GRAVITY_MPS2]))
+        return force
 
     def hold_attitude_thrust(
         self,
@@ -205,6 +206,7 @@ class Navigator:
         if sp.kind is SetpointKind.ATTITUDE or sp.kind is SetpointKind.RATES:
             return stack.attitude_thrust_from_setpoint(dt_s, estimate, sp)
         if sp.kind is SetpointKind.POSITION or sp.kind is SetpointKind.VELOCITY:
+            velocity_ff: np.ndarray | None
             if sp.kind is SetpointKind.VELOCITY or sp.position_enu_m is None:
                 # velocity only: track the moving point the velocity integrates to
                 velocity = sp.velocity_enu_mps if sp.velocity_enu_mps is not None else np.zeros(3)
@@ -234,4 +236,4 @@ class Navigator:
 def _body_z_up(q_body_to_enu: np.ndarray) -> float:
     """World-z component of the body z axis (cos of the tilt)."""
     _w, x, y, _z = q_body_to_enu
-    return 1.0 - 2.0 * (x * x + y * y)
+    return float(1.0 - 2.0 * (x * x + y * y))

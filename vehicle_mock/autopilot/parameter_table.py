@@ -10,6 +10,7 @@ changed values to a JSON file between runs (SITL keeps its parameters in
 
 from __future__ import annotations
 
+import builtins
 import json
 import math
 from collections.abc import Callable, Iterable
@@ -106,7 +107,7 @@ class ParameterStore:
     def int(self, name: str) -> int:
         return int(self._values[name])
 
-    def index_of(self, name: str) -> int:
+    def index_of(self, name: str) -> builtins.int:
         return self.names.index(name)
 
     def add_listener(self, listener: Callable[[str, float], None]) -> None:
@@ -139,7 +140,7 @@ class ParameterStore:
         spec = self.specs[name]
         return encode_param_value(self._values[name], spec.param_type, self.encoding)
 
-    def value_from_wire(self, name: str, wire_value: float, param_type: int) -> float:
+    def value_from_wire(self, name: str, wire_value: float, param_type: builtins.int) -> float:
         spec = self.specs[name]
         # The sender's declared type decides how it packed the float; fall back to ours.
         declared = param_type if param_type in INTEGER_PARAM_TYPES or param_type == REAL32 else None

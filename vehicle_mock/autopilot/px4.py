@@ -18,16 +18,19 @@ from offboard.mavlink.modes import (
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.cascade import CascadeGains
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
-from vehicle_mock.autopilot.parameter_table import INT32, REAL32, ParamSpec
+from vehicle_mock.autopilot.parameter_table import INT32, REAL32, ParameterStore, ParamSpec
 from vehicle_mock.autopilot.types import (
     Behaviour,
     Estimate,
     ExternalSetpoint,
+    MavResult,
     ModeInfo,
     ModeKind,
     SetpointKind,
     within_setpoint_limits,
 )
+from vehicle_mock.plant import QuadrotorPlant
+from vehicle_mock.profile import MockProfile
 
 Main = Px4MainMode
 Sub = Px4AutoSubMode
@@ -188,11 +191,17 @@ class Px4Autopilot(Autopilot):
     heartbeat_interval_settable = False  # PX4 refuses to change the heartbeat rate
     # the deprecated REQUEST_DATA_STREAM is ignored (no groups)
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(
+        self,
+        plant: QuadrotorPlant,
+        params: ParameterStore,
+        profile: MockProfile,
+        rng: np.random.Generator | None = None,
+    ) -> None:
         self.stream_started_t_s = -math.inf
         self.last_proof_of_life_t_s = -math.inf
         self.no_rc_descend = False
-        super().__init__(*args, **kwargs)
+        super().__init__(plant, params, profile, rng)
 
     # --- hooks ------------------------------------------------------------------------
 
@@ -391,9 +400,9 @@ class Px4Autopilot(Autopilot):
         self, dt_s: float, estimate: Estimate, sp: ExternalSetpoint
     ) -> OuterLoopOutput:
         thrust = sp.thrust_n or 0.0
-        if sp.kind is SetpointKind.RATES:
-            return estimate.q_body_to_enu, thrust, np.asarray(sp.rates_flu_radps), 0.0
         q_sp = sp.q_body_to_enu
+        if sp.kind is SetpointKind.RATES or q_sp is None:
+            return estimate.q_body_to_enu, thrust, np.asarray(sp.rates_flu_radps), 0.0
         yaw_rate_ff = 0.0
         if sp.rates_flu_radps is not None and math.isfinite(sp.rates_flu_radps[2]):
             yaw_rate_ff = float(sp.rates_flu_radps[2])  # AttitudeControl: yawspeed feed-forward
@@ -413,18 +422,18 @@ class Px4Autopilot(Autopilot):
             if p[0] > 0.5:
                 if self.custom_mode == OFFBOARD and not self.offboard_stream_ok() and not force:
                     self.say(R.MAV_SEVERITY_CRITICAL, "Arming denied: offboard signal lost")
-                    return R.MAV_RESULT_TEMPORARILY_REJECTED
+                    return MavResult.TEMPORARILY_REJECTED
                 ok, why = self.arm(force)
                 if not ok:
                     self.say(R.MAV_SEVERITY_CRITICAL, f"Arming denied: {why}")
-                    return R.MAV_RESULT_TEMPORARILY_REJECTED
+                    return MavResult.TEMPORARILY_REJECTED
                 self.say(R.MAV_SEVERITY_INFO, "Armed by external command")
-                return R.MAV_RESULT_ACCEPTED
+                return MavResult.ACCEPTED
             ok, why = self.disarm(force)
             if not ok:
                 self.say(R.MAV_SEVERITY_CRITICAL, f"Disarming denied: {why}")
-                return R.MAV_RESULT_TEMPORARILY_REJECTED
-            return R.MAV_RESULT_ACCEPTED
+                return MavResult.TEMPORARILY_REJECTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_DO_SET_MODE:
             return self._do_set_mode(p)
         if command == R.MAV_CMD_NAV_TAKEOFF:
@@ -433,61 +442,61 @@ class Px4Autopilot(Autopilot):
             altitude = p[6] - home_amsl if math.isfinite(p[6]) else self.params["MIS_TAKEOFF_ALT"]
             self.navigator.takeoff_target_z_m = self.home_enu_m[2] + max(altitude, 1.0)
             self.set_mode(TAKEOFF)
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_NAV_LAND:
             self.set_mode(LAND)
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.set_mode(RTL)
-            return R.MAV_RESULT_ACCEPTED
+            return MavResult.ACCEPTED
         if command == R.MAV_CMD_DO_FLIGHTTERMINATION:
             if p[0] > 0.5 and self.armed:
                 self.terminate()
-                return R.MAV_RESULT_ACCEPTED
-            return R.MAV_RESULT_DENIED
+                return MavResult.ACCEPTED
+            return MavResult.DENIED
         if command == R.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             # 0: nothing for the autopilot; a simulated reboot is not offered
-            return R.MAV_RESULT_ACCEPTED if int(p[0]) == 0 else R.MAV_RESULT_DENIED
+            return MavResult.ACCEPTED if int(p[0]) == 0 else MavResult.DENIED
         if command == R.MAV_CMD_DO_SET_ACTUATOR:
             index = self.params.int("SIM_PUMP_ACT") - 1
             value = p[index]
             if math.isfinite(value):
                 value = max(-1.0, min(1.0, value))
                 self.pump_cmd_lpm = max(0.0, value) * self.params["SIM_PUMP_MAX"]
-            return R.MAV_RESULT_ACCEPTED
-        return R.MAV_RESULT_UNSUPPORTED
+            return MavResult.ACCEPTED
+        return MavResult.UNSUPPORTED
 
     def reposition(self, target_enu_m: np.ndarray) -> int:
         self.set_mode(HOLD)
         self.navigator.hold_position_enu_m = np.asarray(target_enu_m, dtype=float).copy()
-        return mavlink.MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     def _do_set_mode(self, p: tuple[float, ...]) -> int:
         R = mavlink
         base = int(p[0]) if math.isfinite(p[0]) else 0
         if not base & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return R.MAV_RESULT_DENIED
+            return MavResult.DENIED
         main = int(p[1]) if math.isfinite(p[1]) else 0
         sub = int(p[2]) if math.isfinite(p[2]) and main == Main.AUTO else 0
         if main == Main.AUTO and sub == 0:
             sub = Sub.LOITER
         if not (0 <= main <= 0xFF and 0 <= sub <= 0xFF):
-            return R.MAV_RESULT_UNSUPPORTED  # no such custom_mode word
+            return MavResult.UNSUPPORTED  # no such custom_mode word
         custom = px4_custom_mode(main, sub)
         if custom not in self.modes:
             if main == Main.AUTO and sub == Sub.MISSION:
                 self.say(R.MAV_SEVERITY_CRITICAL, "Mission mode denied: no valid mission")
-                return R.MAV_RESULT_TEMPORARILY_REJECTED
-            return R.MAV_RESULT_UNSUPPORTED
+                return MavResult.TEMPORARILY_REJECTED
+            return MavResult.UNSUPPORTED
         kind = self.modes[custom].kind
         if kind in (ModeKind.MANUAL, ModeKind.ALT_HOLD, ModeKind.POSITION):
             self.say(R.MAV_SEVERITY_CRITICAL, "Switching to mode denied: no RC")
-            return R.MAV_RESULT_TEMPORARILY_REJECTED
+            return MavResult.TEMPORARILY_REJECTED
         if custom == OFFBOARD and not self.offboard_stream_ok():
             self.say(R.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
-            return R.MAV_RESULT_TEMPORARILY_REJECTED
+            return MavResult.TEMPORARILY_REJECTED
         if custom == TAKEOFF:
             self.navigator.takeoff_target_z_m = self.home_enu_m[2] + self.params["MIS_TAKEOFF_ALT"]
         self.failsafe_active = False
         self.set_mode(custom)
-        return R.MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED

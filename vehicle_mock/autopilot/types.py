@@ -1,5 +1,6 @@
-"""The autopilot's vocabulary: behaviours, mode kinds, setpoints, the state estimate,
-status texts and rejection counters (plain data, ENU world / FLU body)."""
+"""The autopilot's vocabulary: behaviours, command results, mode kinds, setpoints,
+the state estimate, status texts and rejection counters (plain data, ENU world /
+FLU body)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from offboard.mavlink import mavlink_dialect as mavlink
 
 
 class Behaviour(enum.Enum):
@@ -24,6 +27,16 @@ class Behaviour(enum.Enum):
     RTL = "rtl"
     EXTERNAL = "external"  # offboard / guided setpoints
     TERMINATED = "terminated"
+
+
+class MavResult(enum.IntEnum):
+    """MAV_RESULT, the answer to a command (typed: the dialect's constants are not)."""
+
+    ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+    TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    DENIED = mavlink.MAV_RESULT_DENIED
+    UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+    FAILED = mavlink.MAV_RESULT_FAILED
 
 
 class ModeKind(enum.Enum):
@@ -95,7 +108,7 @@ class StatusText:
 class Counters:
     """What the autopilot rejected or ignored, by reason."""
 
-    rejected: Counter = field(default_factory=Counter)
+    rejected: Counter[str] = field(default_factory=Counter)
 
     def count(self, reason: str) -> None:
         self.rejected[reason] += 1

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from offboard.mavlink import mavlink_dialect as mavlink
+from vehicle_mock.autopilot.types import MavResult
 from vehicle_mock.services.streams import ID_AUTOPILOT_VERSION, ONE_SHOT, STREAMABLE
 
 if TYPE_CHECKING:
@@ -47,23 +48,24 @@ class CommandService:
         vehicle.stats.commands[command] += 1
         peer = getattr(msg, "_peer", None)
         follow_up: list[Any] = []
+        result: int
         if command == MSG.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(p[0]) if math.isfinite(p[0]) else -1
             if msg_id in STREAMABLE or msg_id in ONE_SHOT:
                 follow_up = vehicle.build_messages(msg_id)
-                result = MSG.MAV_RESULT_ACCEPTED if follow_up else MSG.MAV_RESULT_DENIED
+                result = MavResult.ACCEPTED if follow_up else MavResult.DENIED
             else:
-                result = MSG.MAV_RESULT_UNSUPPORTED
+                result = MavResult.UNSUPPORTED
         elif command == MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             follow_up = vehicle.build_messages(ID_AUTOPILOT_VERSION)
-            result = MSG.MAV_RESULT_ACCEPTED
+            result = MavResult.ACCEPTED
         elif command == MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = vehicle.streams.set_message_interval(link, p[0], p[1])
         elif command == MSG.MAV_CMD_DO_REPOSITION:
             result = self.reposition(p)
         elif command == MSG.MAV_CMD_GET_MESSAGE_INTERVAL:
             follow_up = [vehicle.streams.message_interval(link, p[0])]
-            result = MSG.MAV_RESULT_ACCEPTED
+            result = MavResult.ACCEPTED
         else:
             result = vehicle.ap.handle_command(command, p)
         ack = MSG.MAVLink_command_ack_message(
@@ -79,12 +81,12 @@ class CommandService:
         vehicle = self.vehicle
         ap = vehicle.ap
         if not ap.armed or ap.landed:
-            return MSG.MAV_RESULT_TEMPORARILY_REJECTED
+            return MavResult.TEMPORARILY_REJECTED
         target = ap.hold_position_enu_m.copy()
         if math.isfinite(p[4]) and math.isfinite(p[5]):
             target[:2] = vehicle.local_from_geodetic(p[4], p[5])
         if math.isfinite(p[6]):
             target[2] = ap.home_origin_enu_m[2] + p[6] - vehicle.profile.home.altitude_amsl_m
         if not np.all(np.abs(target - ap.home_origin_enu_m) < 1e5):
-            return MSG.MAV_RESULT_DENIED
+            return MavResult.DENIED
         return ap.reposition(target)

@@ -26,13 +26,13 @@ class VehicleStats:
     setpoints_received: int = 0
     setpoints_accepted: int = 0
     foreign_target: int = 0
-    commands: Counter = field(default_factory=Counter)
+    commands: Counter[int] = field(default_factory=Counter)
     handler_errors: int = 0
     forwarded: int = 0  # frames routed from one link to the others (LinkSettings.forward)
     # per SET_ATTITUDE_TARGET addressed to us (the most recent ones): time_boot_ms when
     # it was received and at the end of the tick that applied it (see MockVehicle.advance)
-    setpoint_received_ms: deque = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))
-    setpoint_applied_ms: deque = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))
+    setpoint_received_ms: deque[int] = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))
+    setpoint_applied_ms: deque[int] = field(default_factory=lambda: deque(maxlen=SETPOINT_LOG))
 
 
 class Streams(Protocol):

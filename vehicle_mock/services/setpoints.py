@@ -93,9 +93,13 @@ class SetpointService:
             return
         mask = msg.type_mask
         origin = ap.home_origin_enu_m
-        position = None if mask & POSITION_IGNORE else ned_to_enu([msg.x, msg.y, msg.z]) + origin
-        velocity = None if mask & VELOCITY_IGNORE else ned_to_enu([msg.vx, msg.vy, msg.vz])
-        accel = None if mask & ACCEL_IGNORE else ned_to_enu([msg.afx, msg.afy, msg.afz])
+        position = (
+            None if mask & POSITION_IGNORE else ned_to_enu(np.array([msg.x, msg.y, msg.z])) + origin
+        )
+        velocity = (
+            None if mask & VELOCITY_IGNORE else ned_to_enu(np.array([msg.vx, msg.vy, msg.vz]))
+        )
+        accel = None if mask & ACCEL_IGNORE else ned_to_enu(np.array([msg.afx, msg.afy, msg.afz]))
         yaw = (
             None
             if mask & MSG.POSITION_TARGET_TYPEMASK_YAW_IGNORE

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from offboard.mavlink import MAVLINK_MSG_ID_FUEL_STATUS
 from offboard.mavlink import mavlink_dialect as mavlink
+from vehicle_mock.autopilot.types import MavResult
 from vehicle_mock.services.link import Link
 
 if TYPE_CHECKING:
@@ -125,13 +126,13 @@ class StreamScheduler:
         """MAV_CMD_SET_MESSAGE_INTERVAL; MAV_RESULT."""
         vehicle = self.vehicle
         if not (math.isfinite(msg_id_f) and math.isfinite(interval_us_f)):
-            return MSG.MAV_RESULT_DENIED
+            return MavResult.DENIED
         msg_id = int(msg_id_f)
         interval_us = int(interval_us_f)
         if msg_id == ID_HEARTBEAT and not vehicle.ap.heartbeat_interval_settable:
-            return MSG.MAV_RESULT_FAILED  # as PX4 v1.16 answers it
+            return MavResult.FAILED  # as PX4 v1.16 answers it
         if msg_id not in STREAMABLE:
-            return MSG.MAV_RESULT_UNSUPPORTED
+            return MavResult.UNSUPPORTED
         if interval_us < 0:
             link.intervals_s[msg_id] = 0.0
         elif interval_us == 0:
@@ -141,7 +142,7 @@ class StreamScheduler:
             # the finest period is one tick (PX4 serves ATTITUDE up to its topic rate)
             link.intervals_s[msg_id] = max(interval_us * 1e-6, vehicle.tick_s)
         link.next_due_s[msg_id] = vehicle.t_s
-        return MSG.MAV_RESULT_ACCEPTED
+        return MavResult.ACCEPTED
 
     def message_interval(self, link: Link, msg_id_f: float) -> Any:
         """The MESSAGE_INTERVAL answering MAV_CMD_GET_MESSAGE_INTERVAL."""
