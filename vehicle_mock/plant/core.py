@@ -123,7 +123,9 @@ SLOSH_RELAX_S = 0.05  # massless slosh coordinate relaxes to neutral with this t
 
 
 @njit(cache=True)
-def _mode_along(length_or_radius: float, shape: int, h: float, g: float):
+def _mode_along(
+    length_or_radius: float, shape: int, h: float, g: float
+) -> tuple[float, float, float, float]:
     """First lateral mode along one axis: (wavenumber k, omega^2, m1/m, h1/h)."""
     # rectangular: k_1 = pi / L ; cylinder: k_1 = 1.841 / R
     k = math.pi / length_or_radius if shape == 0 else BESSEL_ROOT_1 / length_or_radius
@@ -239,9 +241,9 @@ def _outflow_m3ps(x: np.ndarray, p: np.ndarray, u: np.ndarray) -> float:
         return 0.0
     h = m_l / (p[P_DENSITY] * p[P_TANK_AREA])
     if model == 1:
-        return p[P_CD] * p[P_NOZZLE_AREA] * math.sqrt(2.0 * p[P_GRAVITY] * h)
+        return float(p[P_CD] * p[P_NOZZLE_AREA] * math.sqrt(2.0 * p[P_GRAVITY] * h))
     # eq. 9: mdot = -k_c rho S_n h  ->  Q = k_c S_n h
-    return p[P_KC] * p[P_NOZZLE_AREA] * h
+    return float(p[P_KC] * p[P_NOZZLE_AREA] * h)
 
 
 @njit(cache=True)
@@ -577,7 +579,7 @@ def _held_now(x: np.ndarray, p: np.ndarray, geom: np.ndarray) -> bool:
     qx = x[S_QUAT + 1]
     qy = x[S_QUAT + 2]
     r22 = 1 - 2 * (qx * qx + qy * qy)
-    return thrust * r22 <= geom[G_M_TOTAL] * p[P_GRAVITY]
+    return bool(thrust * r22 <= geom[G_M_TOTAL] * p[P_GRAVITY])
 
 
 @njit(cache=True)

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from offboard.configuration import ConfigError
 from offboard.frames import quat_normalize, quat_to_rotation_matrix
@@ -18,13 +20,27 @@ from . import core
 from .vehicle_config import DischargeModel, RotorLayout, TankShape, VehicleParams, inertia_matrix
 
 
-def _vec(values, size: int, name: str) -> np.ndarray:
+def _vec(values: ArrayLike, size: int, name: str) -> np.ndarray:
     array = np.asarray(values, dtype=float).reshape(-1)
     if array.shape != (size,):
         raise ValueError(f"{name} must have {size} elements, got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{name} must be finite, got {array!r}")
     return array
+
+
+class PlantResetArguments(TypedDict, total=False):
+    """Keyword arguments of :meth:`QuadrotorPlant.reset` (a state to start from)."""
+
+    position_enu_m: ArrayLike
+    velocity_enu_mps: ArrayLike
+    q_body_to_enu: ArrayLike
+    omega_body_flu_radps: ArrayLike
+    liquid_mass_kg: float | None
+    rotor_speed_radps: ArrayLike | None
+    slosh_displacement_m: ArrayLike
+    slosh_velocity_mps: ArrayLike
+    t_s: float
 
 
 @dataclass(frozen=True)
@@ -36,7 +52,7 @@ class ExternalLoads:
     # body-frame force (the paper's slosh loads are given in the body frame)
     force_body_n: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "force_world_n", _vec(self.force_world_n, 3, "force_world_n"))
         object.__setattr__(self, "torque_body_nm", _vec(self.torque_body_nm, 3, "torque_body_nm"))
         object.__setattr__(self, "force_body_n", _vec(self.force_body_n, 3, "force_body_n"))
@@ -215,11 +231,11 @@ class Mixer:
         self._w2_max = params.rotors.max_speed_radps**2
         self._out = np.empty(4)
 
-    def allocate(self, collective_thrust_n: float, torque_body_nm) -> np.ndarray:
+    def allocate(self, collective_thrust_n: float, torque_body_nm: ArrayLike) -> np.ndarray:
         thrust = float(collective_thrust_n)
-        tx, ty, tz = (float(v) for v in torque_body_nm)
+        tx, ty, tz = (float(v) for v in np.asarray(torque_body_nm, dtype=float))
         if not all(math.isfinite(v) for v in (thrust, tx, ty, tz)):
-            raise ValueError(f"non-finite allocation request T={thrust}, tau={torque_body_nm}")
+            raise ValueError(f"non-finite allocation request T={thrust}, tau={torque_body_nm!r}")
         core.allocate_rotor_speeds(
             self.inverse,
             self._thrust_column,
@@ -233,10 +249,11 @@ class Mixer:
         )
         return self._out.copy()
 
-    def wrench(self, rotor_speed_radps) -> np.ndarray:
+    def wrench(self, rotor_speed_radps: ArrayLike) -> np.ndarray:
         """[T, tau_x, tau_y, tau_z] produced by rotor speeds (steady state)."""
         w = np.asarray(rotor_speed_radps, dtype=float)
-        return self.matrix @ (w * w)
+        wrench: np.ndarray = self.matrix @ (w * w)
+        return wrench
 
 
 class QuadrotorPlant:
@@ -252,7 +269,7 @@ class QuadrotorPlant:
         physics_hz: float = 1000,
         seed: int = 0,
         fixed_base: bool = False,
-    ):
+    ) -> None:
         if not (physics_hz > 0 and math.isfinite(physics_hz)):
             raise ValueError(f"physics_hz must be > 0, got {physics_hz}")
         self.params = params
@@ -276,19 +293,21 @@ class QuadrotorPlant:
         self._t_s = 0.0
         self._steps = 0
         self._pump_cmd_lpm = 0.0
+        self._state_cache: PlantState | None = None
+        self._truth_cache: DisturbanceTruth | None = None
         self.reset()
 
     # --- set-up ---------------------------------------------------------------------
     def reset(
         self,
-        position_enu_m=(0.0, 0.0, 0.0),
-        velocity_enu_mps=(0.0, 0.0, 0.0),
-        q_body_to_enu=(1.0, 0.0, 0.0, 0.0),
-        omega_body_flu_radps=(0.0, 0.0, 0.0),
+        position_enu_m: ArrayLike = (0.0, 0.0, 0.0),
+        velocity_enu_mps: ArrayLike = (0.0, 0.0, 0.0),
+        q_body_to_enu: ArrayLike = (1.0, 0.0, 0.0, 0.0),
+        omega_body_flu_radps: ArrayLike = (0.0, 0.0, 0.0),
         liquid_mass_kg: float | None = None,
-        rotor_speed_radps=None,
-        slosh_displacement_m=(0.0, 0.0),
-        slosh_velocity_mps=(0.0, 0.0),
+        rotor_speed_radps: ArrayLike | None = None,
+        slosh_displacement_m: ArrayLike = (0.0, 0.0),
+        slosh_velocity_mps: ArrayLike = (0.0, 0.0),
         t_s: float = 0.0,
     ) -> None:
         """Put the plant in a state (default: at rest on the origin, motors stopped, tank at
@@ -347,7 +366,10 @@ class QuadrotorPlant:
 
     # --- stepping -------------------------------------------------------------------
     def step(
-        self, duration_s: float, rotor_speed_cmd_radps, loads: ExternalLoads | None = None
+        self,
+        duration_s: float,
+        rotor_speed_cmd_radps: ArrayLike,
+        loads: ExternalLoads | None = None,
     ) -> None:
         """Advance round(duration_s * physics_hz) RK4 steps holding the command."""
         if not math.isfinite(duration_s):
@@ -412,7 +434,7 @@ class QuadrotorPlant:
         self._truth_cache = None
 
     # --- control helpers ------------------------------------------------------------
-    def allocate(self, collective_thrust_n: float, torque_body_nm) -> np.ndarray:
+    def allocate(self, collective_thrust_n: float, torque_body_nm: ArrayLike) -> np.ndarray:
         """Rotor speed commands for a thrust and body torque (saturation: roll/pitch
         first, then thrust, then yaw)."""
         return self._mixer.allocate(collective_thrust_n, torque_body_nm)
@@ -502,8 +524,11 @@ class QuadrotorPlant:
         p0 = g[core.G_P0 : core.G_P0 + 3]
         particle = p0 + disp
 
-        def point_accel(r):
-            return accel_o + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
+        def point_accel(r: np.ndarray) -> np.ndarray:
+            acceleration: np.ndarray = (
+                accel_o + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
+            )
+            return acceleration
 
         a_particle = point_accel(particle) + 2 * np.cross(omega, v_rel) + a_rel
         a_frozen = point_accel(p0)
@@ -533,6 +558,8 @@ class QuadrotorPlant:
         )
 
 
-def allocate(params: VehicleParams, collective_thrust_n: float, torque_body_nm) -> np.ndarray:
+def allocate(
+    params: VehicleParams, collective_thrust_n: float, torque_body_nm: ArrayLike
+) -> np.ndarray:
     """Module-level convenience: ``Mixer(params).allocate(...)``."""
     return Mixer(params).allocate(collective_thrust_n, torque_body_nm)

@@ -21,7 +21,7 @@ import numpy as np
 
 from offboard.frames import quat_from_euler
 
-from .plant import ExternalLoads
+from .plant import ExternalLoads, PlantResetArguments
 
 # section 5.1 initial state, in the order of xi: [x, vx, y, vy, z, vz] and
 # [phi, phi_dot, theta, theta_dot, psi, psi_dot]
@@ -44,7 +44,7 @@ def body_rates_from_euler_rates(
     )
 
 
-def paper_initial_state() -> dict:
+def paper_initial_state() -> PlantResetArguments:
     """Keyword arguments for ``QuadrotorPlant.reset`` giving the paper's initial state."""
     x, vx, y, vy, z, vz = PAPER_INITIAL_TRANSLATION
     roll, roll_rate, pitch, pitch_rate, yaw, yaw_rate = PAPER_INITIAL_ROTATION

@@ -61,7 +61,9 @@ class AirframeParams(StrictModel):
 
     @field_validator("inertia_kgm2")
     @classmethod
-    def _inertia_positive_definite(cls, value):
+    def _inertia_positive_definite(
+        cls, value: list[float] | list[list[float]]
+    ) -> list[float] | list[list[float]]:
         matrix = inertia_matrix(value)
         if not np.allclose(matrix, matrix.T, atol=1e-12):
             raise ValueError("inertia_kgm2 must be symmetric")
@@ -71,7 +73,7 @@ class AirframeParams(StrictModel):
 
     @field_validator("drag_coefficients_body_n_per_mps2")
     @classmethod
-    def _drag_non_negative(cls, value):
+    def _drag_non_negative(cls, value: tuple[float, float, float]) -> tuple[float, float, float]:
         if any(c < 0 or not math.isfinite(c) for c in value):
             raise ValueError("drag coefficients must be finite and >= 0")
         return value
@@ -95,13 +97,13 @@ class RotorParams(StrictModel):
 
     @field_validator("spin_directions")
     @classmethod
-    def _unit_spins(cls, value):
+    def _unit_spins(cls, value: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
         if any(s not in (1, -1) for s in value):
             raise ValueError("spin_directions must be +1 (CCW) or -1 (CW)")
         return value
 
     @model_validator(mode="after")
-    def _speed_range(self):
+    def _speed_range(self) -> RotorParams:
         if self.max_speed_radps <= self.min_speed_radps:
             raise ValueError(
                 f"max_speed_radps ({self.max_speed_radps}) must exceed "
@@ -130,7 +132,7 @@ class TankParams(StrictModel):
     slosh_enabled: bool = True
 
     @model_validator(mode="after")
-    def _geometry_and_fill(self):
+    def _geometry_and_fill(self) -> TankParams:
         if self.shape is TankShape.RECTANGULAR:
             if self.length_m is None or self.width_m is None:
                 raise ValueError("a rectangular tank needs length_m and width_m")
@@ -155,9 +157,12 @@ class TankParams(StrictModel):
 
     @property
     def floor_area_m2(self) -> float:
+        # the validator guarantees the shape's dimensions
         if self.shape is TankShape.RECTANGULAR:
-            return float(self.length_m * self.width_m)
-        return math.pi * float(self.radius_m) ** 2
+            assert self.length_m is not None and self.width_m is not None
+            return self.length_m * self.width_m
+        assert self.radius_m is not None
+        return math.pi * self.radius_m**2
 
     @property
     def volume_m3(self) -> float:
@@ -188,7 +193,7 @@ class DischargeParams(StrictModel):
     jet_reaction: bool = True
 
     @model_validator(mode="after")
-    def _nozzle_for_flow(self):
+    def _nozzle_for_flow(self) -> DischargeParams:
         can_flow = self.model is not DischargeModel.PUMP or self.pump_max_flow_lpm > 0
         if can_flow and self.nozzle_area_m2 <= 0:
             raise ValueError(
@@ -206,7 +211,7 @@ class WindParams(StrictModel):
 
     @field_validator("gust_std_enu_mps")
     @classmethod
-    def _std_non_negative(cls, value):
+    def _std_non_negative(cls, value: tuple[float, float, float]) -> tuple[float, float, float]:
         if any(s < 0 for s in value):
             raise ValueError("gust_std_enu_mps must be >= 0")
         return value
@@ -229,7 +234,7 @@ class VehicleParams(StrictModel):
         return self.airframe.mass_kg + self.tank.initial_liquid_kg
 
 
-def inertia_matrix(value) -> np.ndarray:
+def inertia_matrix(value: list[float] | list[list[float]] | np.ndarray) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape == (3,):
         return np.diag(array)
