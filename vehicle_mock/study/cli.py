@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -43,7 +43,7 @@ class LoopPath(StrEnum):
     setpoint = "setpoint"  # the field's ControlStep through the mock's attitude/rate loops
 
 
-def spray_table(table: dict) -> Table:
+def spray_table(table: dict[str, Any]) -> Table:
     """Tracking and spray quality per controller on the setpoint path."""
     out = Table(title=f"setpoint path, scenario {table['scenario']}")
     columns = ("IAE x", "IAE y", "IAE z", "RMS [m]", "XTE RMS [m]", "XTE p95 [m]",
@@ -53,7 +53,7 @@ def spray_table(table: dict) -> Table:
     for name in columns:
         out.add_column(name, justify="right")
 
-    def shown(value, fmt: str = ".3f") -> str:
+    def shown(value: float | None, fmt: str = ".3f") -> str:
         return "-" if value is None else format(value, fmt)
 
     for controller, run in table["runs"].items():
@@ -70,7 +70,7 @@ def spray_table(table: dict) -> Table:
     return out
 
 
-def _table(comparison: dict) -> Table:
+def _table(comparison: dict[str, Any]) -> Table:
     table = Table(title=f"IAE, scenario {comparison['scenario']}")
     table.add_column("controller")
     for name in SUBSYSTEMS:

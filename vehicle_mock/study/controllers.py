@@ -18,13 +18,15 @@ its diagnostics, as the PX4 cascade does).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from offboard.control import (
     ControlInput,
+    Controller,
     TiltThrustLimits,
     body_rates_to_euler_rates,
     force_to_attitude_thrust,
@@ -32,6 +34,10 @@ from offboard.control import (
 )
 from offboard.frames import quat_to_rotation_matrix
 from offboard.missions import ReferenceSample
+
+if TYPE_CHECKING:
+    from offboard.estimation import MassEstimate
+    from vehicle_mock.plant import DisturbanceTruth, PlantState
 
 
 @dataclass
@@ -45,10 +51,11 @@ class StudyTick:
     xi: np.ndarray  # (12,) measured state, yaw unwrapped next to the reference yaw
     reference: ReferenceSample
     yaw_ref_rad: float  # unwrapped continuously over the run
-    mass: Any  # MassEstimate: from the level sensor + estimator (truth for "reference")
+    mass: MassEstimate  # from the level sensor + estimator (truth for "reference")
     inertia_diag_kgm2: np.ndarray
-    plant_state: Any
-    truth: Any  # DisturbanceTruth; only the reference controller may read it
+    plant_state: PlantState
+    # only the reference controller may read it; None on the periods the loop skips it
+    truth: DisturbanceTruth | None
     # for a controller that reads the truth: what the truth alone does not say at the
     # instant of the control (the loads held over the coming period, the slosh mass)
     truth_extras: dict[str, Any] | None = None
@@ -108,7 +115,9 @@ class AttitudeCommandShaper:
 
 
 # extracts disturbance estimates (world N / body N m) from a controller's diagnostics
-EstimateExtractor = Any
+EstimateExtractor = Callable[[dict[str, np.ndarray], StudyTick], dict[str, np.ndarray]]
+# hands a controller the plant's truth before it steps
+TruthFeed = Callable[[Controller, StudyTick], None]
 
 
 @dataclass
@@ -117,12 +126,14 @@ class SixChannelAdapter:
     ReferenceController) on ``Channels.ALL``."""
 
     name: str
-    controller: Any
+    controller: Controller
     limits: TiltThrustLimits
     estimate_extractor: EstimateExtractor | None = None
     # the reference controller reads the plant's truth through this hook
-    truth_feed: Any | None = None
+    truth_feed: TruthFeed | None = None
     diagnostic_keys: tuple[str, ...] = ()
+    # the run gives it the plant's true mass (see run_study)
+    uses_truth: bool = False
 
     attitude_shaping_radps: float = 20.0
     # pass what the vehicle actually received last period to controllers whose observer
@@ -155,7 +166,8 @@ class SixChannelAdapter:
         angle, rate, accel = shaper.angle, shaper.rate, shaper.acceleration
         xi_ref = state_vector(
             ref.position_enu_m, ref.velocity_enu_mps,
-            (angle[0], angle[1], inp.yaw_ref_rad), (rate[0], rate[1], ref.yaw_rate_radps),
+            np.array([angle[0], angle[1], inp.yaw_ref_rad]),
+            np.array([rate[0], rate[1], ref.yaw_rate_radps]),
         )  # fmt: skip
         accel_ref = np.array(
             [*ref.acceleration_enu_mps2, accel[0], accel[1], ref.yaw_acceleration_radps2]

@@ -10,6 +10,7 @@ samples.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -39,12 +40,18 @@ def iae_per_subsystem(trace: Trace) -> dict[str, float]:
     }
 
 
-def rms(values: np.ndarray, axis=None) -> float | np.ndarray:
-    return np.sqrt(np.mean(np.square(values), axis=axis))
+def rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(values))))
+
+
+def rms_per_axis(values: np.ndarray) -> list[float]:
+    """RMS of each column (one per axis of a (N, k) series)."""
+    return [float(v) for v in np.sqrt(np.mean(np.square(values), axis=0))]
 
 
 def position_error_m(trace: Trace) -> np.ndarray:
-    return np.linalg.norm(trace.position_enu_m - trace.position_ref_enu_m, axis=1)
+    error: np.ndarray = np.linalg.norm(trace.position_enu_m - trace.position_ref_enu_m, axis=1)
+    return error
 
 
 def peak_errors_after_events(
@@ -74,7 +81,7 @@ def peak_errors_after_events(
     return results
 
 
-def control_effort(trace: Trace) -> dict[str, float]:
+def control_effort(trace: Trace) -> dict[str, float | list[float]]:
     """Effort beyond holding the weight: thrust minus ``M g`` and body torques."""
     t = trace.t_s
     duration = max(float(t[-1] - t[0]), 1e-9) if len(t) > 1 else 1e-9
@@ -84,10 +91,10 @@ def control_effort(trace: Trace) -> dict[str, float]:
     force[:, 2] -= trace.total_mass_true_kg * GRAVITY_MPS2
     return {
         "thrust_excess_iae_ns": integral_abs(t, thrust_excess),
-        "thrust_excess_rms_n": float(rms(thrust_excess)),
+        "thrust_excess_rms_n": rms(thrust_excess),
         "force_excess_iae_ns": integral_abs(t, np.linalg.norm(force, axis=1)),
         "torque_iae_nms": integral_abs(t, torque_norm),
-        "torque_rms_nm": [float(v) for v in rms(trace.torque_cmd_body_nm, axis=0)],
+        "torque_rms_nm": rms_per_axis(trace.torque_cmd_body_nm),
         "thrust_max_n": float(np.max(trace.thrust_cmd_n)),
         "saturated_fraction": float(np.mean(trace.saturated)),
         "mean_rotor_speed_radps": float(np.mean(trace.rotor_speed_cmd_radps)),
@@ -95,11 +102,11 @@ def control_effort(trace: Trace) -> dict[str, float]:
     }
 
 
-def estimation_errors(trace: Trace) -> dict[str, dict[str, float]]:
+def estimation_errors(trace: Trace) -> dict[str, dict[str, float | list[float]]]:
     """For every estimate that has a truth of the same name: RMS error, RMS of the truth,
     and the fraction of the truth's variance the estimate explains (1 = perfect, 0 = no
     better than zero, negative = worse than reporting zero)."""
-    results: dict[str, dict[str, float]] = {}
+    results: dict[str, dict[str, float | list[float]]] = {}
     for name, estimate in trace.estimates.items():
         truth = trace.truth.get(name)
         if truth is None or truth.shape != estimate.shape:
@@ -109,32 +116,34 @@ def estimation_errors(trace: Trace) -> dict[str, dict[str, float]]:
         if not valid.any():
             continue
         error = estimate[valid] - truth[valid]
-        rms_error = float(rms(error))
-        rms_truth = float(rms(truth[valid]))
+        rms_error = rms(error)
+        rms_truth = rms(truth[valid])
         explained = 1.0 - rms_error**2 / rms_truth**2 if rms_truth > 1e-12 else float("nan")
         results[name] = {
             "rms_error": rms_error,
             "rms_truth": rms_truth,
             "explained_fraction": explained,
-            "rms_error_per_axis": [float(v) for v in rms(error, axis=0)],
+            "rms_error_per_axis": rms_per_axis(error),
         }
     # the mass estimate the controller flew with, against the plant's truth
     mass_error = trace.total_mass_est_kg - trace.total_mass_true_kg
     results["total_mass_kg"] = {
-        "rms_error": float(rms(mass_error)),
+        "rms_error": rms(mass_error),
         "max_abs_error": float(np.max(np.abs(mass_error))),
-        "rms_truth": float(rms(trace.total_mass_true_kg)),
+        "rms_truth": rms(trace.total_mass_true_kg),
     }
     return results
 
 
-def summarise(trace: Trace, mass_event_times_s: list[float], event_window_s: float) -> dict:
+def summarise(
+    trace: Trace, mass_event_times_s: list[float], event_window_s: float
+) -> dict[str, Any]:
     position_error = position_error_m(trace)
     axis_error = trace.position_enu_m - trace.position_ref_enu_m
     return {
         "iae": iae_per_subsystem(trace),
-        "rms_position_error_m": float(rms(position_error)),
-        "rms_position_error_per_axis_m": [float(v) for v in rms(axis_error, axis=0)],
+        "rms_position_error_m": rms(position_error),
+        "rms_position_error_per_axis_m": rms_per_axis(axis_error),
         "max_position_error_m": float(np.max(position_error)),
         "final_position_error_m": float(position_error[-1]),
         "peak_error_after_mass_change": peak_errors_after_events(
@@ -148,7 +157,7 @@ def summarise(trace: Trace, mass_event_times_s: list[float], event_window_s: flo
 
 def spray_quality_of(
     trace: Trace, event_times_s: list[float], event_window_s: float
-) -> dict | None:
+) -> dict[str, object] | None:
     """offboard.missions.spray_quality over the run (None if the pump never ran);
     effort from the attitude command each controller's inner loop tracked."""
     from offboard.missions.spray_quality import spray_quality, tilt_from_euler

@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from vehicle_mock.study.trace import SUBSYSTEMS, Trace
 
@@ -21,7 +22,7 @@ _AXES = ("x", "y", "z")
 _ANGLES = ("roll", "pitch", "yaw")
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

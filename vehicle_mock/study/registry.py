@@ -9,13 +9,19 @@ defaults. ``aipi_smc_paper`` is AIPI-SMC with the gain set printed in the paper;
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
+from pydantic import BaseModel
 
 from offboard.configuration import load_config
-from offboard.control import Channels
-from vehicle_mock.study.controllers import SixChannelAdapter
+from offboard.control import Channels, Controller
+from vehicle_mock.study.controllers import SixChannelAdapter, StudyTick
+
+if TYPE_CHECKING:
+    from vehicle_mock.study.runner import ControllerContext, ControllerFactory
+
+GainsT = TypeVar("GainsT", bound=BaseModel)
 
 TUNED_DIR = Path(__file__).resolve().parents[2] / "configs" / "study"
 CONTROLLERS = ("aipi_smc", "pid", "px4_cascade", "reference")
@@ -28,7 +34,13 @@ def tuned_path(controller: str, vehicle_name: str, directory: Path | None = None
     return (directory or TUNED_DIR) / f"tuned-{controller}-{vehicle_name}.toml"
 
 
-def _gains(model, controller: str, context, directory: Path | None, overrides: Any = None):
+def _gains(
+    model: type[GainsT],
+    controller: str,
+    context: ControllerContext,
+    directory: Path | None,
+    overrides: GainsT | None = None,
+) -> GainsT | None:
     if overrides is not None:
         return overrides
     path = tuned_path(controller, context.vehicle.name, directory)
@@ -37,7 +49,7 @@ def _gains(model, controller: str, context, directory: Path | None, overrides: A
     return None
 
 
-def aipi_estimates(diagnostics: dict[str, np.ndarray], inp) -> dict[str, np.ndarray]:
+def aipi_estimates(diagnostics: dict[str, np.ndarray], inp: StudyTick) -> dict[str, np.ndarray]:
     """AIPI-SMC's estimates as loads on the vehicle: ``W^T phi`` is the slosh part (NN
     identifier), ``W^T phi + Xi2 D_hat`` the total (both cancelled by ``u_s``, eq. 26)."""
     slosh = np.asarray(diagnostics["slosh_estimate"], dtype=float)
@@ -51,14 +63,14 @@ def aipi_estimates(diagnostics: dict[str, np.ndarray], inp) -> dict[str, np.ndar
     }
 
 
-def make_factory(name: str, gains: Any = None, directory: Path | None = None):
+def make_factory(name: str, gains: Any = None, directory: Path | None = None) -> ControllerFactory:
     """A ``ControllerFactory`` for a named controller (``gains`` overrides the file)."""
     if name not in CONTROLLERS + EXTRA_CONTROLLERS:
         raise ValueError(
             f"unknown controller {name!r}; choose from {CONTROLLERS + EXTRA_CONTROLLERS}"
         )
 
-    def factory(context):
+    def factory(context: ControllerContext) -> SixChannelAdapter:
         if name in ("aipi_smc", "aipi_smc_paper"):
             from offboard.control.aipi_smc import AipiSmc, AipiSmcGains
 
@@ -66,7 +78,7 @@ def make_factory(name: str, gains: Any = None, directory: Path | None = None):
                 chosen = gains or AipiSmcGains.paper_printed(seed=0)
             else:
                 chosen = _gains(AipiSmcGains, name, context, directory, gains) or AipiSmcGains()
-            controller = AipiSmc(chosen, channels=Channels.ALL)
+            controller: Controller = AipiSmc(chosen, channels=Channels.ALL)
             return SixChannelAdapter(
                 name, controller, context.limits, estimate_extractor=aipi_estimates,
                 diagnostic_keys=AIPI_DIAGNOSTIC_KEYS, report_applied_force=True,
@@ -106,18 +118,19 @@ def make_factory(name: str, gains: Any = None, directory: Path | None = None):
                 chosen, channels=Channels.ALL, limits=context.limits,
                 torque_limit_nm=context.max_torque_nm,
             )  # fmt: skip
-            adapter = SixChannelAdapter(
-                name, controller, context.limits, truth_feed=feed_true_disturbance
+            return SixChannelAdapter(
+                name,
+                controller,
+                context.limits,
+                truth_feed=feed_true_disturbance,
+                uses_truth=True,
             )
-            adapter.uses_truth = True
-            return adapter
         raise AssertionError(name)
 
-    factory.controller_name = name
     return factory
 
 
-def feed_true_disturbance(controller, inp) -> None:
+def feed_true_disturbance(controller: Controller, inp: StudyTick) -> None:
     """Hand the reference controller the plant's truth (its whole point), as it stands
     when the control is computed.
 
@@ -138,9 +151,12 @@ def feed_true_disturbance(controller, inp) -> None:
     * True total mass, inertia about the body origin, mass rate.
     """
     from offboard.frames import quat_to_rotation_matrix
-    from vehicle_mock.study.reference_controller import TrueDisturbance
+    from vehicle_mock.study.reference_controller import ReferenceController, TrueDisturbance
+
+    assert isinstance(controller, ReferenceController)
 
     truth, state = inp.truth, inp.plant_state
+    assert truth is not None  # a controller that uses the truth gets it every period
     extras = inp.truth_extras or {}
     external_force = np.asarray(truth.external_force_world_n, dtype=float)
     external_torque = np.asarray(truth.external_torque_body_nm, dtype=float)

@@ -11,12 +11,17 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vehicle_mock.study.trace import SUBSYSTEMS
+
+if TYPE_CHECKING:
+    from vehicle_mock.study.runner import StudyResult
+    from vehicle_mock.study.scenario import Scenario
 
 RUN_SCHEMA = "sprayer-study-run/1"
 COMPARISON_SCHEMA = "sprayer-study-comparison/1"
@@ -40,8 +45,8 @@ def json_safe(value: Any) -> Any:
     return value
 
 
-def run_report(result, scenario) -> dict:
-    return json_safe(
+def run_report(result: StudyResult, scenario: Scenario) -> dict[str, Any]:
+    report: dict[str, Any] = json_safe(
         {
             "schema": RUN_SCHEMA,
             "scenario": result.scenario,
@@ -58,6 +63,7 @@ def run_report(result, scenario) -> dict:
             "scenario_metadata": scenario.metadata,
         }
     )
+    return report
 
 
 def reduction_pct(value: float, baseline: float) -> float:
@@ -67,7 +73,7 @@ def reduction_pct(value: float, baseline: float) -> float:
     return 100.0 * (baseline - value) / baseline
 
 
-def comparison(scenario_name: str, results: dict[str, Any]) -> dict:
+def comparison(scenario_name: str, results: Mapping[str, StudyResult]) -> dict[str, Any]:
     """Comparison across controllers (``results``: controller name -> StudyResult)."""
     iae = {name: dict(r.metrics["iae"]) for name, r in results.items()}
     out: dict[str, Any] = {
@@ -97,10 +103,11 @@ def comparison(scenario_name: str, results: dict[str, Any]) -> dict:
             }
             for name in iae
         }
-    return json_safe(out)
+    safe: dict[str, Any] = json_safe(out)
+    return safe
 
 
-def write_json(data: dict, path: Path) -> Path:
+def write_json(data: Mapping[str, Any], path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(json_safe(data), indent=2, allow_nan=False) + "\n")
     return path

@@ -20,11 +20,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from offboard.control import body_rates_to_euler_rates, euler_rates_to_body_rates, state_vector
+from offboard.control import (
+    TiltThrustLimits,
+    body_rates_to_euler_rates,
+    euler_rates_to_body_rates,
+    state_vector,
+)
 from offboard.frames import euler_from_quat, quat_from_euler
 from vehicle_mock.study.controllers import StudyController, StudyTick, wrap_near
 from vehicle_mock.study.metrics import summarise
@@ -38,15 +43,18 @@ from vehicle_mock.study.vehicle import (
     tilt_thrust_limits,
 )
 
+if TYPE_CHECKING:
+    from vehicle_mock.plant import DisturbanceTruth, PlantState, QuadrotorPlant, VehicleParams
+
 
 @dataclass(frozen=True)
 class ControllerContext:
     """What a controller factory may know: the vehicle *model*, never its live truth."""
 
     scenario: Scenario
-    vehicle: Any
+    vehicle: VehicleParams
     control_dt_s: float
-    limits: Any  # TiltThrustLimits
+    limits: TiltThrustLimits
     inertia_diag_kgm2: np.ndarray  # model inertia at the initial fill
     max_torque_nm: np.ndarray
     initial_total_mass_kg: float
@@ -60,7 +68,7 @@ class StudyResult:
     scenario: str
     controller: str
     trace: Trace
-    metrics: dict
+    metrics: dict[str, Any]
     wall_time_s: float
     sim_time_s: float
     diverged: str | None = None
@@ -70,7 +78,7 @@ class StudyResult:
         return self.sim_time_s / max(self.wall_time_s, 1e-9)
 
 
-def _truth_signals(truth) -> dict[str, np.ndarray]:
+def _truth_signals(truth: DisturbanceTruth) -> dict[str, np.ndarray]:
     force = (
         np.asarray(truth.slosh_force_world_n)
         + np.asarray(truth.wind_force_world_n)
@@ -91,13 +99,13 @@ def _truth_signals(truth) -> dict[str, np.ndarray]:
     }
 
 
-def make_plant(scenario: Scenario):
-    from vehicle_mock.plant import QuadrotorPlant
+def make_plant(scenario: Scenario) -> QuadrotorPlant:
+    from vehicle_mock.plant import PlantResetArguments, QuadrotorPlant
 
     plant = QuadrotorPlant(scenario.vehicle, physics_hz=scenario.physics_hz, seed=scenario.seed)
     init = scenario.initial_state
     roll, pitch, yaw = init.euler_rad
-    kwargs = dict(
+    kwargs = PlantResetArguments(
         position_enu_m=np.array(init.position_enu_m, dtype=float),
         velocity_enu_mps=np.array(init.velocity_enu_mps, dtype=float),
         q_body_to_enu=quat_from_euler(roll, pitch, yaw),
@@ -108,11 +116,12 @@ def make_plant(scenario: Scenario):
     )
     plant.reset(**kwargs)
     if init.rotors_at_hover:  # in flight: the rotors already turn at hover speed
-        plant.reset(**kwargs, rotor_speed_radps=np.full(4, plant.hover_rotor_speed_radps()))
+        kwargs["rotor_speed_radps"] = np.full(4, plant.hover_rotor_speed_radps())
+        plant.reset(**kwargs)
     return plant
 
 
-def controller_context(scenario: Scenario, plant) -> ControllerContext:
+def controller_context(scenario: Scenario, plant: QuadrotorPlant) -> ControllerContext:
     state = plant.state
     return ControllerContext(
         scenario=scenario,
@@ -125,12 +134,13 @@ def controller_context(scenario: Scenario, plant) -> ControllerContext:
     )
 
 
-def measured_xi(state, yaw_center_rad: float) -> np.ndarray:
+def measured_xi(state: PlantState, yaw_center_rad: float) -> np.ndarray:
     """The plant state as the controllers see it (yaw unwrapped next to the reference)."""
     roll, pitch, yaw = euler_from_quat(state.q_body_to_enu)
     yaw = wrap_near(yaw, yaw_center_rad)
     rates = body_rates_to_euler_rates(roll, pitch, state.omega_body_flu_radps)
-    return state_vector(state.position_enu_m, state.velocity_enu_mps, (roll, pitch, yaw), rates)
+    angles = np.array([roll, pitch, yaw])
+    return state_vector(state.position_enu_m, state.velocity_enu_mps, angles, rates)
 
 
 def run_study(

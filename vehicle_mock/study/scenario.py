@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,13 +20,16 @@ from offboard.estimation import TankEstimatorConfig
 from offboard.missions import Reference
 from vehicle_mock.study.sensing import TankLevelSensorModel
 
-# (t_s, plant state) -> scripted external loads held over the next control period
-LoadSource = Callable[[float, Any], Any]
+if TYPE_CHECKING:
+    from vehicle_mock.plant import ExternalLoads, PlantState, VehicleParams
+
+# (t_s, plant state) -> scripted external loads held over the next control period (or none)
+LoadSource = Callable[[float, "PlantState"], "ExternalLoads | None"]
 # t_s -> scripted liquid mass in kg (the plant is set to it whenever it changes)
 LiquidMassSchedule = Callable[[float], float]
 # (t_s, plant state) -> dict of named truth signals the plant itself cannot attribute
 # (e.g. the scripted slosh part of the paper's loads), merged into the trace's truth
-TruthSource = Callable[[float, Any], dict[str, np.ndarray]]
+TruthSource = Callable[[float, "PlantState"], dict[str, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,7 @@ class InitialState:
 class Scenario:
     """A closed-loop experiment without its controller.
 
-    ``vehicle`` is a ``VehicleParams`` (vehicle_mock.plant). ``pump_flow_lpm`` is the
+    ``pump_flow_lpm`` is the
     pump command while the reference says ``pump_on``. ``mass_event_times_s`` are the
     instants after which the report gives the peak tracking error (mass steps, pump
     switching). ``tank_estimator`` configures offboard's TankMassEstimator that turns
@@ -65,7 +68,7 @@ class Scenario:
 
     name: str
     description: str
-    vehicle: Any
+    vehicle: VehicleParams
     reference: Reference
     duration_s: float
     initial_state: InitialState = field(default_factory=InitialState)

@@ -11,14 +11,19 @@ import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from offboard.frames import quat_to_rotation_matrix
-from offboard.missions import CsvReference, PaperTrajectory, ReferenceSample, SprayPass
-from vehicle_mock.study.scenario import InitialState, Scenario
+from offboard.missions import CsvReference, PaperTrajectory, Reference, ReferenceSample, SprayPass
+from vehicle_mock.study.scenario import InitialState, LoadSource, Scenario, TruthSource
 from vehicle_mock.study.sensing import TankLevelSensorModel
 from vehicle_mock.study.vehicle import tank_estimator_config
+
+if TYPE_CHECKING:
+    from offboard.missions.spray_pass import SprayPassConfig
+    from vehicle_mock.plant import ExternalLoads, PaperScenarioLoads, PlantState, VehicleParams
 
 # paper section 5.1: xi_r = [0.2, -0.2, 2, 2, 0.2, 0], xi_w = [-0.1, 0, 0.3, 0.2, 0.1, 0.2]
 PAPER_INITIAL_XI = np.array([0.2, -0.2, 2.0, 2.0, 0.2, 0.0, -0.1, 0.0, 0.3, 0.2, 0.1, 0.2])
@@ -27,38 +32,43 @@ PAPER_INITIAL_XI = np.array([0.2, -0.2, 2.0, 2.0, 0.2, 0.0, -0.1, 0.0, 0.3, 0.2,
 PAPER_TANK = {"slosh_enabled": False}
 
 
-def _load_vehicle(name: str):
+def _load_vehicle(name: str) -> VehicleParams:
     from vehicle_mock.plant import load_vehicle
 
     return load_vehicle(name)
 
 
-def _with_tank(params, **updates):
+def _with_tank(params: VehicleParams, **updates: object) -> VehicleParams:
     return params.model_copy(update={"tank": params.tank.model_copy(update=updates)})
 
 
-def _with_wind(params, steady_enu_mps, gust_std_enu_mps, gust_time_constant_s):
+def _with_wind(
+    params: VehicleParams,
+    steady_enu_mps: tuple[float, float, float],
+    gust_std_enu_mps: tuple[float, float, float],
+    gust_time_constant_s: float,
+) -> VehicleParams:
     from vehicle_mock.plant.vehicle_config import WindParams
 
     wind = WindParams(
-        steady_enu_mps=tuple(steady_enu_mps),
-        gust_std_enu_mps=tuple(gust_std_enu_mps),
+        steady_enu_mps=steady_enu_mps,
+        gust_std_enu_mps=gust_std_enu_mps,
         gust_time_constant_s=gust_time_constant_s,
     )
     return params.model_copy(update={"wind": wind})
 
 
-def _scripted_loads(loads):
-    def source(t_s: float, state):
+def _scripted_loads(loads: PaperScenarioLoads) -> LoadSource:
+    def source(t_s: float, state: PlantState) -> ExternalLoads:
         return loads.at(t_s)
 
     return source
 
 
-def _scripted_slosh_truth(loads):
+def _scripted_slosh_truth(loads: PaperScenarioLoads) -> TruthSource:
     """The paper's slosh is scripted (body-frame loads): report it as the slosh truth."""
 
-    def truth(t_s: float, state) -> dict[str, np.ndarray]:
+    def truth(t_s: float, state: PlantState) -> dict[str, np.ndarray]:
         rotation = quat_to_rotation_matrix(state.q_body_to_enu)
         return {
             "slosh_force_world_n": rotation @ loads.slosh_force_body_n(t_s),
@@ -107,14 +117,14 @@ def paper_scenario(duration_s: float = 30.0, seed: int = 1, control_hz: float = 
     )
 
 
-def pump_switch_times(reference, dt_s: float = 0.01) -> tuple[float, ...]:
+def pump_switch_times(reference: Reference, dt_s: float = 0.01) -> tuple[float, ...]:
     times = np.arange(0.0, reference.duration_s, dt_s)
     pump = np.array([reference.sample(t).pump_on for t in times])
     switches = np.nonzero(np.diff(pump.astype(int)))[0] + 1
     return tuple(float(times[i]) for i in switches)
 
 
-def spray_time_s(reference, dt_s: float = 0.01) -> float:
+def spray_time_s(reference: Reference, dt_s: float = 0.01) -> float:
     times = np.arange(0.0, reference.duration_s, dt_s)
     return float(sum(reference.sample(t).pump_on for t in times) * dt_s)
 
@@ -122,8 +132,8 @@ def spray_time_s(reference, dt_s: float = 0.01) -> float:
 def _spray_like(
     name: str,
     description: str,
-    reference,
-    params,
+    reference: Reference,
+    params: VehicleParams,
     seed: int,
     control_hz: float,
     duration_s: float | None,
@@ -182,7 +192,7 @@ def spray_scenario(
 
 
 def spray_pass_scenario(
-    config, name: str = "spray_pass", seed: int = 2, windy: bool = True
+    config: SprayPassConfig, name: str = "spray_pass", seed: int = 2, windy: bool = True
 ) -> Scenario:
     """Any ``SprayPassConfig`` on the sprayer, as ``spray`` flies its field (same
     sensor, pump sizing, events; wind 2.2 m/s + gusts unless ``windy`` is off)."""
@@ -193,7 +203,7 @@ def spray_pass_scenario(
     return _spray_like(
         name, f"Spray pass {config.width_m:g} m x {config.length_m:g} m at "
         f"{config.speed_mps:g} m/s on sprayer-30kg", reference, params, seed, 200.0, None,
-        tuple(config.start_enu_m), config.initial_yaw_rad,
+        config.start_enu_m, config.initial_yaw_rad,
     )  # fmt: skip
 
 

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from contextlib import nullcontext
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -20,7 +21,7 @@ from vehicle_mock.study.scenario import Scenario
 class ScenarioComparison:
     scenario: Scenario
     results: dict[str, StudyResult]
-    comparison: dict
+    comparison: dict[str, Any]
 
 
 def make_progress(console: Console | None = None) -> Progress:
@@ -49,6 +50,7 @@ def compare(
     JSON and figures in ``<out>/<scenario>/``."""
     if duration_s is not None:
         scenario = scenario.with_duration(duration_s)
+    context: AbstractContextManager[object]
     if isinstance(progress, Progress):
         bar = progress
         context = nullcontext()
@@ -84,13 +86,17 @@ def compare_setpoint(
     *,
     out_dir: Path | None = None,
     duration_s: float | None = None,
-) -> dict:
+) -> dict[str, Any]:
     """Fly ``controllers`` on the setpoint path (:mod:`.setpoint_loop`); with ``out_dir``
     write ``<out>/<scenario>/setpoint/comparison.json``. Returns, per controller, its
     metrics (position IAE, RMS, spray quality), wall and simulated time."""
     from vehicle_mock.study.setpoint_loop import simulate_setpoint
 
-    table: dict = {"schema": "sprayer-study-setpoint/1", "scenario": scenario.name, "runs": {}}
+    table: dict[str, Any] = {
+        "schema": "sprayer-study-setpoint/1",
+        "scenario": scenario.name,
+        "runs": {},
+    }
     for name in controllers:
         result = simulate_setpoint(scenario, name, duration_s=duration_s)
         table["runs"][name] = {

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 # rows of xi (paper eq. 18): position/angle then rate, per subsystem
 SUBSYSTEMS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -61,7 +63,7 @@ class Trace:
     @property
     def error(self) -> np.ndarray:
         """``z = xi - y_r`` with the angle rows wrapped to [-pi, pi)."""
-        error = self.xi - self.xi_ref
+        error: np.ndarray = self.xi - self.xi_ref
         error[:, 6:12:2] = (error[:, 6:12:2] + np.pi) % (2 * np.pi) - np.pi
         return error
 
@@ -79,7 +81,7 @@ class TraceRecorder:
             "diagnostics": {},
         }
 
-    def _slot(self, store: dict[str, np.ndarray], name: str, value) -> None:
+    def _slot(self, store: dict[str, np.ndarray], name: str, value: ArrayLike) -> None:
         value = np.asarray(value, dtype=float)
         array = store.get(name)
         if array is None:
@@ -88,7 +90,7 @@ class TraceRecorder:
         if array.shape[1:] == value.shape:
             array[self.count] = value
 
-    def record(self, group: str | None = None, **values) -> None:
+    def record(self, group: str | None = None, **values: ArrayLike) -> None:
         store = self._arrays if group is None else self._groups[group]
         for name, value in values.items():
             self._slot(store, name, value)
@@ -98,8 +100,14 @@ class TraceRecorder:
 
     def finish(self) -> Trace:
         n = self.count
-        cut = {name: array[:n] for name, array in self._arrays.items()}
+        # the recorded columns, by name: Trace's array fields
+        cut: dict[str, Any] = {name: array[:n] for name, array in self._arrays.items()}
         groups = {g: {k: v[:n] for k, v in d.items()} for g, d in self._groups.items()}
         cut["saturated"] = cut["saturated"].astype(bool)
         cut["pump_on"] = cut["pump_on"].astype(bool)
-        return Trace(**cut, **groups)
+        return Trace(
+            **cut,
+            truth=groups["truth"],
+            estimates=groups["estimates"],
+            diagnostics=groups["diagnostics"],
+        )

@@ -27,17 +27,27 @@ baseline is tuned less than the others.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 import numpy as np
+from pydantic import BaseModel
 
 from vehicle_mock.study.registry import make_factory
 from vehicle_mock.study.runner import run_study
+from vehicle_mock.study.scenario import Scenario
 from vehicle_mock.study.trace import SUBSYSTEMS
 
+if TYPE_CHECKING:
+    from offboard.control.aipi_smc import AipiSmcGains
+    from vehicle_mock.autopilot.cascade import CascadeGains
+    from vehicle_mock.study.runner import StudyResult
 
-def _scaled(values, factor: float, indices) -> tuple[float, ...]:
+GainsT = TypeVar("GainsT", bound=BaseModel)
+
+
+def _scaled(values: Sequence[float], factor: float, indices: Sequence[int]) -> tuple[float, ...]:
     out = list(values)
     for i in indices:
         out[i] = float(out[i]) * factor
@@ -50,17 +60,21 @@ COARSE_FACTORS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 2.0, 4.0, 8.0, 16.0)
 
 
 @dataclass(frozen=True)
-class Parametrisation:
+class Parametrisation(Generic[GainsT]):
     """Named multipliers and how they turn the default gains into a gain set."""
 
     names: tuple[str, ...]
-    default: Callable[[], object]
-    apply: Callable[[object, dict[str, float]], object]
+    default: Callable[[], GainsT]
+    apply: Callable[[GainsT, dict[str, float]], GainsT]
 
 
-def _pid_apply(base, m):
+def _pid_apply(base: GainsT, m: dict[str, float]) -> GainsT:
+    """PidGains, or gains with its kp / ki / kd (the reference controller's)."""
+
     # bandwidth scaling b of a PID on a double integrator: kp ~ b^2, ki ~ b^3, kd ~ b
-    def channel_gains(key, power, extra_trans, extra_rot):
+    def channel_gains(
+        key: str, power: int, extra_trans: float, extra_rot: float
+    ) -> tuple[float, ...]:
         values = getattr(base, key)
         values = _scaled(values, m["bw_trans"] ** power * extra_trans, TRANS)
         return _scaled(values, m["bw_rot"] ** power * extra_rot, ROT)
@@ -74,13 +88,13 @@ def _pid_apply(base, m):
     )
 
 
-def _reference_apply(base, m):
+def _reference_apply(base: GainsT, m: dict[str, float]) -> GainsT:
     # the reference's nominal part is the PID's law: the PID's parametrisation
     return _pid_apply(base, m)
 
 
-def _cascade_apply(base, m):
-    update = {}
+def _cascade_apply(base: CascadeGains, m: dict[str, float]) -> CascadeGains:
+    update: dict[str, float] = {}
     for key in ("xy_p", "z_p"):
         update[key] = getattr(base, key) * m["position"]
     for key in ("xy_vel_p", "xy_vel_i", "xy_vel_d", "z_vel_p", "z_vel_i", "z_vel_d"):
@@ -94,13 +108,15 @@ def _cascade_apply(base, m):
     return base.model_copy(update=update)
 
 
-def _aipi_apply(base, m):
+def _aipi_apply(base: AipiSmcGains, m: dict[str, float]) -> AipiSmcGains:
     """Bandwidth scaling b per channel group of the adaptive PI nominal
     (``u_o = -s0 Theta (zdot + r1 z + r2 int z)``: rate gain ``s0 Theta ~ b``, ``r1 ~ b``,
     ``r2 ~ b^2``) and of the sliding damping and observer (1/s, ``~ b``); plus the
     switching-gain rate and boundary layer (eq. 29, Remark 4.3)."""
 
-    def by_group(values, power, extra_trans=1.0, extra_rot=1.0):
+    def by_group(
+        values: Sequence[float], power: int, extra_trans: float = 1.0, extra_rot: float = 1.0
+    ) -> tuple[float, ...]:
         values = _scaled(values, m["bw_trans"] ** power * extra_trans, TRANS)
         return _scaled(values, m["bw_rot"] ** power * extra_rot, ROT)
 
@@ -119,7 +135,7 @@ def _aipi_apply(base, m):
     )
 
 
-def parametrisations() -> dict[str, Parametrisation]:
+def parametrisations() -> dict[str, Parametrisation[Any]]:
     from offboard.control.aipi_smc import AipiSmcGains
     from offboard.control.pid import PidGains
     from vehicle_mock.autopilot.cascade import CascadeGains
@@ -145,7 +161,7 @@ def parametrisations() -> dict[str, Parametrisation]:
     }  # fmt: skip
 
 
-def cost_of(result, duration: float) -> float:
+def cost_of(result: StudyResult, duration: float) -> float:
     flown = result.sim_time_s
     if result.diverged is not None or not all(
         math.isfinite(result.metrics["iae"][s]) for s in SUBSYSTEMS
@@ -159,30 +175,30 @@ class TuningResult:
     controller: str
     scenario: str
     multipliers: dict[str, float]
-    gains: object
+    gains: BaseModel
     cost: float
     default_cost: float
     evaluations: int
-    history: list[dict] = field(default_factory=list)
+    history: list[dict[str, Any]] = field(default_factory=list)
 
 
 def tune(
     controller: str,
-    scenarios,
+    scenarios: Scenario | Sequence[Scenario],
     *,
     max_evaluations: int = 80,
     seed: int = 0,
     refine_step: float = math.sqrt(2.0),
     min_step: float = 1.1,
-    on_evaluation: Callable[[dict], None] | None = None,
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> TuningResult:
-    if not isinstance(scenarios, (list, tuple)):
+    if isinstance(scenarios, Scenario):
         scenarios = [scenarios]
     param = parametrisations()[controller]
     base = param.default()
     rng = np.random.default_rng(seed)
-    cache: dict[tuple, float] = {}
-    history: list[dict] = []
+    cache: dict[tuple[float, ...], float] = {}
+    history: list[dict[str, Any]] = []
 
     def evaluate(multipliers: dict[str, float]) -> float:
         key = tuple(round(math.log(multipliers[n]), 6) for n in param.names)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -10,15 +11,18 @@ from offboard.control import TiltThrustLimits
 from offboard.estimation import TankEstimatorConfig
 from vehicle_mock.study.sensing import TankLevelSensorModel
 
+if TYPE_CHECKING:
+    from vehicle_mock.plant import VehicleParams
 
-def rotor_thrust_range_n(params) -> tuple[float, float]:
+
+def rotor_thrust_range_n(params: VehicleParams) -> tuple[float, float]:
     """Collective thrust at all rotors' minimum and maximum speed."""
     rotors = params.rotors
     k_f = rotors.thrust_coefficient_n_per_radps2
     return 4 * k_f * rotors.min_speed_radps**2, 4 * k_f * rotors.max_speed_radps**2
 
 
-def tilt_thrust_limits(params, tilt_max_rad: float) -> TiltThrustLimits:
+def tilt_thrust_limits(params: VehicleParams, tilt_max_rad: float) -> TiltThrustLimits:
     thrust_min, thrust_max = rotor_thrust_range_n(params)
     # keep 10 % of the thrust range for attitude control (as PX4's MPC_THR_MAX < 1)
     return TiltThrustLimits(
@@ -28,7 +32,7 @@ def tilt_thrust_limits(params, tilt_max_rad: float) -> TiltThrustLimits:
     )
 
 
-def max_torque_nm(params) -> np.ndarray:
+def max_torque_nm(params: VehicleParams) -> np.ndarray:
     """Body torque per axis with half the rotor thrust range used differentially
     (what PX4's normalised torque of 1 roughly means for this airframe)."""
     rotors = params.rotors
@@ -44,7 +48,10 @@ def max_torque_nm(params) -> np.ndarray:
 
 
 def tank_estimator_config(
-    params, sensor: TankLevelSensorModel, initial_liquid_kg: float | None = None, **overrides
+    params: VehicleParams,
+    sensor: TankLevelSensorModel,
+    initial_liquid_kg: float | None = None,
+    **overrides: float,
 ) -> TankEstimatorConfig:
     tank = params.tank
     density_kg_per_l = tank.liquid_density_kgpm3 / 1000.0
@@ -62,7 +69,7 @@ def tank_estimator_config(
         ),
     }
     values.update(overrides)
-    return TankEstimatorConfig(**values)
+    return TankEstimatorConfig.model_validate(values)
 
 
 class InertiaModel:
@@ -73,7 +80,7 @@ class InertiaModel:
     and its inertia read. Cached on a ``resolution_kg`` grid.
     """
 
-    def __init__(self, params, resolution_kg: float = 0.1) -> None:
+    def __init__(self, params: VehicleParams, resolution_kg: float = 0.1) -> None:
         from vehicle_mock.plant import QuadrotorPlant
 
         self._plant = QuadrotorPlant(params, physics_hz=1000)

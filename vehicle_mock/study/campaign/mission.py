@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,6 +35,9 @@ from vehicle_mock.study.scenario import InitialState, Scenario
 from vehicle_mock.study.scenario_catalogue import pump_switch_times
 from vehicle_mock.study.sensing import TankLevelSensorModel
 from vehicle_mock.study.vehicle import tank_estimator_config
+
+if TYPE_CHECKING:
+    from vehicle_mock.plant import ExternalLoads, PlantState
 
 VEHICLE = "sprayer-30kg"
 HEADING_RAD = 0.5
@@ -111,14 +114,16 @@ def mission_events(reference: SprayPass) -> CampaignEvents:
 class ForceStep:
     """World force ``force`` from ``t0`` for ``hold_s`` (a picklable load source)."""
 
-    def __init__(self, t0_s: float, hold_s: float, force_world_n: tuple[float, float, float]):
+    def __init__(
+        self, t0_s: float, hold_s: float, force_world_n: tuple[float, float, float]
+    ) -> None:
         from vehicle_mock.plant import ExternalLoads
 
         self.t0_s = t0_s
         self.t1_s = t0_s + hold_s
         self.loads = ExternalLoads(force_world_n=np.array(force_world_n))
 
-    def __call__(self, t_s: float, state: object) -> object:
+    def __call__(self, t_s: float, state: PlantState) -> ExternalLoads | None:
         return self.loads if self.t0_s <= t_s < self.t1_s else None
 
 
