@@ -157,7 +157,15 @@ def run(
 
 
 async def _serve(
-    vehicle, links, speedup, lockstep, tlog, stats_json, duration, quiet, signing
+    vehicle: MockVehicle,
+    links: list[LinkSettings],
+    speedup: float,
+    lockstep: bool,
+    tlog: Path | None,
+    stats_json: Path | None,
+    duration: float | None,
+    quiet: bool,
+    signing: SigningConfig | None,
 ) -> None:
     runner = VehicleRunner(
         vehicle, speedup=speedup, lockstep=lockstep, tlog_path=tlog, signing=signing

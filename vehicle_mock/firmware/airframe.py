@@ -27,7 +27,7 @@ def rotor_speed_from_output(
     thrust linear in the output."""
     u = np.clip(np.nan_to_num(np.asarray(output, dtype=float), nan=0.0), 0.0, 1.0)
     w2 = min_speed_radps**2 + u * (max_speed_radps**2 - min_speed_radps**2)
-    speeds = np.sqrt(w2)
+    speeds: np.ndarray = np.sqrt(w2)
     speeds[u <= 0.0] = 0.0
     return speeds
 

@@ -65,7 +65,8 @@ def pack_servo_frame(frame: ServoFrame) -> bytes:
 
 def motor_output_from_pwm(pwm_us: np.ndarray) -> np.ndarray:
     """MOT_PWM_MIN 1000 .. MOT_PWM_MAX 2000 -> 0..1."""
-    return np.clip((np.asarray(pwm_us, dtype=float) - 1000.0) / 1000.0, 0.0, 1.0)
+    output: np.ndarray = np.clip((np.asarray(pwm_us, dtype=float) - 1000.0) / 1000.0, 0.0, 1.0)
+    return output
 
 
 def pump_fraction_from_pwm(pwm_us: int, pwm_min: float = 1100.0, pwm_max: float = 1900.0) -> float:

@@ -75,7 +75,7 @@ def run_firmware(
             stats_json.write_text(json.dumps(stats, indent=2))
         if not quiet:
 
-            def fmt(value) -> str:
+            def fmt(value: float | None) -> str:
                 return "-" if value is None else f"{value:.2f}"
 
             _say(

@@ -19,6 +19,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 _READY = re.compile(r"firmware ready .*offboard --connect (\S+)")
@@ -30,8 +31,8 @@ class FlightRun:
     controller: str
     offboard_exit: int | None
     offboard_output: str
-    summary: dict
-    vehicle_stats: dict
+    summary: dict[str, Any]
+    vehicle_stats: dict[str, Any]
     vehicle_log: str
     record_dir: Path | None
     wall_s: float
@@ -158,7 +159,9 @@ def fly_once(
                 )
                 offboard_exit, output = done.returncode, done.stdout + done.stderr
             except subprocess.TimeoutExpired as exc:
-                output = f"offboard timed out after {flight_timeout_s:.0f} s\n{exc.stdout or ''}"
+                # what was captured before the timeout is bytes, whatever text= said
+                partial = (exc.stdout or b"").decode(errors="replace")
+                output = f"offboard timed out after {flight_timeout_s:.0f} s\n{partial}"
             match = re.search(r"flight record in (\S+)", output)
             if match:
                 record_dir = Path(match.group(1))
@@ -173,7 +176,7 @@ def fly_once(
             vehicle.kill()
             vehicle.wait(10)
         reader.join(5)
-    summary: dict = {}
+    summary: dict[str, Any] = {}
     if record_dir is not None and (record_dir / "summary.json").exists():
         summary = json.loads((record_dir / "summary.json").read_text())
     stats = json.loads(stats_path.read_text()) if stats_path.exists() else {}

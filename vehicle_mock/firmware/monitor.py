@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from pymavlink import mavutil
@@ -47,7 +48,7 @@ class ReadinessMonitor:
         url: str,
         autopilot: str,
         settle_s: float = 2.0,
-        sim_time=None,
+        sim_time: Callable[[], float] | None = None,
     ) -> None:
         self.autopilot = autopilot
         self.settle_s = settle_s

@@ -11,8 +11,6 @@ class RunPace:
     and the (sim s, wall s) of each phase mark ("ready", "armed"). Both bridges are
     one; their ``sim_time_s`` is the plant's clock."""
 
-    sim_time_s: float
-
     def __init__(self) -> None:
         self.wall_started: float | None = None
         self.marks: dict[str, tuple[float, float]] = {}
@@ -20,6 +18,11 @@ class RunPace:
         # plant runs at real time, so a companion's start-up (imports, parameter reads)
         # does not cost it seconds of vehicle time
         self.awaiting_companion = False
+
+    @property
+    def sim_time_s(self) -> float:
+        """The plant's clock (each bridge's own)."""
+        raise NotImplementedError
 
     def mark(self, phase: str) -> None:
         self.marks[phase] = (self.sim_time_s, time.monotonic())

@@ -15,8 +15,10 @@ import contextlib
 import logging
 import math
 import socket
+import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -62,7 +64,8 @@ class Px4HilBridge(RunPace):
         self._mav.robust_parsing = True
         self._listener: socket.socket | None = None
         self._conn: socket.socket | None = None
-        self._stop = False
+        # set from another thread (stop()) or on a closed connection
+        self._stop = threading.Event()
         self.steps = 0
         self.actuator_timeouts = 0
         self.last_controls = np.zeros(16)
@@ -82,7 +85,7 @@ class Px4HilBridge(RunPace):
         self._listener = listener
 
     def stop(self) -> None:
-        self._stop = True
+        self._stop.set()
 
     def close(self) -> None:
         for sock in (self._conn, self._listener):
@@ -99,7 +102,7 @@ class Px4HilBridge(RunPace):
         assert self._listener is not None
         self._listener.settimeout(0.5)
         deadline = time.monotonic() + timeout_s
-        while not self._stop and time.monotonic() < deadline:
+        while not self._stop.is_set() and time.monotonic() < deadline:
             try:
                 conn, _ = self._listener.accept()
             except TimeoutError:
@@ -124,7 +127,7 @@ class Px4HilBridge(RunPace):
         got_first_answer = False
         conn = self._conn
         assert conn is not None
-        while not self._stop:
+        while not self._stop.is_set():
             if duration_s is not None and self.sim_time_s >= duration_s:
                 break
             # PX4's clock starts at 1 s: zero is "no time yet" to some of its modules
@@ -139,7 +142,7 @@ class Px4HilBridge(RunPace):
                 got_first_answer = True
             elif got_first_answer:
                 self.actuator_timeouts += 1
-            if self._stop:
+            if self._stop.is_set():
                 break
             if self.gate is not None:
                 self.gate.wait(self.sim_time_s)
@@ -151,7 +154,7 @@ class Px4HilBridge(RunPace):
             pacer.pace(self.sim_time_s)
 
     # --- wire -------------------------------------------------------------------------
-    def _write(self, message) -> None:
+    def _write(self, message: Any) -> None:
         assert self._conn is not None
         self._conn.sendall(message.pack(self._mav))
 
@@ -230,7 +233,7 @@ class Px4HilBridge(RunPace):
                 return False
             if not data:
                 logger.info("PX4 closed the simulator connection")
-                self._stop = True
+                self._stop.set()
                 return False
             answered = False
             for message in self._mav.parse_buffer(data) or []:
@@ -240,7 +243,7 @@ class Px4HilBridge(RunPace):
             if answered:
                 return True
 
-    def _apply(self, message) -> None:
+    def _apply(self, message: Any) -> None:
         controls = np.asarray(message.controls, dtype=float)
         self.last_controls = controls
         self.armed = bool(message.mode & _ARMED_FLAG)

@@ -13,11 +13,15 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from offboard.frames import GRAVITY_MPS2, quat_to_rotation_matrix
 from vehicle_mock.geodesy import EARTH_RADIUS_M
+
+if TYPE_CHECKING:
+    from vehicle_mock.plant import PlantState
 
 
 @dataclass(frozen=True)
@@ -81,7 +85,7 @@ def frd_from_flu(vector: np.ndarray) -> np.ndarray:
 
 def isa_pressure_hpa(alt_amsl_m: float) -> float:
     """International standard atmosphere, troposphere."""
-    return 1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
+    return float(1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588)
 
 
 def isa_temperature_degc(alt_amsl_m: float) -> float:
@@ -129,7 +133,7 @@ class SensorSuite:
         self._last_imu: tuple[float, np.ndarray] | None = None
         self._gear_carry_mps = np.zeros(3)  # velocity change the landing gear still owes
 
-    def imu(self, state) -> ImuSample:
+    def imu(self, state: PlantState) -> ImuSample:
         """Specific force and body rates of the airframe at its CoM (where the IMU sits).
 
         The acceleration is the mean over the interval since the previous sample (the
@@ -164,18 +168,21 @@ class SensorSuite:
         size = float(np.linalg.norm(delta_v_enu))
         if size <= reach:
             self._gear_carry_mps = np.zeros(3)
-            return delta_v_enu / dt_s
+            whole: np.ndarray = delta_v_enu / dt_s
+            return whole
         passed = delta_v_enu * (reach / size)
         self._gear_carry_mps = delta_v_enu - passed
-        return passed / dt_s
+        carried: np.ndarray = passed / dt_s
+        return carried
 
-    def mag_frd_gauss(self, state) -> np.ndarray:
+    def mag_frd_gauss(self, state: PlantState) -> np.ndarray:
         rotation = quat_to_rotation_matrix(state.q_body_to_enu)
         field_enu = np.array([self._mag_ned[1], self._mag_ned[0], -self._mag_ned[2]])
         field = frd_from_flu(rotation.T @ field_enu)
-        return field + self._rng.normal(0.0, self.noise.mag_noise_gauss, 3)
+        measured: np.ndarray = field + self._rng.normal(0.0, self.noise.mag_noise_gauss, 3)
+        return measured
 
-    def baro(self, state) -> tuple[float, float, float]:
+    def baro(self, state: PlantState) -> tuple[float, float, float]:
         """(abs pressure hPa, pressure altitude m, temperature degC)."""
         alt = self.home.alt_amsl_m + float(state.position_enu_m[2])
         alt_measured = alt + float(self._rng.normal(0.0, self.noise.baro_noise_m))
@@ -185,7 +192,7 @@ class SensorSuite:
             isa_temperature_degc(alt),
         )
 
-    def gps(self, state) -> GpsFix | None:
+    def gps(self, state: PlantState) -> GpsFix | None:
         """The fix measured now; it is reported ``gps_delay_s`` later (None until then)."""
         n = self.noise
         t = float(state.t_s)

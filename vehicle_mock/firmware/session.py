@@ -13,6 +13,7 @@ import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +26,10 @@ from .launch import REPO_ROOT, FirmwareProcess, start_arducopter, start_px4
 from .locate import Firmware
 from .monitor import ReadinessMonitor
 from .sensors import Home
+
+if TYPE_CHECKING:
+    from .ardupilot_bridge import ArduPilotJsonBridge
+    from .px4_bridge import Px4HilBridge
 
 logger = logging.getLogger(__name__)
 
@@ -123,7 +128,7 @@ class FirmwareVehicle:
         self.airframe = make_airframe(settings)
         self.process: FirmwareProcess | None = None
         self.monitor: ReadinessMonitor | None = None
-        self.bridge = None
+        self.bridge: Px4HilBridge | ArduPilotJsonBridge | None = None
         self.gate = CompanionGate()
         self.relay: MavlinkRelay | None = None
         self._ready_thread: threading.Thread | None = None
@@ -146,6 +151,7 @@ class FirmwareVehicle:
         self.monitor = ReadinessMonitor(
             f"udpin:127.0.0.1:{self._monitor_port}", self.autopilot, sim_time=sim_time
         )
+        bridge: Px4HilBridge | ArduPilotJsonBridge
         if self.autopilot == "px4":
             from .px4_bridge import Px4BridgeSettings, Px4HilBridge
 
@@ -225,7 +231,9 @@ class FirmwareVehicle:
 
     def write_trace(self, path: Path) -> None:
         """Ground truth of the run as CSV (FirmwareAirframe.TRUTH_COLUMNS)."""
-        rows = [] if self.bridge is None or self.bridge.trace is None else self.bridge.trace
+        rows: list[list[float]] = (
+            [] if self.bridge is None or self.bridge.trace is None else self.bridge.trace
+        )
         lines = [",".join(FirmwareAirframe.TRUTH_COLUMNS)]
         lines += [",".join(f"{v:.5g}" for v in row) for row in rows]
         path.write_text("\n".join(lines) + "\n")
@@ -244,11 +252,11 @@ class FirmwareVehicle:
         if self.bridge is not None:
             self.bridge.close()
 
-    def stats(self) -> dict:
+    def stats(self) -> dict[str, Any]:
         """Run statistics, JSON-clean (None where a figure does not exist)."""
         return {k: _finite_or_none(v) for k, v in self._stats().items()}
 
-    def _stats(self) -> dict:
+    def _stats(self) -> dict[str, Any]:
         bridge = self.bridge
         state = self.airframe.plant.state
         return {
@@ -267,7 +275,7 @@ class FirmwareVehicle:
         }
 
 
-def _boot_rtf(bridge) -> float | None:
+def _boot_rtf(bridge: Px4HilBridge | ArduPilotJsonBridge) -> float | None:
     mark = bridge.marks.get("ready")
     if mark is None or bridge.wall_started is None:
         return None
@@ -275,7 +283,7 @@ def _boot_rtf(bridge) -> float | None:
     return mark[0] / wall if wall > 0 else None
 
 
-def _finite_or_none(value):
+def _finite_or_none(value: object) -> object:
     if isinstance(value, float) and not np.isfinite(value):
         return None
     return value
