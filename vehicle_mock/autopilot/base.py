@@ -37,6 +37,7 @@ from vehicle_mock.autopilot.types import (
     Counters,
     Estimate,
     ExternalSetpoint,
+    MavResult,
     ModeInfo,
     ModeKind,
     StatusText,
@@ -97,15 +98,12 @@ class Autopilot:
         )
         self.idle_rotor_speed_radps = rotors.min_speed_radps
         state = plant.state
-        self.home_enu_m = state.position_enu_m.copy()
         # the estimator's local origin (LOCAL_POSITION_NED zero): where it booted
         self.home_origin_enu_m = state.position_enu_m.copy()
-        self.ground_z_m = float(state.position_enu_m[2])
-        self.hold_position_enu_m = self.home_enu_m.copy()
-        self.hold_yaw_rad = euler_from_quat(state.q_body_to_enu)[2]
-        self.takeoff_target_z_m = self.ground_z_m
         self.landed_detector = LandedDetector()
-        self.navigator = Navigator(self)
+        self.navigator = Navigator(
+            self, state.position_enu_m, euler_from_quat(state.q_body_to_enu)[2]
+        )
         self.last_thrust_n = 0.0
         self._last_q_sp = state.q_body_to_enu.copy()
         self._build_controllers()
@@ -196,6 +194,18 @@ class Autopilot:
         return self.t_s - self.boot_t_s
 
     @property
+    def home_enu_m(self) -> np.ndarray:
+        return self.navigator.home_enu_m
+
+    @property
+    def ground_z_m(self) -> float:
+        return self.navigator.ground_z_m
+
+    @property
+    def hold_position_enu_m(self) -> np.ndarray:
+        return self.navigator.hold_position_enu_m
+
+    @property
     def landed(self) -> bool:
         return self.landed_detector.landed
 
@@ -206,28 +216,28 @@ class Autopilot:
         return True
 
     def base_mode(self) -> int:
-        flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | self.mode.base_mode_flags
+        flags: int = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | self.mode.base_mode_flags
         if self.armed:
             flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         return flags
 
     def system_status(self) -> int:
         if self.terminated:
-            return mavlink.MAV_STATE_FLIGHT_TERMINATION
+            return int(mavlink.MAV_STATE_FLIGHT_TERMINATION)
         if self.failsafe_active:
-            return mavlink.MAV_STATE_CRITICAL
+            return int(mavlink.MAV_STATE_CRITICAL)
         if self.armed:
-            return mavlink.MAV_STATE_ACTIVE
-        return mavlink.MAV_STATE_STANDBY
+            return int(mavlink.MAV_STATE_ACTIVE)
+        return int(mavlink.MAV_STATE_STANDBY)
 
     def landed_state(self) -> int:
         if self.landed:
-            return mavlink.MAV_LANDED_STATE_ON_GROUND
+            return int(mavlink.MAV_LANDED_STATE_ON_GROUND)
         if self.behaviour is Behaviour.TAKEOFF:
-            return mavlink.MAV_LANDED_STATE_TAKEOFF
+            return int(mavlink.MAV_LANDED_STATE_TAKEOFF)
         if self.behaviour is Behaviour.LAND:
-            return mavlink.MAV_LANDED_STATE_LANDING
-        return mavlink.MAV_LANDED_STATE_IN_AIR
+            return int(mavlink.MAV_LANDED_STATE_LANDING)
+        return int(mavlink.MAV_LANDED_STATE_IN_AIR)
 
     def say(self, severity: int, text: str) -> None:
         self.statustexts.append(StatusText(severity, text[:50]))
@@ -243,14 +253,10 @@ class Autopilot:
         self.custom_mode = custom_mode
         kind = self.mode.kind
         estimate = self.estimate
-        if kind in (ModeKind.HOLD, ModeKind.POSITION) or (
+        if kind in (ModeKind.HOLD, ModeKind.POSITION, ModeKind.TAKEOFF) or (
             kind is ModeKind.EXTERNAL and previous_kind is not ModeKind.EXTERNAL
         ):
-            self.hold_position_enu_m = estimate.position_enu_m.copy()
-            self.hold_yaw_rad = estimate.yaw_rad
-        if kind is ModeKind.TAKEOFF:
-            self.hold_position_enu_m = estimate.position_enu_m.copy()
-            self.hold_yaw_rad = estimate.yaw_rad
+            self.navigator.hold_here(estimate)
         if kind is ModeKind.RTL:
             self.navigator.rtl_phase = "start"
         if kind is not ModeKind.EXTERNAL:
@@ -269,9 +275,8 @@ class Autopilot:
             return False, "pre-arm checks not yet passing"
         self.armed = True
         self.landed_detector.on_arming(self.t_s)
-        self.home_enu_m = self.estimate.position_enu_m.copy()
-        self.hold_position_enu_m = self.estimate.position_enu_m.copy()
-        self.hold_yaw_rad = self.estimate.yaw_rad
+        self.navigator.home_enu_m = self.estimate.position_enu_m.copy()
+        self.navigator.hold_here(self.estimate)
         self.position_ctrl.reset()
         self.rate_ctrl.reset()
         self.heartbeat_due = True
@@ -294,10 +299,35 @@ class Autopilot:
         self.heartbeat_due = True
         self.say(mavlink.MAV_SEVERITY_CRITICAL, "Flight termination active")
 
-    # --- external setpoints -----------------------------------------------------------
+    # --- external setpoints and commands (the personality's reading) ----------------------
 
     def setpoint_age_s(self) -> float:
         return self.t_s - self.setpoint.received_t_s
+
+    def set_attitude_target(
+        self,
+        q_body_to_enu: np.ndarray | None,
+        rates_flu_radps: np.ndarray | None,
+        thrust: float | None,
+        thrust_body_z: float | None = None,
+    ) -> bool:
+        """SET_ATTITUDE_TARGET in ENU/FLU (None: an ignored field); True if accepted."""
+        raise NotImplementedError
+
+    def set_position_target(
+        self,
+        position_enu_m: np.ndarray | None,
+        velocity_enu_mps: np.ndarray | None,
+        accel_enu_mps2: np.ndarray | None,
+        yaw_rad: float | None,
+        yaw_rate_radps: float | None,
+    ) -> bool:
+        """SET_POSITION_TARGET_LOCAL_NED in ENU (None: an ignored field); True if accepted."""
+        raise NotImplementedError
+
+    def handle_command(self, command: int, p: tuple[float, ...]) -> int:
+        """MAV_RESULT for a COMMAND_LONG/INT already addressed to us."""
+        raise NotImplementedError
 
     # --- simulation ---------------------------------------------------------------------
 
@@ -385,7 +415,7 @@ class Autopilot:
             return np.zeros(4), 0.0
         if behaviour is Behaviour.IDLE:
             self._reset_loops()
-            self.hold_position_enu_m = estimate.position_enu_m.copy()
+            self.navigator.hold_position_enu_m = estimate.position_enu_m.copy()
             return np.full(4, self.idle_rotor_speed_radps), self.thrust_min_n
         try:
             q_sp, thrust_n, rate_sp, yaw_rate_ff = self.navigator.outer_loop(
@@ -407,7 +437,7 @@ class Autopilot:
         self.counters.count("controller_fault")
         self._reset_loops()
         self.setpoint = ExternalSetpoint(received_t_s=self.setpoint.received_t_s)
-        self.hold_position_enu_m = estimate.position_enu_m.copy()
+        self.navigator.hold_position_enu_m = estimate.position_enu_m.copy()
         hover_n = self.believed_mass_kg * GRAVITY_MPS2
         level = quat_from_euler(0.0, 0.0, estimate.yaw_rad)
         rate_sp = self.attitude_ctrl.update(estimate.q_body_to_enu, level, 0.0)
@@ -435,7 +465,7 @@ class Autopilot:
 
     def reposition(self, target_enu_m: np.ndarray) -> int:
         """MAV_CMD_DO_REPOSITION to an ENU point; MAV_RESULT."""
-        return mavlink.MAV_RESULT_UNSUPPORTED
+        return MavResult.UNSUPPORTED
 
     # --- pump ------------------------------------------------------------------------
 
