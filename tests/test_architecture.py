@@ -7,6 +7,8 @@ study; the pure cores must not reach for I/O.
 """
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,7 +19,28 @@ STUDY = "vehicle_mock/study"
 IO_MODULES = {"asyncio", "socket", "serial", "aiomqtt", "paho", "pymavlink", "mavsdk", "subprocess"}
 PURE_CORES = ("offboard/control", "offboard/estimation", "offboard/missions", "vehicle_mock/plant")
 # the flight's decisions and its control tick, kept apart from the asyncio glue around them
-PURE_APP_MODULES = ("offboard/app/supervisor.py", "offboard/app/step.py", "offboard/app/plan.py")
+PURE_APP_MODULES = (
+    "offboard/app/supervisor.py",
+    "offboard/app/step.py",
+    "offboard/app/plan.py",
+    "offboard/app/tick.py",
+    "offboard/state.py",
+    "offboard/wire.py",
+)
+# what a pure module must not load, directly or through anything it imports
+LOADED_IO_MODULES = ("asyncio", "socket", "pymavlink", "aiomqtt", "serial")
+PURE_IMPORTS = (
+    "offboard.state",
+    "offboard.wire",
+    "offboard.app.tick",
+    "offboard.app.supervisor",
+    "offboard.app.step",
+    "offboard.app.plan",
+    "offboard.control",
+    "offboard.estimation",
+    "offboard.missions",
+    "vehicle_mock.plant",
+)
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -83,6 +106,20 @@ def test_flight_decisions_and_the_control_tick_do_no_io(relative):
     for name in imported_modules(path):
         top = name.split(".")[0]
         assert top not in IO_MODULES | {"time"}, f"{relative} imports {name}"
+
+
+@pytest.mark.parametrize("module", PURE_IMPORTS)
+def test_pure_modules_load_no_io_in_a_fresh_interpreter(module):
+    # the source check sees one file's imports; this sees everything they pull in
+    probe = (
+        f"import sys, {module}; "
+        f"print(' '.join(m for m in {LOADED_IO_MODULES!r} if m in sys.modules))"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    loaded = result.stdout.split()
+    assert not loaded, f"importing {module} loads {', '.join(loaded)}"
 
 
 def module_name(path: Path) -> str:
