@@ -85,8 +85,8 @@ class ControlInput:
     observer integrates the input: the commanded force is realised through an
     attitude loop that lags and through clamps. A controller without such an
     observer ignores it. ``fill_fraction`` is the tank's fill: liquid volume over
-    tank capacity (0 empty, 1 full), for a controller whose NN takes the fill level as an input; None when
-    unknown.
+    tank capacity (0 empty, 1 full), for a controller whose NN takes the fill level as
+    an input; None when unknown.
     """
 
     dt_s: float

@@ -58,6 +58,7 @@ from offboard.missions.spray_quality import spray_quality, tilt_from_quaternions
 from offboard.profile import Profile, load_profile
 from offboard.state import VehicleState
 from offboard.wire import AttitudeTarget, stack_traits
+from vehicle_mock.autopilot import AutopilotKind
 from vehicle_mock.autopilot.types import Estimate
 from vehicle_mock.services.setpoints import attitude_target_fields
 from vehicle_mock.study.runner import make_plant
@@ -120,7 +121,7 @@ class SetpointResult:
         return float(self.trace.t_s[-1]) if self.trace.t_s.size else 0.0
 
 
-def build_autopilot(plant: Any, personality: str, seed: int) -> Any:
+def build_autopilot(plant: Any, personality: AutopilotKind, seed: int) -> Any:
     """The mock's personality on this plant (parameters at their defaults)."""
     from vehicle_mock.autopilot import build_autopilot as build
     from vehicle_mock.profile import MockProfile
@@ -156,7 +157,7 @@ def simulate_setpoint(
     *,
     profile: Profile | Path | None = None,
     duration_s: float | None = None,
-    personality: str = "px4",
+    personality: AutopilotKind = "px4",
     rate_loop_hz: int = 500,
     on_tick: Callable[[SetpointTick], None] | None = None,
     law: Controller | None = None,
@@ -258,6 +259,8 @@ def simulate_setpoint(
     rows: dict[str, list[Any]] = {name: [] for name in SetpointTrace.__dataclass_fields__}
     diverged = None
     saturated = False
+    ref: ReferenceSample = reference.sample(0.0)
+    mass: MassEstimate = estimator.estimate
     wall_start = time.perf_counter()
     for k in range(n_ticks * per_control):
         t = k * dt_rate
@@ -292,8 +295,8 @@ def simulate_setpoint(
                 diverged = f"hand-back at t = {t:.3f} s: {out.decision.reason}"
                 break
             plant.set_pump_flow_cmd_lpm(scenario.pump_flow_lpm if tick.pump_on else 0.0)
-            ref = out.reference
-            assert ref is not None and out.mass is not None
+            assert out.reference is not None and out.mass is not None
+            ref, mass = out.reference, out.mass
             if out.position_target is not None:
                 autopilot.set_position_target(
                     ref.position_enu_m, ref.velocity_enu_mps, ref.acceleration_enu_mps2,
@@ -304,7 +307,7 @@ def simulate_setpoint(
             if out.command is not None:
                 saturated = out.command.saturated
             if on_tick is not None:
-                on_tick(SetpointTick(t, tick.dt_s, observed, ref, out.mass, out.command, step))
+                on_tick(SetpointTick(t, tick.dt_s, observed, ref, mass, out.command, step))
         while pending and pending[0][0] <= k:  # the command leg of the link delivers
             delivered = pending.popleft()[1]
             q_enu, rates_flu, thrust = attitude_target_fields(
@@ -341,7 +344,7 @@ def simulate_setpoint(
             rows["saturated"].append(saturated)
             rows["pump_on"].append(tick.pump_on)
             rows["total_mass_true_kg"].append(float(state.total_mass_kg))
-            rows["total_mass_est_kg"].append(out.mass.total_mass_kg)
+            rows["total_mass_est_kg"].append(mass.total_mass_kg)
         rotor_cmd = plant.allocate(thrust_n, torque)
         loads = scenario.loads(t, state) if scenario.loads is not None else None
         plant.step(dt_rate, rotor_cmd, loads)
