@@ -1,7 +1,8 @@
 """The robustness campaign: every controller on the campaign field over the grid.
 
     python benchmarks/campaign.py --json OUT.json [--quick] [--seeds K]
-        [--controllers aipi_smc pid pid_dob px4_cascade] [--gains-dir configs/campaign]
+        [--controllers aipi_smc pid pid_dob px4_cascade]
+        [--gains-dir configs/gains/sprayer-30kg | --profile-gains]
         [--workers N | --serial | --scheduler tcp://HOST:8786] [--table RUNS.csv]
 
 One run = (controller, cell, seed) -> a row of spray metrics, appended to the
@@ -35,11 +36,18 @@ from vehicle_mock.study.campaign.report import format_table, summarise, write_fi
 from vehicle_mock.study.campaign.run import (  # noqa: E402
     ALL_CONTROLLERS,
     CONTROLLERS,
+    DEFAULT_GAINS_DIR,
     DEFAULT_PROFILE,
     RunConfig,
     controller_available,
 )
 from vehicle_mock.study.campaign.table import ResultsTable  # noqa: E402
+
+
+def _shown(path: Path) -> str:
+    """A path as the report names it: relative to the repository when inside it."""
+    resolved = Path(path).resolve()
+    return str(resolved.relative_to(ROOT) if resolved.is_relative_to(ROOT) else path)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -58,8 +66,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument(
         "--gains-dir",
         type=Path,
-        default=None,
-        help="tuned-<controller>.toml files overriding the profile's gains",
+        default=DEFAULT_GAINS_DIR,
+        help="the <controller>.toml gain files to fly (default: the sprayer's tuned gains)",
+    )
+    parser.add_argument(
+        "--profile-gains",
+        action="store_true",
+        help="fly the profile's gain files instead (the cascade on PX4's defaults)",
     )
     parser.add_argument("--table", type=Path, default=None, help="results CSV (resumable)")
     parser.add_argument("--workers", type=int, default=None, help="local processes (cores)")
@@ -71,7 +84,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    config = RunConfig(profile=args.profile, gains_dir=args.gains_dir, duration_s=args.duration)
+    gains_dir = None if args.profile_gains else args.gains_dir
+    config = RunConfig(profile=args.profile, gains_dir=gains_dir, duration_s=args.duration)
     controllers = []
     for name in args.controllers:
         why = controller_available(name, config)
@@ -125,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             "wall_time_s": round(wall, 1),
             "executor": executor,
             "table": str(table_path),
-            "gains": str(args.gains_dir) if args.gains_dir else str(args.profile),
+            "gains": _shown(gains_dir if gains_dir is not None else args.profile),
             "skipped_controllers": [c for c in args.controllers if c not in controllers],
         }
     )

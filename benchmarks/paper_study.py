@@ -4,8 +4,8 @@
         [--paper-duration 30] [--spray-duration S]
 
 Runs the ``paper`` and ``spray`` scenarios with aipi_smc, pid, px4_cascade and
-reference (tuned gains from configs/study/, see benchmarks/tune_controllers.py),
-prints the IAE table and the targets, and writes
+reference (the study's tuned gains, configs/gains/<vehicle>/<controller>-study.toml,
+see benchmarks/tune_controllers.py), prints the IAE table and the targets, and writes
 ``{"paper": {"iae": {...}, "iae_reduction_pct_vs_pid": {...}, ...}, "spray": {...}}``.
 The figures are what they are: nothing here adjusts a controller.
 """
@@ -26,7 +26,8 @@ from rich.console import Console  # noqa: E402
 
 from offboard.configuration import ConfigError  # noqa: E402
 from vehicle_mock.study.cli import _table  # noqa: E402
-from vehicle_mock.study.registry import CONTROLLERS, TUNED_DIR, tuned_path  # noqa: E402
+from vehicle_mock.study.gain_files import GAINS_DIR, study_gains_path  # noqa: E402
+from vehicle_mock.study.registry import CONTROLLERS  # noqa: E402
 from vehicle_mock.study.report import json_safe  # noqa: E402
 from vehicle_mock.study.scenario_catalogue import paper_scenario, spray_scenario  # noqa: E402
 from vehicle_mock.study.study_api import compare, make_progress  # noqa: E402
@@ -114,9 +115,9 @@ def main(argv: list[str] | None = None) -> int:
         section["targets"] = targets
         section["duration_s"] = result.scenario.duration_s
         section["tuned_gain_files"] = {
-            c: str(tuned_path(c, result.scenario.vehicle.name))
+            c: str(study_gains_path(c, result.scenario.vehicle.name))
             for c in CONTROLLERS
-            if tuned_path(c, result.scenario.vehicle.name).is_file()
+            if study_gains_path(c, result.scenario.vehicle.name).is_file()
         }
         output[name] = section
         console.print(_table(table))
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             console.print(f"  {_ok(value['met'])}  {name}: {key} = {shown}")
     output["wall_time_s"] = time.perf_counter() - start
     output["machine"] = {"python": platform.python_version(), "platform": platform.platform()}
-    output["tuned_dir"] = str(TUNED_DIR)
+    output["tuned_dir"] = str(GAINS_DIR)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(json_safe(output), indent=2) + "\n")

@@ -1,8 +1,9 @@
 """Tune every controller on the field's setpoint path with one budget, one seeded search
-and the spray metrics as the cost; write configs/campaign/tuned-<controller>.toml.
+and the spray metrics as the cost; write configs/gains/sprayer-30kg/<controller>.toml,
+the gain files the sprayer's profiles fly.
 
     python benchmarks/tune_campaign.py [--budget 24] [--controllers pid aipi_smc ...]
-        [--seed 0] [--out configs/campaign] [--quick] [--workers N] [--profile P]
+        [--seed 0] [--out configs/gains/sprayer-30kg] [--quick] [--workers N] [--profile P]
 
 The protocol (vehicle_mock/study/fair_tuning.py, docs/study.md "The fair protocol"):
 multiplicative factors on each controller's default gains in log space, the same
@@ -34,8 +35,6 @@ from offboard.profile import load_profile  # noqa: E402
 from vehicle_mock.study import fair_tuning as ft  # noqa: E402
 from vehicle_mock.study.report import json_safe  # noqa: E402
 from vehicle_mock.study.study_api import make_progress  # noqa: E402
-
-OUT = ROOT / "configs" / "campaign"
 
 
 class PoolEvaluator:
@@ -137,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget", type=int, default=ft.DEFAULT_BUDGET)
     parser.add_argument("--controllers", nargs="+", default=list(available), choices=available)
     parser.add_argument("--seed", type=int, default=ft.DEFAULT_SEED)
-    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--out", type=Path, default=ft.TUNED_GAINS_DIR)
     parser.add_argument("--quick", action="store_true", help="shorter tuning missions")
     parser.add_argument("--workers", type=int, default=min(4, os.cpu_count() or 1))
     parser.add_argument("--profile", type=Path, default=None, help="default configs/sim-px4.toml")

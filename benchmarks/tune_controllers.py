@@ -1,8 +1,9 @@
-"""Tune every controller on the nominal scenarios and write configs/study/tuned-*.toml.
+"""Tune every controller on the nominal scenarios; write the study's gain files
+configs/gains/<vehicle>/<controller>-study.toml.
 
     python benchmarks/tune_controllers.py [--controllers pid px4_cascade aipi_smc reference]
         [--vehicles paper-table1 sprayer-30kg] [--max-evaluations 80] [--seed 0]
-        [--out-dir configs/study] [--json OUT.json]
+        [--out-dir configs/gains] [--json OUT.json]
 
 The procedure (vehicle_mock/study/tuning.py, docs/study.md): log-scale multipliers on groups of
 each controller's default gains, deterministic seeded coordinate search, cost = sum
@@ -26,7 +27,8 @@ sys.path.insert(0, str(ROOT))
 
 from offboard.configuration import ConfigError  # noqa: E402
 from vehicle_mock.study import tomlio  # noqa: E402
-from vehicle_mock.study.registry import CONTROLLERS, TUNED_DIR, tuned_path  # noqa: E402
+from vehicle_mock.study.gain_files import GAINS_DIR, study_gains_path  # noqa: E402
+from vehicle_mock.study.registry import CONTROLLERS  # noqa: E402
 from vehicle_mock.study.report import json_safe  # noqa: E402
 from vehicle_mock.study.scenario_catalogue import nominal_scenarios  # noqa: E402
 from vehicle_mock.study.tuning import tune  # noqa: E402
@@ -35,7 +37,7 @@ VEHICLES = ("paper-table1", "sprayer-30kg")
 
 
 def write_tuned(result, vehicle: str, out_dir: Path, args) -> Path:
-    path = tuned_path(result.controller, vehicle, out_dir)
+    path = study_gains_path(result.controller, vehicle, out_dir)
     header = (
         f"Tuned {result.controller} gains for {vehicle}, by benchmarks/tune_controllers.py\n"
         f"on {datetime.date.today().isoformat()}: coordinate search on scenario "
@@ -66,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vehicles", nargs="+", default=list(VEHICLES))
     parser.add_argument("--max-evaluations", type=int, default=80)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out-dir", type=Path, default=TUNED_DIR)
+    parser.add_argument("--out-dir", type=Path, default=GAINS_DIR)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
     summary: dict = {}

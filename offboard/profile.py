@@ -104,7 +104,7 @@ class AutopilotConfig(StrictModel):
 
 
 class GainFiles(StrictModel):
-    """TOML gain file per controller (configs/control/...); None: library defaults."""
+    """TOML gain file per controller (configs/gains/<vehicle>/); None: library defaults."""
 
     aipi_smc: Path | None = None
     pid: Path | None = None

@@ -31,8 +31,8 @@ def run_offboard(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedPro
 
 def write_profile(tmp_path: Path, key_file: Path, connect_timeout_s: float = 15.0) -> Path:
     text = (REPO / "configs" / "sim-px4.toml").read_text()
-    control = REPO / "configs" / "control"
-    text = text.replace('= "control/', f'= "{control}/')  # the profile is moved away
+    gains = REPO / "configs" / "gains"
+    text = text.replace('= "gains/', f'= "{gains}/')  # the profile is moved away
     text = text.replace(
         'url = "udp:127.0.0.1:14550"',
         f'url = "udp:127.0.0.1:14550"\nconnect_timeout_s = {connect_timeout_s}',
@@ -149,7 +149,7 @@ def test_field_profile_on_the_simulators_port_passes_a_dry_run(personality, tmp_
             'url = "serial:///dev/ttyTHS1:921600"': f'url = "{url}"',
             'key_file = "/etc/sprayer/mavlink-signing.key"': f'key_file = "{key}"',
             # the profile is moved away from configs/, where its gains are
-            '= "control/': f'= "{REPO / "configs" / "control"}/',
+            '= "gains/': f'= "{REPO / "configs" / "gains"}/',
         }
         for field, simulator in connection.items():
             assert field in text, field

@@ -34,7 +34,7 @@ def short_pass_profile(autopilot: str, folder: Path) -> Path:
         r"(?m)^width_m = .*$": "width_m = 5.0",
         r"(?m)^length_m = .*$": "length_m = 10.0",
         # the profile's relative paths resolve against its own folder
-        r'"control/': f'"{REPO / "configs" / "control"}/',
+        r'"gains/': f'"{REPO / "configs" / "gains"}/',
     }
     for pattern, replacement in replacements.items():
         text, count = re.subn(pattern, replacement, text)

@@ -63,6 +63,7 @@ import numpy as np
 from offboard.app.controllers import build_control_step, make_controller
 from offboard.profile import Profile, load_profile
 from vehicle_mock.study import tomlio
+from vehicle_mock.study.gain_files import flown_gains_path, vehicle_gains_dir
 from vehicle_mock.study.scenario import InitialState, Scenario
 
 MAX_DIMS = 8  # the sampler's dimension: every space has at most this many knobs
@@ -72,6 +73,8 @@ LHS_FRACTION = 0.5
 CASCADE = "autopilot_cascade"
 TRANSLATIONAL = (0, 1, 2)
 TUNING_VEHICLE = "sprayer-30kg"
+# where the tuned files are written: the vehicle's gain folder, which its profiles read
+TUNED_GAINS_DIR = vehicle_gains_dir(TUNING_VEHICLE)
 
 
 # --- search spaces -------------------------------------------------------------------
@@ -567,11 +570,11 @@ def evaluation_task(args: EvaluationTask) -> MissionRun:
 
 
 def tuned_path(out: Path, controller: str) -> Path:
-    return Path(out) / f"tuned-{controller}.toml"
+    return flown_gains_path(controller, out)
 
 
 def write_tuned(out: Path, controller: str, gains: Any, info: dict[str, Any]) -> Path:
-    """``tuned-<controller>.toml``: ``[gains]`` (a gain file the profile's
+    """``<controller>.toml``: ``[gains]`` (a gain file the profile's
     ``control.gains.<kind>`` takes as is; for the cascade a CascadeGains table and the
     PX4 parameters under ``[tuning.px4_params]``) and ``[tuning]`` (cost, budget,
     missions, the command that produced it)."""

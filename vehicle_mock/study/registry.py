@@ -1,6 +1,6 @@
 """Named controllers for the study: how each one is built for a vehicle.
 
-Gains come from ``configs/study/tuned-<controller>-<vehicle>.toml`` (written by
+Gains come from ``configs/gains/<vehicle>/<controller>-study.toml`` (written by
 ``benchmarks/tune_controllers.py``) when that file exists, else the library's
 defaults. ``aipi_smc_paper`` is AIPI-SMC with the gain set printed in the paper;
 ``pid_dob`` the PID with a disturbance observer (given the applied input, as AIPI-SMC).
@@ -16,22 +16,18 @@ import numpy as np
 from offboard.configuration import load_config
 from offboard.control import Channels
 from vehicle_mock.study.controllers import SixChannelAdapter
+from vehicle_mock.study.gain_files import study_gains_path
 
-TUNED_DIR = Path(__file__).resolve().parents[2] / "configs" / "study"
 CONTROLLERS = ("aipi_smc", "pid", "px4_cascade", "reference")
 EXTRA_CONTROLLERS = ("aipi_smc_paper", "pid_dob")
 
 AIPI_DIAGNOSTIC_KEYS = ("R_hat", "Theta_hat", "S", "D_hat")
 
 
-def tuned_path(controller: str, vehicle_name: str, directory: Path | None = None) -> Path:
-    return (directory or TUNED_DIR) / f"tuned-{controller}-{vehicle_name}.toml"
-
-
 def _gains(model, controller: str, context, directory: Path | None, overrides: Any = None):
     if overrides is not None:
         return overrides
-    path = tuned_path(controller, context.vehicle.name, directory)
+    path = study_gains_path(controller, context.vehicle.name, directory)
     if path.is_file():
         return load_config(model, path, section="gains")
     return None
@@ -52,7 +48,8 @@ def aipi_estimates(diagnostics: dict[str, np.ndarray], inp) -> dict[str, np.ndar
 
 
 def make_factory(name: str, gains: Any = None, directory: Path | None = None):
-    """A ``ControllerFactory`` for a named controller (``gains`` overrides the file)."""
+    """A ``ControllerFactory`` for a named controller (``gains`` overrides the file;
+    ``directory`` the folder of the vehicles' gain folders, default ``configs/gains``)."""
     if name not in CONTROLLERS + EXTRA_CONTROLLERS:
         raise ValueError(
             f"unknown controller {name!r}; choose from {CONTROLLERS + EXTRA_CONTROLLERS}"

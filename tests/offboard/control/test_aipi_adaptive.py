@@ -19,9 +19,9 @@ ON_S, OFF_S, END_S = 1.0, 13.0, 30.0
 SLOSH_N = np.array([25.0, 10.0, 0.0])  # amplitude, 1.5 Hz
 SLOSH_HZ = 1.5
 WIND_N = np.array([-8.0, 20.0, 0.0])  # step at ON_S
-DEFAULT = "configs/control/aipi-smc-default.toml"
-ABLATION = "configs/control/aipi-smc-ablation-{}.toml"
-SCALED_PI = "configs/control/aipi-smc-scaled-pi.toml"
+DEFAULT = "configs/gains/sprayer-30kg/aipi_smc-default.toml"
+ABLATION = "configs/gains/sprayer-30kg/aipi_smc-ablation-{}.toml"
+SCALED_PI = "configs/gains/sprayer-30kg/aipi_smc-scaled-pi.toml"
 
 
 def field_gains(path: str = DEFAULT, **updates) -> AipiSmcGains:
@@ -201,7 +201,7 @@ def _paper_nn_reference(gains, xi):
 
 def test_paper_variant_is_the_printed_form():
     gains = AipiSmcGains.paper_printed(1)
-    assert load_config(AipiSmcGains, "configs/control/aipi-smc-paper.toml") == gains
+    assert load_config(AipiSmcGains, "configs/gains/paper-table1/aipi_smc-paper.toml") == gains
     assert gains.nn_inputs == "paper_state" and gains.adaptation_units == "paper"
     assert gains.use_nn and gains.use_switching and gains.adaptive_pi
     xi = np.array([12.0, 0.3, -7.0, -0.2, 3.0, 0.1])

@@ -282,14 +282,14 @@ def test_paper_printed_gain_set():
     c = AipiSmcGains.paper_printed(4).matrices()
     assert not np.array_equal(a["r1"], c["r1"])
     # the shipped config is the printed set with the seed that stabilises
-    loaded = load_config(AipiSmcGains, "configs/control/aipi-smc-paper.toml")
+    loaded = load_config(AipiSmcGains, "configs/gains/paper-table1/aipi_smc-paper.toml")
     assert loaded == AipiSmcGains.paper_printed(loaded.seed)
 
 
 def test_configs_load_and_default_config_is_the_default():
     """The field default is AipiSmcGains() (the tuned structure the study's gain files
     extend) with the adaptive parts in physical units on normalised NN inputs."""
-    loaded = load_config(AipiSmcGains, "configs/control/aipi-smc-default.toml")
+    loaded = load_config(AipiSmcGains, "configs/gains/sprayer-30kg/aipi_smc-default.toml")
     field = {
         "nn_inputs",
         "adaptation_units",

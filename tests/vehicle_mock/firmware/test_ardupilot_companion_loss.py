@@ -255,7 +255,7 @@ def test_offboard_refuses_a_vehicle_without_the_companion_failsafe(sitl, tmp_pat
         "set_companion_failsafe = true", "set_companion_failsafe = false"
     )
     assert "set_companion_failsafe = false" in text
-    text = text.replace('"control/', f'"{REPO / "configs" / "control"}/')
+    text = text.replace('"gains/', f'"{REPO / "configs" / "gains"}/')
     profile = tmp_path / "sim-ardupilot-quad-unconfigured.toml"
     profile.write_text(text)
 

@@ -167,5 +167,6 @@ def test_bad_baseline_configs_name_the_field(tmp_path, model, text, field):
 
 
 def test_shipped_baseline_configs_are_the_defaults():
-    assert load_config(PidGains, "configs/control/pid-default.toml") == PidGains()
-    assert load_config(CascadeGains, "configs/control/px4-cascade-default.toml") == CascadeGains()
+    folder = "configs/gains/sprayer-30kg"
+    assert load_config(PidGains, f"{folder}/pid-default.toml") == PidGains()
+    assert load_config(CascadeGains, f"{folder}/px4_cascade-default.toml") == CascadeGains()

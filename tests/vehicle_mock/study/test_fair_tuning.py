@@ -115,7 +115,7 @@ def test_tuned_file_round_trips_and_flies_through_the_profile(tmp_path):
     space = ft.search_spaces()["aipi_smc"]
     gains = space.apply(ft.default_gains("aipi_smc", profile), {n: 1.5 for n in space.names})
     path = ft.write_tuned(tmp_path, "aipi_smc", gains, _info("aipi_smc"))
-    assert path.name == "tuned-aipi_smc.toml"
+    assert path.name == "aipi_smc.toml"
     controller, loaded = ft.load_tuned(path)
     assert controller == "aipi_smc" and loaded == gains
     # a profile naming the file as its gain file flies exactly these gains

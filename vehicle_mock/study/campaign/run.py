@@ -1,9 +1,10 @@
 """One campaign run: ``(controller, cell, seed)`` -> a flat row of metrics.
 
 The controller is built from the profile (``configs/sim-px4.toml``) or, when a gains
-directory is given, from its ``tuned-<controller>.toml``; the PX4-style cascade's
-tuned file (:mod:`vehicle_mock.study.fair_tuning`) is set as the autopilot's PX4
-parameters before the first tick, as the tuner flew it. Everything a run does follows from
+directory is given (the campaign's default: the sprayer's, ``configs/gains/sprayer-30kg``),
+from its ``<controller>.toml``; the PX4-style cascade's tuned file
+(:mod:`vehicle_mock.study.fair_tuning`) is set as the autopilot's PX4 parameters before
+the first tick, as the tuner flew it. Everything a run does follows from
 its arguments and its seed: the same row whichever process computes it.
 """
 
@@ -19,9 +20,12 @@ from typing import Any
 
 from vehicle_mock.study.campaign.grid import Cell, RunSpec
 from vehicle_mock.study.campaign.mission import DUMP_FRACTION, EVENT_WINDOW_S, campaign_scenario
+from vehicle_mock.study.gain_files import flown_gains_path, vehicle_gains_dir
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_PROFILE = REPO / "configs" / "sim-px4.toml"
+# the fair tuning's output (fair_tuning.TUNED_GAINS_DIR), which the profile's gains name
+DEFAULT_GAINS_DIR = vehicle_gains_dir("sprayer-30kg")
 # campaign name -> the setpoint loop's controller name
 SETPOINT_NAME = {
     "aipi_smc": "aipi_smc",
@@ -73,7 +77,7 @@ class RunConfig:
         if self.gains_dir is None:
             return None
         for name in {controller, SETPOINT_NAME[controller]}:
-            path = Path(self.gains_dir) / f"tuned-{name}.toml"
+            path = flown_gains_path(name, Path(self.gains_dir))
             if path.is_file():
                 return path
         return None

@@ -11,7 +11,7 @@ from vehicle_mock.study.campaign.run import ABLATIONS, RunConfig, _control_step
 REPO = Path(__file__).resolve().parents[4]
 
 
-@pytest.mark.parametrize("gains_dir", [None, REPO / "configs" / "campaign"])
+@pytest.mark.parametrize("gains_dir", [None, REPO / "configs" / "gains" / "sprayer-30kg"])
 def test_each_ablation_switches_off_its_parts_and_keeps_the_other_gains(gains_dir):
     config = RunConfig(gains_dir=gains_dir)
     whole = _control_step("aipi_smc", config).controller.gains

@@ -131,7 +131,7 @@ def test_attitude_gain_scales_the_autopilot_attitude_p(sprayer):
 def test_the_tuned_cascade_flies_its_file_under_the_scaled_attitude_gain(sprayer):
     from vehicle_mock.study.fair_tuning import load_tuned
 
-    tuned_file = REPO / "configs" / "campaign" / "tuned-autopilot_cascade.toml"
+    tuned_file = REPO / "configs" / "gains" / "sprayer-30kg" / "autopilot_cascade.toml"
     _, tuned = load_tuned(tuned_file)
     seen = {}
 
