@@ -6,7 +6,8 @@ the gain files the sprayer's profiles fly.
         [--seed 0] [--out configs/gains/sprayer-30kg] [--quick] [--workers N] [--profile P]
 
 The protocol (vehicle_mock/study/fair_tuning.py, docs/study.md "The fair protocol"):
-multiplicative factors on each controller's default gains in log space, the same
+multiplicative factors in log space on each controller's hand defaults
+(configs/gains/sprayer-30kg/<controller>-default.toml; PX4's for the cascade), the same
 Latin-hypercube + compass search with the same number of evaluations for all, cost =
 sum over the tuning missions (tune_spray, tune_spray_low_fill, tune_spray_windy; none
 shares geometry, wind or seed with the evaluation) of XTE p95, height p95, recovery
@@ -31,7 +32,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from offboard.profile import load_profile  # noqa: E402
 from vehicle_mock.study import fair_tuning as ft  # noqa: E402
 from vehicle_mock.study.report import json_safe  # noqa: E402
 from vehicle_mock.study.study_api import make_progress  # noqa: E402
@@ -170,8 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                 best = int(np.argmin(result.costs))
                 factors = space.factors(result.best_log_factors)
                 stages, stage_costs = choose_stages(controller, factors, evaluator, progress)
-                loaded = load_profile(args.profile or ft.DEFAULT_PROFILE)
-                gains = space.apply(ft.default_gains(controller, loaded), factors)
+                gains = space.apply(ft.default_gains(controller), factors)
                 info = {
                     "controller": controller,
                     "cost": result.best_cost,

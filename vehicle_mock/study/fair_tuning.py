@@ -63,7 +63,7 @@ import numpy as np
 from offboard.app.controllers import build_control_step, make_controller
 from offboard.profile import Profile, load_profile
 from vehicle_mock.study import tomlio
-from vehicle_mock.study.gain_files import flown_gains_path, vehicle_gains_dir
+from vehicle_mock.study.gain_files import default_gains_path, flown_gains_path, vehicle_gains_dir
 from vehicle_mock.study.scenario import InitialState, Scenario
 
 MAX_DIMS = 8  # the sampler's dimension: every space has at most this many knobs
@@ -450,14 +450,16 @@ def staged_profile(profile: Profile, stages: dict[str, str] | None) -> Profile:
     return type(profile).model_validate(staged.model_dump())
 
 
-def default_gains(controller: str, profile: Profile) -> Any:
-    """The gains the field flies by default: the profile's gain file (library
-    defaults without one); for the cascade the PX4 parameter defaults."""
+def default_gains(controller: str, directory: Path = TUNED_GAINS_DIR) -> Any:
+    """The gains the search starts from: the hand defaults ``<controller>-default.toml``
+    of the vehicle's gain folder; for the cascade the PX4 parameter defaults. Not the
+    profile's gains: those are the tuned files this search writes, and a search starting
+    from its own result would not repeat."""
     if controller == CASCADE:
         from vehicle_mock.autopilot.cascade import CascadeGains
 
         return CascadeGains()
-    path = getattr(profile.control.gains, controller, None)
+    path = default_gains_path(controller, directory)
     return make_controller(controller, path).gains  # type: ignore[attr-defined]
 
 
@@ -557,9 +559,8 @@ def evaluation_task(args: EvaluationTask) -> MissionRun:
     """Pool entry point: ``(controller, factors, mission, quick, profile, stages)`` ->
     run. Everything is rebuilt from names in the worker (nothing unpicklable crosses)."""
     controller, factors, mission, quick, profile, stages = args
-    loaded = load_profile(profile or DEFAULT_PROFILE)
     space = search_spaces()[controller]
-    gains = space.apply(default_gains(controller, loaded), factors)
+    gains = space.apply(default_gains(controller), factors)
     return fly_mission(
         controller, gains, mission, quick=quick, profile=Path(profile) if profile else None,
         stages=stages,

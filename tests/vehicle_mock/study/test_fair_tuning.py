@@ -78,8 +78,7 @@ def test_search_finds_the_minimum_of_a_synthetic_cost():
 
 def test_factors_scale_the_translational_gains_only():
     space = ft.search_spaces()["pid"]
-    profile = load_profile(ft.DEFAULT_PROFILE)
-    base = ft.default_gains("pid", profile)
+    base = ft.default_gains("pid")
     tuned = space.apply(base, {"kp": 2.0, "ki": 1.0, "kd": 0.5})
     assert tuned.kp[:3] == pytest.approx(tuple(2.0 * v for v in base.kp[:3]))
     assert tuned.kp[3:] == base.kp[3:] and tuned.ki == base.ki
@@ -111,9 +110,8 @@ def _info(controller, gains_cost=1.0):
 
 
 def test_tuned_file_round_trips_and_flies_through_the_profile(tmp_path):
-    profile = load_profile(ft.DEFAULT_PROFILE)
     space = ft.search_spaces()["aipi_smc"]
-    gains = space.apply(ft.default_gains("aipi_smc", profile), {n: 1.5 for n in space.names})
+    gains = space.apply(ft.default_gains("aipi_smc"), {n: 1.5 for n in space.names})
     path = ft.write_tuned(tmp_path, "aipi_smc", gains, _info("aipi_smc"))
     assert path.name == "aipi_smc.toml"
     controller, loaded = ft.load_tuned(path)
@@ -133,7 +131,7 @@ def test_the_chosen_stages_reach_the_campaign_control_step(tmp_path):
     from vehicle_mock.study.campaign.run import RunConfig, _control_step
 
     profile = load_profile(ft.DEFAULT_PROFILE)
-    gains = ft.default_gains("pid", profile)
+    gains = ft.default_gains("pid")
     stages = {"attitude_lag": "identified", "shaper": "notch"}
     assert stages in ft.STAGE_CHOICES
     ft.write_tuned(tmp_path, "pid", gains, {**_info("pid"), "stages": stages})
@@ -210,8 +208,7 @@ def test_tuning_missions_share_no_reference_with_the_evaluation():
 
 def test_an_evaluation_is_deterministic_and_scored_by_spray_metrics():
     # the first line of the quick low-fill mission (run-up and 16 m sprayed)
-    profile = load_profile(ft.DEFAULT_PROFILE)
-    gains = ft.default_gains("pid", profile)
+    gains = ft.default_gains("pid")
     runs = [
         ft.fly_mission("pid", gains, "tune_spray_low_fill", quick=True, duration_s=7.5)
         for _ in range(2)
@@ -219,3 +216,17 @@ def test_an_evaluation_is_deterministic_and_scored_by_spray_metrics():
     assert runs[0] == runs[1]
     assert runs[0].diverged is None and 0.0 < runs[0].metrics["xte_p95_m"] < 0.25
     assert math.isfinite(runs[0].cost) and runs[0].cost < 10.0
+
+
+@pytest.mark.parametrize("controller", ["pid", "aipi_smc", "pid_dob", ft.CASCADE])
+def test_the_shipped_tuned_files_are_the_hand_defaults_times_their_factors(controller):
+    from offboard.configuration import read_toml
+
+    path = ft.tuned_path(ft.TUNED_GAINS_DIR, controller)
+    name, tuned = ft.load_tuned(path)
+    assert name == controller
+    factors = read_toml(path)["tuning"]["factors"]
+    space = ft.search_spaces()[controller]
+    # what the tuner wrote is what its recorded factors make of the hand defaults
+    assert tuned == space.apply(ft.default_gains(controller), factors)
+    assert tuned != ft.default_gains(controller)
