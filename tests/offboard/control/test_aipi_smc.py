@@ -287,7 +287,7 @@ def test_paper_printed_gain_set():
 
 
 def test_configs_load_and_default_config_is_the_default():
-    """The field default is AipiSmcGains() (the tuned structure the study's gain files
+    """The hand defaults are AipiSmcGains() (the tuned structure the study's gain files
     extend) with the adaptive parts in physical units on normalised NN inputs."""
     loaded = load_config(AipiSmcGains, "configs/gains/sprayer-30kg/aipi_smc-default.toml")
     field = {

@@ -230,3 +230,18 @@ def test_the_shipped_tuned_files_are_the_hand_defaults_times_their_factors(contr
     # what the tuner wrote is what its recorded factors make of the hand defaults
     assert tuned == space.apply(ft.default_gains(controller), factors)
     assert tuned != ft.default_gains(controller)
+
+
+@pytest.mark.parametrize(
+    "profile",
+    ["sim-px4", "sim-ardupilot", "firmware/px4-offboard", "firmware/px4-offboard-short",
+     "firmware/ardupilot-offboard", "firmware/ardupilot-offboard-short"],
+)  # fmt: skip
+def test_the_sprayer_profiles_fly_what_the_tuner_writes(profile):
+    from vehicle_mock.study.campaign.run import DEFAULT_GAINS_DIR
+
+    gains = load_profile(REPO / "configs" / profile).control.gains
+    for kind in ("aipi_smc", "pid", "pid_dob"):
+        flown = Path(getattr(gains, kind)).resolve()
+        assert flown == ft.tuned_path(ft.TUNED_GAINS_DIR, kind).resolve(), kind
+    assert DEFAULT_GAINS_DIR == ft.TUNED_GAINS_DIR  # and the campaign flies them too
