@@ -30,6 +30,11 @@ def test_bundled_profiles_load(name):
         assert profile.connection.signing.enabled
         assert profile.flight.arming == "pilot"
         assert profile.limits.max_tilt_deg <= 25.0
+        # AIPI-SMC has not completed the firmware campaign: the field flies PID on the
+        # gains measured through the firmware (the profile's comment has the figures)
+        assert profile.control.controller == "pid"
+        assert profile.control.gains.pid is not None
+        assert profile.control.gains.pid.name == "pid-default.toml"
 
 
 def test_profile_errors_name_the_field(tmp_path):
