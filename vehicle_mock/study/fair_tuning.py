@@ -63,6 +63,7 @@ import numpy as np
 from offboard.app.controllers import make_controller
 from offboard.profile import Profile, load_profile
 from vehicle_mock.study import tomlio
+from vehicle_mock.study.gain_files import default_gains_path, flown_gains_path, vehicle_gains_dir
 from vehicle_mock.study.scenario import InitialState, Scenario
 
 MAX_DIMS = 8  # the sampler's dimension: every space has at most this many knobs
@@ -72,6 +73,8 @@ LHS_FRACTION = 0.5
 CASCADE = "autopilot_cascade"
 TRANSLATIONAL = (0, 1, 2)
 TUNING_VEHICLE = "sprayer-30kg"
+# where the tuned files are written: the vehicle's gain folder, which its profiles read
+TUNED_GAINS_DIR = vehicle_gains_dir(TUNING_VEHICLE)
 
 
 # --- search spaces -------------------------------------------------------------------
@@ -447,14 +450,16 @@ def staged_profile(profile: Profile, stages: dict[str, str] | None) -> Profile:
     return type(profile).model_validate(staged.model_dump())
 
 
-def default_gains(controller: str, profile: Profile) -> Any:
-    """The gains the field flies by default: the profile's gain file (library
-    defaults without one); for the cascade the PX4 parameter defaults."""
+def default_gains(controller: str, directory: Path = TUNED_GAINS_DIR) -> Any:
+    """The gains the search starts from: the hand defaults ``<controller>-default.toml``
+    of the vehicle's gain folder; for the cascade the PX4 parameter defaults. Not the
+    profile's gains: those are the tuned files this search writes, and a search starting
+    from its own result would not repeat."""
     if controller == CASCADE:
         from vehicle_mock.autopilot.cascade import CascadeGains
 
         return CascadeGains()
-    path = getattr(profile.control.gains, controller, None)
+    path = default_gains_path(controller, directory)
     return make_controller(controller, path).gains  # type: ignore[attr-defined]
 
 
@@ -551,9 +556,8 @@ def evaluation_task(args: EvaluationTask) -> MissionRun:
     """Pool entry point: ``(controller, factors, mission, quick, profile, stages)`` ->
     run. Everything is rebuilt from names in the worker (nothing unpicklable crosses)."""
     controller, factors, mission, quick, profile, stages = args
-    loaded = load_profile(profile or DEFAULT_PROFILE)
     space = search_spaces()[controller]
-    gains = space.apply(default_gains(controller, loaded), factors)
+    gains = space.apply(default_gains(controller), factors)
     return fly_mission(
         controller, gains, mission, quick=quick, profile=Path(profile) if profile else None,
         stages=stages,
@@ -564,11 +568,11 @@ def evaluation_task(args: EvaluationTask) -> MissionRun:
 
 
 def tuned_path(out: Path, controller: str) -> Path:
-    return Path(out) / f"tuned-{controller}.toml"
+    return flown_gains_path(controller, out)
 
 
 def write_tuned(out: Path, controller: str, gains: Any, info: dict[str, Any]) -> Path:
-    """``tuned-<controller>.toml``: ``[gains]`` (a gain file the profile's
+    """``<controller>.toml``: ``[gains]`` (a gain file the profile's
     ``control.gains.<kind>`` takes as is; for the cascade a CascadeGains table and the
     PX4 parameters under ``[tuning.px4_params]``) and ``[tuning]`` (cost, budget,
     missions, the command that produced it)."""
