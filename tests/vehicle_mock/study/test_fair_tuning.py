@@ -232,16 +232,27 @@ def test_the_shipped_tuned_files_are_the_hand_defaults_times_their_factors(contr
     assert tuned != ft.default_gains(controller)
 
 
-@pytest.mark.parametrize(
-    "profile",
-    ["sim-px4", "sim-ardupilot", "firmware/px4-offboard", "firmware/px4-offboard-short",
-     "firmware/ardupilot-offboard", "firmware/ardupilot-offboard-short"],
-)  # fmt: skip
+@pytest.mark.parametrize("profile", ["sim-px4", "sim-ardupilot"])
 def test_the_sprayer_profiles_fly_what_the_tuner_writes(profile):
     from vehicle_mock.study.campaign.run import DEFAULT_GAINS_DIR
 
     gains = load_profile(REPO / "configs" / profile).control.gains
-    for kind in ("aipi_smc", "pid", "pid_dob"):
+    for kind in ("pid", "pid_dob"):
         flown = Path(getattr(gains, kind)).resolve()
         assert flown == ft.tuned_path(ft.TUNED_GAINS_DIR, kind).resolve(), kind
-    assert DEFAULT_GAINS_DIR == ft.TUNED_GAINS_DIR  # and the campaign flies them too
+    # AIPI-SMC's tuned file flies worse over MAVLink than its defaults (configs/README.md)
+    default = (ft.TUNED_GAINS_DIR / "aipi_smc-default.toml").resolve()
+    assert Path(gains.aipi_smc).resolve() == default
+    assert DEFAULT_GAINS_DIR == ft.TUNED_GAINS_DIR  # and the campaign reads the same folder
+
+
+@pytest.mark.parametrize(
+    "profile",
+    ["firmware/px4-offboard", "firmware/px4-offboard-short",
+     "firmware/ardupilot-offboard", "firmware/ardupilot-offboard-short"],
+)  # fmt: skip
+def test_the_firmware_profiles_fly_the_gains_measured_on_the_firmware(profile):
+    gains = load_profile(REPO / "configs" / profile).control.gains
+    for kind in ("aipi_smc", "pid", "pid_dob"):
+        flown = Path(getattr(gains, kind)).resolve()
+        assert flown == (ft.TUNED_GAINS_DIR / f"{kind}-default.toml").resolve(), kind
