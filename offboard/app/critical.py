@@ -7,10 +7,13 @@ acknowledges it or is seen obeying, for ``CRITICAL_COMMAND_PATIENCE_S``.
 from __future__ import annotations
 
 import asyncio
+import logging
 import time
 from collections.abc import Awaitable, Callable
 
 from offboard.autopilot import AutopilotDriver, CommandResult
+
+logger = logging.getLogger(__name__)
 
 CRITICAL_COMMAND_PATIENCE_S = 10.0
 
@@ -58,3 +61,36 @@ async def pump_off_until_confirmed(
 ) -> tuple[CommandResult, int]:
     """Pump off until acknowledged: no pump state on the wire to watch."""
     return await until_confirmed(lambda: driver.pump(False, fraction), lambda: False)
+
+
+EventSink = Callable[[str, str], None]  # (kind, text) for the record and the ground station
+
+
+async def switch_pump(driver: AutopilotDriver, on: bool, fraction: float, event: EventSink) -> None:
+    """Pump on (asked once: a lost ACK is seen on the next switch), or off until
+    acknowledged; what went wrong goes to ``event``."""
+    if on:
+        result = await driver.pump(True, fraction)
+    else:
+        result, attempts = await pump_off_until_confirmed(driver, fraction)
+        if attempts > 1:
+            event("pump_retry", f"off: {attempts} attempts")
+    if not result.ok:
+        logger.warning("pump %s: %s", "on" if on else "off", result.value)
+        event("pump", f"{'on' if on else 'off'}: {result.value}")
+
+
+async def hand_back(driver: AutopilotDriver, action: str, event: EventSink) -> None:
+    """The autopilot to the hand-back ``action``'s mode until it is seen there."""
+    result, attempts = await hand_back_until_confirmed(driver, action)
+    if attempts > 1:
+        event("hand_back_retry", f"{action}: {attempts} attempts")
+    event("hand_back", f"{action}: {result.value}")
+
+
+async def lift_off(driver: AutopilotDriver, height_m: float, event: EventSink) -> None:
+    """Whatever the stack needs to leave the ground for position targets."""
+    result = await driver.lift_off(height_m)
+    if not result.ok:
+        logger.warning("take-off for position targets: %s", result.value)
+    event("lift_off", f"{height_m:.1f} m: {result.value}")

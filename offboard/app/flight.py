@@ -19,14 +19,13 @@ import contextlib
 import logging
 import signal
 import time
-from collections.abc import Coroutine
 from pathlib import Path
 from typing import Any
 
 from offboard.app.arming import engage_and_arm, engage_error, engage_status
 from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import build_control_step, build_flight_tick, controller_for
-from offboard.app.critical import hand_back_until_confirmed, pump_off_until_confirmed
+from offboard.app.critical import hand_back, lift_off, switch_pump
 from offboard.app.mission_factory import build_mission
 from offboard.app.preflight import (
     check_vehicle,
@@ -38,11 +37,14 @@ from offboard.app.preflight import (
 from offboard.app.record import FileOpener, FlightRecorder, RecordUnavailable, open_file
 from offboard.app.results import FlightOptions, FlightResult
 from offboard.app.session import EndpointOpener, Session, load_signing, open_session, publish_values
+from offboard.app.signals import stop_signals
 from offboard.app.step import ControlStep
 from offboard.app.stream import SetpointStream
 from offboard.app.supervisor import Do, FlightSupervisor, Outcome
 from offboard.app.takeover import prepare_takeover
-from offboard.app.tick import EMPTY_TANK_L, FlightTick, TankLevel, TickInput, TickOutput
+from offboard.app.tank_inbox import TankInbox
+from offboard.app.tasks import SideTasks
+from offboard.app.tick import EMPTY_TANK_L, FlightTick, TickInput, TickOutput
 from offboard.app.timing import LoopStats, VehicleTicker, WallTicker, set_realtime_priority
 from offboard.autopilot import AutopilotDriver, PreflightRefused, TelemetryDecoder, VehicleLink
 from offboard.autopilot.link import LinkMonitor
@@ -56,12 +58,6 @@ from offboard.state import VehicleState
 
 logger = logging.getLogger(__name__)
 
-# every way an operator's session ends: each one hands the vehicle back and closes the record
-STOP_SIGNALS = tuple(
-    getattr(signal, name)
-    for name in ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
-    if hasattr(signal, name)
-)
 # events the operator must see in the log as well as in the record
 WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe"})
 
@@ -93,12 +89,12 @@ class Flight:
             failsafe.max_link_loss, failsafe.max_round_trip_s, failsafe.link_degraded_s
         )
         self._stop_reason: str | None = None
-        self._side_tasks: set[asyncio.Task[Any]] = set()
+        self.side_tasks = SideTasks()
         self.session: Session | None = None
         self.driver: AutopilotDriver | None = None
         self.recorder: FlightRecorder | None = None
         self.tick: FlightTick | None = None
-        self._pending_tank: list[TankLevel] = []
+        self.tank_inbox = TankInbox(profile.tank.source)
         self.stream: SetpointStream | None = None
         self.kernels_compile_s: float | None = None
         self._vehicle_ticker = VehicleTicker(self.stats) if self.clock_mode == "vehicle" else None
@@ -158,12 +154,6 @@ class Flight:
             # a second Ctrl-C must not cut the hand-back or the record short
             logger.warning("%s: already stopping; finishing the hand-back and the record", sig.name)
 
-    def _spawn(self, coro: Coroutine[Any, Any, Any]) -> asyncio.Task[Any]:
-        task = asyncio.create_task(coro)
-        self._side_tasks.add(task)
-        task.add_done_callback(self._side_tasks.discard)
-        return task
-
     # --- the flight -------------------------------------------------------------------
 
     async def run(self) -> FlightResult:
@@ -176,19 +166,8 @@ class Flight:
         except RecordUnavailable as exc:
             logger.error("%s", exc)
             return FlightResult(Outcome.REFUSED, f"record: {exc}", None, record_problems=[str(exc)])
-        loop = asyncio.get_running_loop()
-        installed: list[signal.Signals] = []
-        if self.options.install_signal_handlers:
-            for sig in STOP_SIGNALS:
-                with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                    loop.add_signal_handler(sig, self._on_signal, sig)
-                    installed.append(sig)
-        try:
+        with stop_signals(self._on_signal, self.options.install_signal_handlers):
             return await self._run(recorder)
-        finally:
-            # the handlers stay until the record is written: a late Ctrl-C cannot cut it
-            for sig in installed:
-                loop.remove_signal_handler(sig)
 
     async def _run(self, recorder: FlightRecorder) -> FlightResult:
         profile = self.profile
@@ -220,10 +199,7 @@ class Flight:
                 Outcome.ABORTED, f"internal error: {type(exc).__name__}: {exc}", None
             )
         finally:
-            for task in list(self._side_tasks):
-                if not task.done():
-                    with contextlib.suppress(TimeoutError, asyncio.CancelledError, Exception):
-                        await asyncio.wait_for(asyncio.shield(task), 2.0)
+            await self.side_tasks.drain()
             if mqtt_task is not None:
                 mqtt_task.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -241,8 +217,7 @@ class Flight:
             raise ConfigError("tank.mqtt: tank.source = 'mqtt' needs a [tank.mqtt] table")
 
         def on_reading(received_s: float, volume_l: float, sensor_t: float | None) -> None:
-            stamp = received_s if sensor_t is None else sensor_t
-            self._pending_tank.append(TankLevel(stamp, volume_l, "mqtt"))
+            self.tank_inbox.put(received_s if sensor_t is None else sensor_t, volume_l, "mqtt")
 
         return asyncio.create_task(MqttTankSource(mqtt, on_reading).run())
 
@@ -254,12 +229,7 @@ class Flight:
         elif part == "position" and self._vehicle_ticker is not None:
             self._vehicle_ticker.notify()
         elif part == "tank" and (reading := self.session.decoder.tank) is not None:
-            level = TankLevel(reading.received_s, reading.liquid_volume_l, reading.source)
-            if self.profile.tank.source == reading.source:  # the profile's source alone
-                self._pending_tank.append(level)
-
-    def _tank_reading(self) -> float | None:
-        return self._pending_tank[-1].volume_l if self._pending_tank else None
+            self.tank_inbox.put(reading.received_s, reading.liquid_volume_l, reading.source)
 
     # --- before the loop --------------------------------------------------------------
 
@@ -289,7 +259,7 @@ class Flight:
                 driver,
                 session.decoder,
                 profile,
-                self._tank_reading,
+                self.tank_inbox.latest_l,
                 self.tank_estimator,
                 waiting.update_waiting,
             )
@@ -316,11 +286,13 @@ class Flight:
         self._set_realtime_priority()
         stream = self.stream = SetpointStream(session.link)
         stream.on = True
-        watchdog = self._spawn(
+        watchdog = self.side_tasks.spawn(
             stream.watch(
                 self.supervisor.setpoint_gap_limit_s,
                 lambda: self.supervisor.armed_once,
-                lambda reason: self._watchdog_hand_back(driver),
+                lambda _reason: hand_back(
+                    driver, self.profile.failsafe.on_control_fault, self._event_now
+                ),
                 lambda text: self._event(self.flight_time_s, "watchdog", text),
             )
         )
@@ -371,15 +343,15 @@ class Flight:
                 engage=engage_status(engage_task),
                 engage_error=engage_error(engage_task),
             )
-            levels, self._pending_tank = self._pending_tank, []
             out = tick.update(
                 TickInput(
                     snapshot,
                     state,
-                    levels,
+                    self.tank_inbox.take(),
                     decoder.home_enu_m,
                     self._link_quality(link, wall),
                     period_s,
+                    link.quality.last_round_trip_s,
                 )
             )
             for t_s, kind, text in out.events:
@@ -397,7 +369,9 @@ class Flight:
             if do is Do.START_ENGAGE:
                 flight = self.profile.flight
                 patience_s = self.profile.autopilot.engage_patience_s
-                engage_task = self._spawn(engage_and_arm(driver, decoder, flight, patience_s))
+                engage_task = self.side_tasks.spawn(
+                    engage_and_arm(driver, decoder, flight, patience_s)
+                )
             self._carry_out(out, driver, state.vehicle_time_s)
             if out.row is not None:
                 self._record(out.row, period_s, snapshot.state_age_s, t_compute)
@@ -425,9 +399,9 @@ class Flight:
         if self.session is not None and out.reference is not None:
             self.session.ground_station.phase(out.phase)
         if out.lift_off_m is not None:
-            self._spawn(self._lift_off(driver, out.lift_off_m))
+            self.side_tasks.spawn(lift_off(driver, out.lift_off_m, self._event_now))
         if out.pump_on is not None:
-            self._spawn(self._pump(out.pump_on))
+            self.side_tasks.spawn(self._pump(out.pump_on))
         stream, system = self.stream, link.target_system or 1
         assert stream is not None
         if out.target is not None:
@@ -442,7 +416,7 @@ class Flight:
                 )
             )
         if out.do is Do.DISARM:
-            self._spawn(driver.arm(False))
+            self.side_tasks.spawn(driver.arm(False))
 
     async def _next_tick(
         self, ticker: WallTicker, decoder: TelemetryDecoder
@@ -468,27 +442,15 @@ class Flight:
         (None: nothing to hand back; the supervisor decided what the outcome is)."""
         if self.stream is not None:
             self.stream.on = False
-        t = self.flight_time_s
-        self._event(t, "failsafe", reason)
+        self._event(self.flight_time_s, "failsafe", reason)
         pump_off = asyncio.ensure_future(self._pump(False))
         if action is not None:
-            result, attempts = await hand_back_until_confirmed(driver, action)
-            if attempts > 1:
-                self._event(t, "hand_back_retry", f"{action}: {attempts} attempts")
-            self._event(t, "hand_back", f"{action}: {result.value}")
+            await hand_back(driver, action, self._event_now)
         await pump_off
         return FlightResult(outcome, reason, None)
 
-    async def _watchdog_hand_back(self, driver: AutopilotDriver) -> None:
-        action = self.profile.failsafe.on_control_fault
-        result, _attempts = await hand_back_until_confirmed(driver, action)
-        self._event(self.flight_time_s, "hand_back", f"{action}: {result.value}")
-
-    async def _lift_off(self, driver: AutopilotDriver, height_m: float) -> None:
-        result = await driver.lift_off(height_m)
-        if not result.ok:
-            logger.warning("take-off for position targets: %s", result.value)
-        self._event(self.flight_time_s, "lift_off", f"{height_m:.1f} m: {result.value}")
+    def _event_now(self, kind: str, text: str) -> None:
+        self._event(self.flight_time_s, kind, text)
 
     def _event(self, t_s: float, kind: str, text: str) -> None:
         if kind in WARNING_EVENTS:
@@ -503,8 +465,6 @@ class Flight:
         problem = self._link_monitor.sample(link, wall)
         if self._link_monitor.new_problem is not None:
             self._event(self.flight_time_s, "link_quality", self._link_monitor.new_problem)
-        # control.link_delay_s = "measured": the tick accounts for the last round trip
-        self.step.set_link_delay(link.quality.last_round_trip_s)
         return problem
 
     def _record(
@@ -526,19 +486,10 @@ class Flight:
             self._event(0.0, "realtime", set_realtime_priority(priority))
 
     async def _pump(self, on: bool) -> None:
-        driver = self.driver
-        if driver is None:
-            return
-        fraction = self.profile.tank.pump_flow_lpm / self.profile.tank.pump_max_flow_lpm
-        if on:
-            result = await driver.pump(True, fraction)
-        else:
-            result, attempts = await pump_off_until_confirmed(driver, fraction)
-            if attempts > 1:
-                self._event(self.flight_time_s, "pump_retry", f"off: {attempts} attempts")
-        if not result.ok:
-            logger.warning("pump %s: %s", "on" if on else "off", result.value)
-            self._event(self.flight_time_s, "pump", f"{'on' if on else 'off'}: {result.value}")
+        if self.driver is not None:
+            tank = self.profile.tank
+            fraction = tank.pump_flow_lpm / tank.pump_max_flow_lpm
+            await switch_pump(self.driver, on, fraction, self._event_now)
 
     def _write_record(self, result: FlightResult) -> Path | None:
         recorder = self.recorder

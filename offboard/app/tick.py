@@ -73,6 +73,8 @@ class TickInput:
     link_problem: str | None = None
     # the edge's own measure of the loop period, for the record (None: not known)
     period_s: float | None = None
+    # the link's last measured round trip (control.link_delay_s = "measured" uses it)
+    round_trip_s: float = math.nan
 
 
 @dataclass
@@ -152,6 +154,7 @@ class FlightTick:
         self.flight_time_s = supervisor.flight_time_s(snap.now)
         for level in inp.tank_levels:
             self.tank_reported_l = level.volume_l
+        self.step.set_link_delay(inp.round_trip_s)
         if inp.link_problem is not None and supervisor.armed_once:
             return self._hand_back(self.profile.failsafe.on_link_degraded, inp.link_problem)
         plan = self.plan

@@ -1,0 +1,25 @@
+"""Tank levels as they arrive (FUEL_STATUS or the tank battery over MAVLink, or MQTT),
+kept for the next tick: only the profile's own source counts."""
+
+from __future__ import annotations
+
+from offboard.app.tick import TankLevel
+
+
+class TankInbox:
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self._levels: list[TankLevel] = []
+
+    def put(self, stamp_s: float, volume_l: float, source: str) -> None:
+        if source == self.source:
+            self._levels.append(TankLevel(stamp_s, volume_l, source))
+
+    def take(self) -> list[TankLevel]:
+        """Everything since the last tick, oldest first."""
+        levels, self._levels = self._levels, []
+        return levels
+
+    def latest_l(self) -> float | None:
+        """The newest level not yet taken (the pre-flight check waits for one)."""
+        return self._levels[-1].volume_l if self._levels else None
