@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from offboard.app.mission_factory import ground_height_m
 from offboard.app.plan import FlightPlan, finite
 from offboard.app.step import Command, ControlFault, ControlStep
 from offboard.app.supervisor import Decision, Do, FlightSupervisor, Outcome, Snapshot
@@ -281,7 +282,7 @@ class FlightTick:
         home_enu_m: np.ndarray | None,
         mode_name: str,
     ) -> None:
-        ground_z_m = self.ground_height_m(state, home_enu_m)
+        ground_z_m = ground_height_m(self.profile, state, home_enu_m)
         plan = self.plan = self.plan_for(state, ground_z_m)
         if self.position_targets and self.profile.flight.takeoff != "airborne":
             out.lift_off_m = float(
@@ -292,19 +293,6 @@ class FlightTick:
         out.flight_time_s = 0.0
         out.took_off = True
         self._event(out, "engaged", f"{mode_name} armed; flying {plan.duration_s:.1f} s plan")
-
-    def ground_height_m(self, state: VehicleState, home_enu_m: np.ndarray | None) -> float:
-        """The take-off ground's height in the local frame, that heights are measured from.
-
-        On the ground it is where the vehicle stands. Taken over in the air it is the
-        autopilot's home (HOME_POSITION, set where the pilot armed); without one, the
-        local origin (both stacks put it where the EKF started, normally on the ground).
-        """
-        if self.profile.flight.takeoff != "airborne":
-            return float(state.position_enu_m[2])
-        if home_enu_m is not None and np.all(np.isfinite(home_enu_m)):
-            return float(home_enu_m[2])
-        return 0.0
 
     def _pump_policy(
         self, out: TickOutput, ref: ReferenceSample, mass: MassEstimate, airborne: bool
