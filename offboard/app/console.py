@@ -13,10 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from offboard.app.step import Command
+from offboard.app.tick import TickOutput
 from offboard.app.timing import LoopStats
-from offboard.estimation import MassEstimate
-from offboard.missions import ReferenceSample
 from offboard.state import VehicleState
 
 PLAIN_WAITING_EVERY_S = 10.0
@@ -76,22 +74,18 @@ class ConsoleStatus:
             self._live.stop()
 
 
-def status_line(
-    mode_name: str,
-    phase: str,
-    flight_t: float,
-    state: VehicleState,
-    ref: ReferenceSample,
-    mass: MassEstimate,
-    command: Command | None,
-    stats: LoopStats,
-) -> str:
+def status_line(mode_name: str, out: TickOutput, state: VehicleState, stats: LoopStats) -> str:
+    """One flying tick: mode, phase, time, height, error, tank, thrust, the loop's p99."""
+    ref, mass, command = out.reference, out.mass, out.command
+    head = f"{mode_name} {out.phase} t={out.flight_time_s:.0f}s"
+    if ref is None or mass is None:
+        return head
     err = float(np.linalg.norm(state.position_enu_m - ref.position_enu_m))
     thrust = "-" if command is None else f"{command.thrust_norm:.2f}"
     recent = stats.periods_s[-500:]
     p99_ms = float(np.percentile(recent, 99)) * 1e3 if recent else math.nan
     return (
-        f"{mode_name} {phase} t={flight_t:.0f}s z={state.position_enu_m[2]:.1f}m "
+        f"{head} z={state.position_enu_m[2]:.1f}m "
         f"err={err:.2f}m tank={mass.liquid_volume_l:.1f}L"
         f"{'' if mass.healthy else '(' + mass.fault.value + ')'} "
         f"thr={thrust} p99={p99_ms:.1f}ms"

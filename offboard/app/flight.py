@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from offboard.app.arming import engage_and_arm, engage_error, engage_status
+from offboard.app.arming import engage_and_arm
 from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import build_control_step, build_flight_tick, controller_for
 from offboard.app.critical import hand_back, lift_off, switch_pump
@@ -31,7 +31,7 @@ from offboard.app.preflight import (
     check_vehicle,
     connect_driver,
     publish_checks,
-    record_identity,
+    record_autopilot,
     refuse_if_moving,
 )
 from offboard.app.record import FileOpener, FlightRecorder, RecordUnavailable, open_file
@@ -45,16 +45,14 @@ from offboard.app.takeover import prepare_takeover
 from offboard.app.tank_inbox import TankInbox
 from offboard.app.tasks import SideTasks
 from offboard.app.tick import EMPTY_TANK_L, FlightTick, TickInput, TickOutput
-from offboard.app.timing import LoopStats, VehicleTicker, WallTicker, set_realtime_priority
-from offboard.autopilot import AutopilotDriver, PreflightRefused, TelemetryDecoder, VehicleLink
+from offboard.app.timing import LoopClock, LoopStats, set_realtime_priority
+from offboard.autopilot import AutopilotDriver, PreflightRefused, VehicleLink
 from offboard.autopilot.link import LinkMonitor
-from offboard.autopilot.setpoints import attitude_target_message, position_target_message
 from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import TankMassEstimator
 from offboard.mavlink import MavlinkEndpoint
 from offboard.profile import Profile
-from offboard.state import VehicleState
 
 logger = logging.getLogger(__name__)
 
@@ -97,7 +95,13 @@ class Flight:
         self.tank_inbox = TankInbox(profile.tank.source)
         self.stream: SetpointStream | None = None
         self.kernels_compile_s: float | None = None
-        self._vehicle_ticker = VehicleTicker(self.stats) if self.clock_mode == "vehicle" else None
+        self.clock = LoopClock(
+            self.period_s,
+            self.stats,
+            vehicle=self.clock_mode == "vehicle",
+            spin_s=opts.spin_s,
+            wait_s=max(profile.failsafe.telemetry_timeout_s, opts.vehicle_clock_wall_timeout_s),
+        )
         self.supervisor = FlightSupervisor(
             profile,
             vehicle_clock=self.clock_mode == "vehicle",
@@ -121,10 +125,6 @@ class Flight:
     def flight_time_s(self) -> float:
         """Seconds since take-off (0 before); the loop clock of the last tick."""
         return 0.0 if self.tick is None else self.tick.flight_time_s
-
-    @property
-    def link(self) -> VehicleLink | None:
-        return None if self.session is None else self.session.link
 
     def compile_kernels(self) -> float:
         """Compile (or load from the numba cache) the control law's machine code; seconds.
@@ -185,14 +185,12 @@ class Flight:
             self.session.link.add_listener(self._on_telemetry)
             recorder.event(0.0, "link", f"opened {self.url}")
             if profile.tank.source == "mqtt":
-                mqtt_task = self._start_mqtt()
+                mqtt_task = self.tank_inbox.start_mqtt(profile.tank)
             result = await self._fly(self.session)
-        except PreflightRefused as exc:
+        except (PreflightRefused, ConfigError) as exc:
             result = FlightResult(Outcome.REFUSED, str(exc), recorder.folder)
         except OSError as exc:
             result = FlightResult(Outcome.REFUSED, f"link: {exc}", recorder.folder)
-        except ConfigError as exc:
-            result = FlightResult(Outcome.REFUSED, str(exc), recorder.folder)
         except Exception as exc:  # before the control loop: nothing is armed
             logger.exception("flight aborted")
             result = FlightResult(
@@ -209,37 +207,25 @@ class Flight:
         result.record_dir = self._write_record(result)
         return result
 
-    def _start_mqtt(self) -> asyncio.Task[None]:
-        from offboard.tank.mqtt import MqttTankSource
-
-        mqtt = self.profile.tank.mqtt
-        if mqtt is None:
-            raise ConfigError("tank.mqtt: tank.source = 'mqtt' needs a [tank.mqtt] table")
-
-        def on_reading(received_s: float, volume_l: float, sensor_t: float | None) -> None:
-            self.tank_inbox.put(received_s if sensor_t is None else sensor_t, volume_l, "mqtt")
-
-        return asyncio.create_task(MqttTankSource(mqtt, on_reading).run())
-
     def _on_telemetry(self, part: str, msg: Any) -> None:
         if self.session is None:
             return
         if part == "link_event":
             self._event(self.flight_time_s, "link", str(msg))
-        elif part == "position" and self._vehicle_ticker is not None:
-            self._vehicle_ticker.notify()
+        elif part == "position":
+            self.clock.notify_position()
         elif part == "tank" and (reading := self.session.decoder.tank) is not None:
             self.tank_inbox.put(reading.received_s, reading.liquid_volume_l, reading.source)
 
     # --- before the loop --------------------------------------------------------------
 
     async def _fly(self, session: Session) -> FlightResult:
-        profile, recorder, link = self.profile, self.recorder, session.link
+        profile, recorder = self.profile, self.recorder
         assert recorder is not None
         waiting = ConsoleStatus(self.console_enabled)
         try:
             self.driver = driver = await connect_driver(
-                link, profile, self.url, self.controller is None, waiting.update_waiting
+                session.link, profile, self.url, self.controller is None, waiting.update_waiting
             )
             self.tick = build_flight_tick(
                 profile,
@@ -252,26 +238,17 @@ class Flight:
                 ),
                 position_targets=driver.position_targets,
             )
-            recorder.event(0.0, "autopilot", f"{driver.name} system {link.target_system}")
-            logger.info("autopilot: %s (system %s)", driver.name, link.target_system)
-            recorder.summary["autopilot_identity"] = await record_identity(link, profile)
+            await record_autopilot(recorder, driver, profile)
+            tank_l, estimator = self.tank_inbox.latest_l, self.tank_estimator
+            status = waiting.update_waiting
             report = await check_vehicle(
-                driver,
-                session.decoder,
-                profile,
-                self.tank_inbox.latest_l,
-                self.tank_estimator,
-                waiting.update_waiting,
+                driver, session.decoder, profile, tank_l, estimator, status
             )
         finally:
             waiting.stop()
         total_mass_kg = self.tank_estimator.estimate.total_mass_kg
         await prepare_takeover(profile, driver, session.decoder, self.step, total_mass_kg, report)
-        recorder.summary["autopilot"] = driver.name
-        publish_checks(report, recorder, session.ground_station)
-        record_problem = recorder.check_writable()
-        if record_problem is not None:
-            raise PreflightRefused(f"record: {record_problem}")
+        publish_checks(report, recorder, session.ground_station, driver.name)
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)
@@ -283,7 +260,8 @@ class Flight:
         self, session: Session, driver: AutopilotDriver, tick: FlightTick
     ) -> FlightResult:
         status = ConsoleStatus(self.console_enabled)
-        self._set_realtime_priority()
+        if (priority := self.profile.control.realtime_priority) > 0:
+            self._event(0.0, "realtime", set_realtime_priority(priority))
         stream = self.stream = SetpointStream(session.link)
         stream.on = True
         watchdog = self.side_tasks.spawn(
@@ -317,11 +295,11 @@ class Flight:
         self, session: Session, driver: AutopilotDriver, tick: FlightTick, status: ConsoleStatus
     ) -> FlightResult:
         link, decoder = session.link, session.decoder
-        ticker = WallTicker(self.period_s, self.stats, spin_s=self.options.spin_s)
         engage_task: asyncio.Task[None] | None = None
         last_tick_wall: float | None = None
         while True:
-            fresh, now, period_s, state = await self._next_tick(ticker, decoder)
+            clock = await self.clock.next(decoder.state)
+            fresh, now, period_s, state = clock.fresh, clock.now, clock.period_s, clock.state
             if fresh and period_s is not None and period_s <= 0.0:
                 continue  # vehicle clock: the same timestamp again
             t_compute = time.perf_counter()
@@ -332,16 +310,13 @@ class Flight:
             link.peer_change_allowed = not self.supervisor.armed_once
             snapshot = session.snapshot(
                 driver,
-                now,
+                clock,
                 wall,
-                state,
-                fresh=fresh,
-                vehicle_clock=self._vehicle_ticker is not None,
+                vehicle_clock=self.clock.vehicle_ticker is not None,
                 loop_gap_s=loop_gap_s,
                 stop_reason=self._stop_reason,
                 watchdog_reason=None if self.stream is None else self.stream.stopped_reason,
-                engage=engage_status(engage_task),
-                engage_error=engage_error(engage_task),
+                engage_task=engage_task,
             )
             out = tick.update(
                 TickInput(
@@ -378,20 +353,12 @@ class Flight:
             if do is Do.COMPLETE:
                 return FlightResult(Outcome.COMPLETED, out.decision.reason, None)
             if do is Do.FLY and out.reference is not None and out.mass is not None:
-                publish_values(
-                    session.ground_station, now, state, out.reference, out.mass, out.command
-                )
+                publish_values(session.ground_station, now, state, out)
                 if status.due():
-                    mode = driver.mode_name()
-                    ref, mass, command = out.reference, out.mass, out.command
-                    t_s = out.flight_time_s
-                    status.update(
-                        status_line(mode, out.phase, t_s, state, ref, mass, command, self.stats)
-                    )
+                    status.update(status_line(driver.mode_name(), out, state, self.stats))
 
     def _carry_out(self, out: TickOutput, driver: AutopilotDriver, vehicle_time_s: float) -> None:
         """Send what the tick formed and start the side tasks it asks for."""
-        link = driver.link
         plan = None if self.tick is None else self.tick.plan
         if out.took_off and self.recorder is not None and plan is not None:
             self.recorder.summary["start_enu_m"] = plan.start_enu_m.tolist()
@@ -402,38 +369,10 @@ class Flight:
             self.side_tasks.spawn(lift_off(driver, out.lift_off_m, self._event_now))
         if out.pump_on is not None:
             self.side_tasks.spawn(self._pump(out.pump_on))
-        stream, system = self.stream, link.target_system or 1
-        assert stream is not None
-        if out.target is not None:
-            stream.send(
-                attitude_target_message(out.target, vehicle_time_s, system, link.target_component)
-            )
-        if (ref := out.position_target) is not None:
-            a, v = ref.acceleration_enu_mps2, ref.velocity_enu_mps
-            stream.send(
-                position_target_message(
-                    ref.position_enu_m, v, a, ref.yaw_rad, system, link.target_component
-                )
-            )
+        assert self.stream is not None
+        self.stream.send_output(out, vehicle_time_s)
         if out.do is Do.DISARM:
             self.side_tasks.spawn(driver.arm(False))
-
-    async def _next_tick(
-        self, ticker: WallTicker, decoder: TelemetryDecoder
-    ) -> tuple[bool, float, float | None, VehicleState]:
-        """Wait for the next tick of the loop clock: (fresh, now, period, state)."""
-        if self._vehicle_ticker is not None:
-            failsafe = self.profile.failsafe
-            fresh = await self._vehicle_ticker.next(
-                max(failsafe.telemetry_timeout_s, self.options.vehicle_clock_wall_timeout_s)
-            )
-            state = decoder.state()
-            now = state.vehicle_time_s
-            if not fresh:
-                return False, now, None, state
-            return True, now, self._vehicle_ticker.vehicle_dt(now), state
-        await ticker.next()
-        return True, time.monotonic(), ticker.last_period_s, decoder.state()
 
     async def _hand_back(
         self, driver: AutopilotDriver, action: str | None, reason: str, outcome: Outcome
@@ -480,11 +419,6 @@ class Flight:
 
     # --- side tasks -------------------------------------------------------------------
 
-    def _set_realtime_priority(self) -> None:
-        priority = self.profile.control.realtime_priority
-        if priority > 0:
-            self._event(0.0, "realtime", set_realtime_priority(priority))
-
     async def _pump(self, on: bool) -> None:
         if self.driver is not None:
             tank = self.profile.tank
@@ -492,16 +426,14 @@ class Flight:
             await switch_pump(self.driver, on, fraction, self._event_now)
 
     def _write_record(self, result: FlightResult) -> Path | None:
-        recorder = self.recorder
-        if recorder is None:
+        if self.recorder is None:
             return None
-        folder = recorder.finish(
+        return self.recorder.finish(
+            result,
             profile=self.profile,
             connect=self.url,
             controller=self.controller_kind,
             clock=self.clock_mode,
-            outcome=result.outcome.value,
-            reason=result.reason,
             timing=self.stats.summary(),
             tank_final=self.tank_estimator.estimate,
             thrust_scale_n=self.step.thrust_model.thrust_scale_n,
@@ -509,11 +441,6 @@ class Flight:
             signals=self.signals_received,
             png=self.profile.record.png and not self.options.dry_run,
         )
-        result.summary = recorder.summary
-        result.record_problems = list(recorder.problems)
-        for problem in recorder.problems:
-            logger.error("flight record incomplete: %s", problem)
-        return folder
 
 
 async def fly(profile: Profile, options: FlightOptions | None = None) -> FlightResult:

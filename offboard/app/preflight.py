@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,6 +36,8 @@ from offboard.autopilot.companion_failsafe import CompanionLossPolicy
 from offboard.autopilot.telemetry import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
 from offboard.estimation import TankMassEstimator
 from offboard.profile import Profile
+
+logger = logging.getLogger(__name__)
 
 StatusSink = Callable[[str], None]
 _MAV_SYS_STATUS_SENSOR_GPS = 32
@@ -229,13 +232,19 @@ def refuse_if_moving(decoder: TelemetryDecoder, profile: Profile) -> None:
             raise PreflightRefused("vehicle is already armed and moving; takeoff = 'airborne'?")
 
 
-async def record_identity(link: VehicleLink, profile: Profile) -> dict[str, Any]:
+async def record_autopilot(
+    recorder: FlightRecorder, driver: AutopilotDriver, profile: Profile
+) -> None:
     """The autopilot's identity and the parameters that shaped this flight (for the record)."""
     from offboard.app.identify import NoProfileMatch, identify_autopilot
 
+    link = driver.link
+    recorder.event(0.0, "autopilot", f"{driver.name} system {link.target_system}")
+    logger.info("autopilot: %s (system %s)", driver.name, link.target_system)
     hb = link.heartbeat
     if hb is None:
-        return {}
+        recorder.summary["autopilot_identity"] = {}
+        return
     try:
         identity = await identify_autopilot(
             link.endpoint,
@@ -245,13 +254,18 @@ async def record_identity(link: VehicleLink, profile: Profile) -> dict[str, Any]
             attempts=2,
         )
     except (NoProfileMatch, TimeoutError) as exc:
-        return {"error": str(exc)}
-    return identity.as_dict()
+        recorder.summary["autopilot_identity"] = {"error": str(exc)}
+        return
+    recorder.summary["autopilot_identity"] = identity.as_dict()
 
 
-def publish_checks(report: PrepareReport, recorder: FlightRecorder, ground_station: Any) -> None:
+def publish_checks(
+    report: PrepareReport, recorder: FlightRecorder, ground_station: Any, autopilot: str
+) -> None:
     """Every check in the record and each finding on the ground station before anything
-    moves; ``PreflightRefused`` if a check that refuses failed."""
+    moves; ``PreflightRefused`` if a check that refuses failed or the record cannot be
+    written."""
+    recorder.summary["autopilot"] = autopilot
     recorder.summary["checks"] = [c.__dict__ for c in report.checks]
     for check in report.checks:
         verdict = "ok" if check.ok else "FAIL"
@@ -262,3 +276,6 @@ def publish_checks(report: PrepareReport, recorder: FlightRecorder, ground_stati
         reason = "; ".join(f"{c.name}: {c.detail}" for c in report.refused)
         ground_station.event("refused", reason)
         raise PreflightRefused(reason)
+    record_problem = recorder.check_writable()
+    if record_problem is not None:
+        raise PreflightRefused(f"record: {record_problem}")

@@ -35,6 +35,7 @@ from offboard.estimation import MassEstimate
 from offboard.profile import Profile
 
 if TYPE_CHECKING:
+    from offboard.app.results import FlightResult
     from offboard.app.session import Session
 
 logger = logging.getLogger(__name__)
@@ -248,13 +249,12 @@ class FlightRecorder:
 
     def finish(
         self,
+        result: FlightResult,
         *,
         profile: Profile,
         connect: str,
         controller: str,
         clock: str,
-        outcome: str,
-        reason: str,
         timing: dict[str, float],
         tank_final: MassEstimate,
         thrust_scale_n: float,
@@ -262,7 +262,8 @@ class FlightRecorder:
         signals: list[str],
         png: bool,
     ) -> Path:
-        """The flight's summary (what flew, how it ended, the link) and the record written."""
+        """The flight's summary (what flew, how it ended, the link) and the record written;
+        ``result`` gets the summary and what could not be written."""
         self.summary.update(
             {
                 "profile": profile.name,
@@ -271,8 +272,8 @@ class FlightRecorder:
                 "connect": connect,
                 "controller": controller,
                 "clock": clock,
-                "outcome": outcome,
-                "reason": reason,
+                "outcome": result.outcome.value,
+                "reason": result.reason,
                 "timing": timing,
                 "tracking": self.tracking_errors(),
             }
@@ -299,7 +300,12 @@ class FlightRecorder:
                 self.problems.append(f"tlog stopped: {tlog.stopped_reason}")
         if signals:
             self.summary["signals"] = list(signals)
-        return self.write(png=png)
+        folder = self.write(png=png)
+        result.summary = self.summary
+        result.record_problems = list(self.problems)
+        for problem in self.problems:
+            logger.error("flight record incomplete: %s", problem)
+        return folder
 
     def write(self, png: bool = True) -> Path:
         """Close the CSV stream, then write the report and the summary; never raises OSError.

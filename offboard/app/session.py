@@ -10,6 +10,7 @@ messages) around the real endpoint.
 
 from __future__ import annotations
 
+import asyncio
 import math
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -18,15 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from offboard.app.step import Command
-from offboard.app.supervisor import EngageStatus, Snapshot
+from offboard.app.arming import engage_error, engage_status
+from offboard.app.supervisor import Snapshot
+from offboard.app.tick import TickOutput
+from offboard.app.timing import ClockTick
 from offboard.autopilot import AutopilotDriver, TelemetryDecoder, VehicleLink
 from offboard.autopilot.ground_station import GroundStationReporter
 from offboard.configuration import ConfigError
-from offboard.estimation import MassEstimate
 from offboard.mavlink import MavlinkEndpoint
 from offboard.mavlink import SigningConfig as WireSigning
-from offboard.missions import ReferenceSample
 from offboard.profile import Profile
 from offboard.state import VehicleState
 
@@ -60,29 +61,26 @@ class Session:
     def snapshot(
         self,
         driver: AutopilotDriver,
-        now: float,
+        clock: ClockTick,
         wall: float,
-        state: VehicleState,
         *,
-        fresh: bool,
         vehicle_clock: bool,
         loop_gap_s: float,
         stop_reason: str | None,
         watchdog_reason: str | None,
-        engage: EngageStatus,
-        engage_error: str | None,
+        engage_task: asyncio.Task[None] | None,
     ) -> Snapshot:
         """What the link knows at one tick, for the supervisor (ages on the loop's clock:
         the vehicle's in lockstep, the wall's otherwise)."""
-        decoder, hb = self.decoder, self.link.heartbeat
+        decoder, hb, state = self.decoder, self.link.heartbeat, clock.state
         if vehicle_clock and hb is not None:
             heartbeat_age_s = decoder.latest_vehicle_time_s - hb.vehicle_time_s
         else:
             heartbeat_age_s = math.nan if hb is None else wall - hb.received_s
         return Snapshot(
-            now=now,
+            now=clock.now,
             wall_s=wall,
-            telemetry_fresh=fresh,
+            telemetry_fresh=clock.fresh,
             state_age_s=wall - state.received_s,
             vehicle_age_s=decoder.latest_vehicle_time_s - state.vehicle_time_s,
             heartbeat_age_s=heartbeat_age_s,
@@ -92,8 +90,8 @@ class Session:
             mode_name=driver.mode_name(),
             stop_reason=stop_reason,
             watchdog_reason=watchdog_reason,
-            engage=engage,
-            engage_error=engage_error,
+            engage=engage_status(engage_task),
+            engage_error=engage_error(engage_task),
             on_ground=decoder.on_ground,
         )
 
@@ -161,12 +159,11 @@ def publish_values(
     reporter: GroundStationReporter,
     now_s: float,
     state: VehicleState,
-    ref: ReferenceSample,
-    mass: MassEstimate,
-    command: Command | None,
+    out: TickOutput,
 ) -> None:
     """The live NAMED_VALUE_FLOATs of one flying tick (rate-limited by the reporter)."""
-    if not reporter.values_due(now_s):
+    ref, mass, command = out.reference, out.mass, out.command
+    if ref is None or mass is None or not reporter.values_due(now_s):
         return  # most ticks: nothing to compute
     error_m = float(np.linalg.norm(state.position_enu_m - ref.position_enu_m))
     saturated = math.nan if command is None else float(command.saturated)

@@ -14,7 +14,9 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Any
 
+from offboard.app.tick import TickOutput
 from offboard.autopilot import VehicleLink
+from offboard.autopilot.setpoints import attitude_target_message, position_target_message
 
 logger = logging.getLogger(__name__)
 
@@ -31,6 +33,17 @@ class SetpointStream:
         if self.on:
             self.link.send(message)
             self.last_sent_s = time.monotonic()
+
+    def send_output(self, out: TickOutput, vehicle_time_s: float) -> None:
+        """The tick's setpoints: the attitude target, or the autopilot's own position."""
+        system, component = self.link.target_system or 1, self.link.target_component
+        if out.target is not None:
+            self.send(attitude_target_message(out.target, vehicle_time_s, system, component))
+        if (ref := out.position_target) is not None:
+            a, v = ref.acceleration_enu_mps2, ref.velocity_enu_mps
+            self.send(
+                position_target_message(ref.position_enu_m, v, a, ref.yaw_rad, system, component)
+            )
 
     async def watch(
         self,

@@ -6,6 +6,7 @@ accumulates the work time and the wake-up latency as drift); a late tick is run
 at once, and when more than a whole period is lost the schedule skips ahead
 rather than firing a burst. ``VehicleTicker`` yields one tick per fresh
 LOCAL_POSITION_NED (lockstep with a simulator that waits for our setpoint).
+``LoopClock`` is the flight loop's one clock: whichever of the two the profile names.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from offboard.state import VehicleState
 
 logger = logging.getLogger(__name__)
 
@@ -132,6 +135,39 @@ class VehicleTicker:
         self._last_vehicle_time_s = vehicle_time_s
         self.last_period_s = None if last is None else vehicle_time_s - last
         return self.last_period_s
+
+
+@dataclass(frozen=True)
+class ClockTick:
+    fresh: bool  # False: the vehicle clock waited its timeout for a position in vain
+    now: float  # the loop clock: monotonic seconds, or the vehicle's own
+    period_s: float | None  # since the previous tick (None on the first)
+    state: VehicleState
+
+
+class LoopClock:
+    """The flight loop's clock: the wall ticker, or the vehicle's position timestamps."""
+
+    def __init__(
+        self, period_s: float, stats: LoopStats, *, vehicle: bool, spin_s: float, wait_s: float
+    ) -> None:
+        self.vehicle_ticker = VehicleTicker(stats) if vehicle else None
+        self._wall = WallTicker(period_s, stats, spin_s=spin_s)
+        self._wait_s = wait_s  # vehicle clock: the wall time to wait for a position
+
+    def notify_position(self) -> None:
+        if self.vehicle_ticker is not None:
+            self.vehicle_ticker.notify()
+
+    async def next(self, state_of: Callable[[], VehicleState]) -> ClockTick:
+        ticker = self.vehicle_ticker
+        if ticker is None:
+            await self._wall.next()
+            return ClockTick(True, time.monotonic(), self._wall.last_period_s, state_of())
+        fresh = await ticker.next(self._wait_s)
+        state = state_of()
+        now = state.vehicle_time_s
+        return ClockTick(fresh, now, ticker.vehicle_dt(now) if fresh else None, state)
 
 
 def set_realtime_priority(priority: int) -> str:
