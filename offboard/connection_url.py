@@ -12,7 +12,12 @@
 ``tcpin://HOST:PORT``          MAVSDK: accept TCP clients
 ``tcpout://HOST:PORT``         MAVSDK: connect (``tcp://`` is the same)
 ``serial:///dev/ttyX:BAUD``    serial port (``serial:/dev/ttyX:BAUD`` too)
+``/dev/ttyX,BAUD``             MAVProxy's spelling (``/dev/ttyX:BAUD`` too)
+``...?flow=rtscts``            a serial port with RTS/CTS flow control
 =============================  ==========================================
+
+A serial URL names its baud rate: a wrong guess reads as silence (or garbage),
+indistinguishable from a dead autopilot, so there is no default.
 
 A listening UDP/TCP port may be 0 (the OS picks one; see
 ``MavlinkEndpoint.local_address``), which tests use to avoid port clashes.
@@ -25,7 +30,8 @@ from typing import Literal
 
 LinkKind = Literal["udpin", "udpout", "tcpin", "tcpout", "serial"]
 
-DEFAULT_SERIAL_BAUD = 57600
+# the query a serial URL may carry: ``flow=rtscts`` (hardware flow control) or ``flow=none``
+_SERIAL_FLOW = {"rtscts": True, "none": False}
 
 _PYMAVLINK_SCHEMES: dict[str, LinkKind] = {
     "udp": "udpin",
@@ -53,6 +59,7 @@ class ConnectionSpec:
     port: int = 0
     device: str = ""
     baud: int = 0
+    rtscts: bool = False  # serial: RTS/CTS hardware flow control
 
     @property
     def listens(self) -> bool:
@@ -62,7 +69,8 @@ class ConnectionSpec:
     def url(self) -> str:
         """The canonical (MAVSDK-style) spelling."""
         if self.kind == "serial":
-            return f"serial://{self.device}:{self.baud}"
+            flow = "?flow=rtscts" if self.rtscts else ""
+            return f"serial://{self.device}:{self.baud}{flow}"
         return f"{self.kind}://{self.host}:{self.port}"
 
 
@@ -112,25 +120,39 @@ def _split_host_port(address: str, url: str) -> tuple[str, int]:
 
 
 def _parse_serial(device_part: str, url: str) -> ConnectionSpec:
+    device_part, _, query = device_part.partition("?")
+    rtscts = _serial_flow(query, url)
     if not device_part:
         raise ValueError(_help(url, "missing serial device"))
-    device, baud = device_part, DEFAULT_SERIAL_BAUD
-    if ":" in device_part:
-        device, baud_text = device_part.rsplit(":", 1)
-        try:
-            baud = int(baud_text)
-        except ValueError:
-            raise ValueError(_help(url, f"baud rate {baud_text!r} is not a number")) from None
-        if baud <= 0:
-            raise ValueError(_help(url, f"baud rate {baud} must be positive"))
-    if not device:
-        raise ValueError(_help(url, "missing serial device"))
-    return ConnectionSpec(kind="serial", device=device, baud=baud)
+    separator = "," if "," in device_part else ":"
+    device, _, baud_text = device_part.rpartition(separator)
+    if not device or not baud_text:
+        raise ValueError(
+            f"serial connection url {url!r} has no baud rate; give the autopilot port's "
+            f"rate, e.g. serial://{device or device_part}:921600 "
+            f"(or {device or device_part},921600)"
+        )
+    try:
+        baud = int(baud_text)
+    except ValueError:
+        raise ValueError(_help(url, f"baud rate {baud_text!r} is not a number")) from None
+    if baud <= 0:
+        raise ValueError(_help(url, f"baud rate {baud} must be positive"))
+    return ConnectionSpec(kind="serial", device=device, baud=baud, rtscts=rtscts)
+
+
+def _serial_flow(query: str, url: str) -> bool:
+    if not query:
+        return False
+    key, _, value = query.partition("=")
+    if key != "flow" or value not in _SERIAL_FLOW:
+        raise ValueError(_help(url, f"unknown serial option {query!r} (flow=rtscts or flow=none)"))
+    return _SERIAL_FLOW[value]
 
 
 def _help(url: str, problem: str) -> str:
     return (
         f"bad MAVLink connection url {url!r}: {problem}. Accepted: udpin://HOST:PORT, "
-        "udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, serial:///dev/ttyX:BAUD, "
-        "or pymavlink's udp:/udpin:/udpout:/tcp:/tcpin:HOST:PORT"
+        "udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT, serial:///dev/ttyX:BAUD"
+        "[?flow=rtscts], /dev/ttyX,BAUD, or pymavlink's udp:/udpin:/udpout:/tcp:/tcpin:HOST:PORT"
     )

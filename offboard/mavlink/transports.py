@@ -64,7 +64,7 @@ def link_for(spec: ConnectionSpec) -> Link:
     if spec.kind == "tcpout":
         return StreamClientLink(spec.host, spec.port)
     if spec.kind == "serial":
-        return SerialLink(spec.device, spec.baud)
+        return SerialLink(spec.device, spec.baud, rtscts=spec.rtscts)
     raise ValueError(f"unsupported link kind {spec.kind}")  # pragma: no cover - a Literal
 
 
@@ -241,16 +241,19 @@ class StreamClientLink(Link):
 class SerialLink(Link):
     """A serial port (pyserial) read through its file descriptor; the one remote is a peer."""
 
-    def __init__(self, device: str, baud: int) -> None:
+    def __init__(self, device: str, baud: int, rtscts: bool = False) -> None:
         self._device = device
         self._baud = baud
+        self.rtscts = rtscts  # RTS/CTS hardware flow control
         self._port: Any = None
         self._fd = -1
 
     async def open(self, callbacks: LinkCallbacks, connect_timeout_s: float) -> None:
         import serial  # pyserial; only needed for serial links
 
-        self._port = serial.Serial(self._device, self._baud, timeout=0, write_timeout=0)
+        self._port = serial.Serial(
+            self._device, self._baud, timeout=0, write_timeout=0, rtscts=self.rtscts
+        )
         self._fd = fd = self._port.fileno()
         peer = callbacks.stream_opened(self._device, self.write)
         loop = asyncio.get_running_loop()

@@ -39,11 +39,37 @@ mav = mavlink_dialect
             "serial:///dev/ttyACM0:921600",
             ConnectionSpec("serial", device="/dev/ttyACM0", baud=921600),
         ),
-        ("serial:/dev/ttyUSB1", ConnectionSpec("serial", device="/dev/ttyUSB1", baud=57600)),
+        ("serial:/dev/ttyUSB1:57600", ConnectionSpec("serial", device="/dev/ttyUSB1", baud=57600)),
+        # MAVProxy's spelling (--master=/dev/ttyACM0,921600)
+        ("/dev/ttyACM0,921600", ConnectionSpec("serial", device="/dev/ttyACM0", baud=921600)),
+        (
+            "serial:///dev/ttyTHS1:921600?flow=rtscts",
+            ConnectionSpec("serial", device="/dev/ttyTHS1", baud=921600, rtscts=True),
+        ),
+        (
+            "/dev/ttyACM0,115200?flow=none",
+            ConnectionSpec("serial", device="/dev/ttyACM0", baud=115200, rtscts=False),
+        ),
     ],
 )
 def test_parse_connection_url(url, expected):
     assert parse_connection_url(url) == expected
+
+
+def test_flow_control_survives_the_canonical_spelling():
+    spec = parse_connection_url("/dev/ttyUSB0,921600?flow=rtscts")
+    assert spec.url == "serial:///dev/ttyUSB0:921600?flow=rtscts"
+    assert parse_connection_url(spec.url) == spec
+
+
+@pytest.mark.parametrize("url", ["serial:/dev/ttyUSB1", "serial:///dev/ttyTHS1", "/dev/ttyACM0"])
+def test_a_serial_url_without_a_baud_rate_says_how_to_give_it(url):
+    with pytest.raises(ValueError) as raised:
+        parse_connection_url(url)
+    message = str(raised.value)
+    assert f"serial connection url {url!r} has no baud rate" in message
+    device = url.removeprefix("serial:").removeprefix("//")
+    assert f"serial://{device}:921600" in message and f"{device},921600" in message
 
 
 @pytest.mark.parametrize(
@@ -59,6 +85,8 @@ def test_parse_connection_url(url, expected):
         "udpout://127.0.0.1:0",
         "serial:///dev/ttyS0:fast",
         "serial://",
+        "serial:///dev/ttyS0:57600?flow=xonxoff",
+        "/dev/ttyS0,57600?parity=even",
     ],
 )
 def test_bad_url_raises_clear_value_error(url):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import termios
 import tty
 from typing import Any
 
@@ -69,3 +70,17 @@ async def test_a_serial_port_carries_frames_both_ways():
         await endpoint.close()
         os.close(controller)
         os.close(device)
+
+
+async def test_flow_control_in_the_url_reaches_the_serial_port():
+    """``?flow=rtscts`` sets RTS/CTS on the port itself (the terminal's CRTSCTS flag)."""
+    for url_tail, wanted in (("", False), ("?flow=rtscts", True)):
+        controller, device = os.openpty()
+        endpoint = await MavlinkEndpoint.open(f"serial:{os.ttyname(device)}:921600{url_tail}")
+        try:
+            port_flags = termios.tcgetattr(endpoint._link._port.fileno())[2]
+            assert bool(port_flags & termios.CRTSCTS) is wanted
+        finally:
+            await endpoint.close()
+            os.close(controller)
+            os.close(device)
