@@ -141,16 +141,15 @@ class Px4Driver(AutopilotDriver):
     async def prepare(self, report: PrepareReport, check_failsafe_params: bool) -> None:
         if not check_failsafe_params:
             return
+        # unreadable refuses: what PX4 does when this process stops would be unknown
         loss_t = await self.link.read_param("COM_OF_LOSS_T")
         if loss_t is None:
-            report.add(
-                "COM_OF_LOSS_T", False, "not readable; offboard-loss timeout unknown", fatal=False
-            )
+            report.add("COM_OF_LOSS_T", False, "not readable; offboard-loss timeout unknown")
         else:
             report.add("COM_OF_LOSS_T", 0.0 < loss_t <= 3.0, f"{loss_t:.2f} s (want 0..3 s)")
         action = await self.link.read_param("COM_OBL_RC_ACT")
         if action is None:
-            report.add("COM_OBL_RC_ACT", False, "not readable", fatal=False)
+            report.add("COM_OBL_RC_ACT", False, "not readable; offboard-loss action unknown")
         else:
             # 6 Terminate and 7 Disarm drop a loaded sprayer out of the sky
             report.add("COM_OBL_RC_ACT", int(action) not in (6, 7), f"{int(action)} (6/7 refused)")
@@ -275,7 +274,7 @@ class ArduPilotDriver(AutopilotDriver):
         if check_failsafe_params:
             timeout = await self.link.read_param("GUID_TIMEOUT")
             if timeout is None:
-                report.add("GUID_TIMEOUT", False, "not readable", fatal=False)
+                report.add("GUID_TIMEOUT", False, "not readable; setpoint timeout unknown")
             else:
                 report.add("GUID_TIMEOUT", 0.0 < timeout <= 5.0, f"{timeout:.2f} s (want 0..5 s)")
             if self.companion_loss is not None:

@@ -99,3 +99,37 @@ async def test_px4_int32_parameters_are_decoded_bytewise():
     raw = struct.unpack("<f", struct.pack("<i", 5))[0]
     value = mav.MAVLink_param_value_message(b"COM_OBL_RC_ACT", raw, 6, 100, 3)
     assert link._param_value(value) == 5.0
+
+
+@pytest.mark.parametrize(
+    ("make_driver", "params", "unreadable"),
+    [
+        (lambda link: Px4Driver(link, 50.0), {"COM_OBL_RC_ACT": 5}, "COM_OF_LOSS_T"),
+        (lambda link: Px4Driver(link, 50.0), {"COM_OF_LOSS_T": 1.0}, "COM_OBL_RC_ACT"),
+        (
+            lambda link: ArduPilotDriver(link, 50.0, "refuse"),
+            {"GUID_OPTIONS": 8},
+            "GUID_TIMEOUT",
+        ),
+    ],
+)
+async def test_an_unreadable_loss_parameter_refuses_on_every_profile(
+    make_driver, params, unreadable
+):
+    """What the autopilot does when our stream stops must be known: a simulation profile
+    (no findings refuse) refuses too."""
+    report = PrepareReport(findings_refuse=False)
+    await make_driver(FakeLink(params)).prepare(report, check_failsafe_params=True)
+    assert [c.name for c in report.refused] == [unreadable]
+    assert "not readable" in report.refused[0].detail
+
+
+def test_the_mock_answers_every_loss_parameter_the_drivers_read():
+    """The sim flights pass because the mock's parameter tables hold them."""
+    from vehicle_mock.autopilot.ardupilot import ardupilot_param_specs
+    from vehicle_mock.autopilot.px4 import px4_param_specs
+
+    px4 = {spec.name for spec in px4_param_specs(0.5, 16.0, 8.0, 16000.0, 6, 1)}
+    ardupilot = {spec.name for spec in ardupilot_param_specs(0.5, 16000.0, 8.0, 16000.0, 1)}
+    assert {"COM_OF_LOSS_T", "COM_OBL_RC_ACT"} <= px4
+    assert {"GUID_OPTIONS", "GUID_TIMEOUT"} <= ardupilot
