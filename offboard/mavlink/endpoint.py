@@ -38,7 +38,7 @@ from typing import Any
 from offboard.connection_url import ConnectionSpec, parse_connection_url
 from offboard.mavlink.dialect import mavlink_dialect, new_mavlink
 from offboard.mavlink.peers import Peer, Writer
-from offboard.mavlink.signing import SigningConfig, share_receive_state
+from offboard.mavlink.signing import SigningConfig, share_receive_state, unsigned_frame_source
 from offboard.mavlink.tlog import TlogWriter
 from offboard.mavlink.transports import DatagramLink, Link, LinkCallbacks, link_for
 
@@ -74,6 +74,8 @@ class EndpointStats:
     foreign: int = 0  # valid frames from an address other than the pinned peer
     sequence_lost: int = 0  # frames missing from the pinned peer's sequence numbers
     by_type: dict[str, int] = field(default_factory=dict)
+    # of bad_signature: unsigned frames refused (accept_unsigned = false), by source system
+    unsigned_rejected: dict[int, int] = field(default_factory=dict)
 
     @property
     def malformed(self) -> int:
@@ -87,9 +89,10 @@ class EndpointStats:
         )
 
     def as_dict(self) -> dict[str, Any]:
-        out = {k: v for k, v in self.__dict__.items() if k != "by_type"}
+        out = {k: v for k, v in self.__dict__.items() if k not in ("by_type", "unsigned_rejected")}
         out["malformed"] = self.malformed
         out["by_type"] = dict(self.by_type)
+        out["unsigned_rejected"] = dict(self.unsigned_rejected)
         return out
 
 
@@ -287,6 +290,7 @@ class MavlinkEndpoint:
                     # counted here: pymavlink's signing counters skip an unsigned frame
                     # rejected without an allow_unsigned_callback
                     self.stats.bad_signature += 1
+                    self._count_unsigned(message)
                 else:
                     self.stats.bad_data += 1
                 continue
@@ -302,6 +306,12 @@ class MavlinkEndpoint:
             self._count_sequence(peer, message)
             self._dispatch(message)
         return got_valid
+
+    def _count_unsigned(self, bad_data: Any) -> None:
+        source = unsigned_frame_source(bytes(bad_data.get_msgbuf()))
+        if source is not None:
+            counts = self.stats.unsigned_rejected
+            counts[source] = counts.get(source, 0) + 1
 
     def _count_sequence(self, peer: Peer, message: Any) -> None:
         if self._pinned is not None:

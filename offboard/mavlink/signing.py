@@ -5,7 +5,8 @@ pymavlink does most of it: ``MAVLink.signing`` (a ``MAVLinkSigning``) holds the
 frames when ``sign_outgoing`` is set (each one a tick later than the last, so
 our timestamps are monotonic); the parser applies ``allow_unsigned_callback``
 and turns every rejected frame into a BAD_DATA "Invalid signature" message,
-which the endpoint counts in ``stats.bad_signature``.
+which the endpoint counts in ``stats.bad_signature`` (and the unsigned ones, by
+source system, in ``stats.unsigned_rejected``: an autopilot that does not sign).
 
 Two parts are ours. Every peer's parser shares one signing state (pymavlink
 keeps one per parser), so replay protection holds per link and key: a frame
@@ -90,6 +91,17 @@ def share_receive_state(parser: Any, state: Any) -> None:
     parser.check_signature = lambda buf, sys_id, comp_id: check_signature(
         parser, buf, sys_id, comp_id
     )
+
+
+def unsigned_frame_source(frame: bytes | bytearray) -> int | None:
+    """The source system of an unsigned frame (MAVLink 1, or 2 without the signed flag);
+    None for a signed (or too short) one."""
+    if len(frame) >= 6 and frame[0] == mavlink_dialect.PROTOCOL_MARKER_V1:
+        return int(frame[3])
+    v2 = len(frame) >= 10 and frame[0] == mavlink_dialect.PROTOCOL_MARKER_V2
+    if v2 and not frame[2] & mavlink_dialect.MAVLINK_IFLAG_SIGNED:
+        return int(frame[5])
+    return None
 
 
 def check_signature(parser: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 import pytest
@@ -103,3 +104,35 @@ def test_unsigned_frames_follow_the_policy(accept_unsigned, accepted):
     ]
     types = {_parse(parser, frame).get_type() for frame in frames}
     assert types - {"BAD_DATA"} == accepted
+
+
+async def test_a_signing_endpoint_counts_the_unsigned_frames_it_drops_by_system():
+    """What the refusal at connect time reports: an autopilot heard, but not signing."""
+    from offboard.mavlink import MavlinkEndpoint
+
+    listener = await MavlinkEndpoint.open(
+        "udpin://127.0.0.1:0", signing=SigningConfig(KEY, accept_unsigned=False)
+    )
+    port = listener.local_address[1]
+    unsigned = await MavlinkEndpoint.open(
+        f"udpout://127.0.0.1:{port}", source_system=1, source_component=1
+    )
+    signed = await MavlinkEndpoint.open(
+        f"udpout://127.0.0.1:{port}",
+        source_system=7,
+        source_component=1,
+        signing=SigningConfig(bytes(32), link_id=1),  # signed, with another key
+    )
+    heartbeat = mav.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3)
+    try:
+        for _ in range(3):
+            unsigned.send(heartbeat)
+            signed.send(heartbeat)
+        async with asyncio.timeout(5.0):
+            while listener.stats.bad_signature < 6:
+                await asyncio.sleep(0.01)
+        assert listener.stats.unsigned_rejected == {1: 3}  # the badly signed are not unsigned
+        assert listener.stats.received == 0
+    finally:
+        for endpoint in (listener, unsigned, signed):
+            await endpoint.close()
