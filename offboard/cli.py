@@ -17,14 +17,19 @@ import asyncio
 import logging
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from offboard.configuration import ConfigError
 
+if TYPE_CHECKING:
+    from offboard.profile import Profile
+
 # the shipped profiles (the bare command picks among the simulation ones)
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+# a field profile that arms or takes off from here flies only with this flag
+CLEAR_OF_VEHICLE_FLAG = "--i-am-clear-of-the-vehicle"
 # the bare command waits this long for an autopilot (a firmware booting with us), unless
 # --set connection.connect_timeout_s=... says otherwise
 IDENTIFY_TIMEOUT_S = 60.0
@@ -54,6 +59,14 @@ def run(
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="connect and check; never arm")
     ] = False,
+    clear_of_vehicle: Annotated[
+        bool,
+        typer.Option(
+            CLEAR_OF_VEHICLE_FLAG,
+            help="a field profile arms or takes off by itself (flight.arming / "
+            "flight.takeoff = 'offboard'): no one is near the vehicle",
+        ),
+    ] = False,
     controller: Annotated[
         str | None, typer.Option(help="aipi_smc, pid or autopilot_cascade (overrides profile)")
     ] = None,
@@ -75,6 +88,7 @@ def run(
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     from offboard.app.flight import Flight, FlightOptions
+    from offboard.app.supervisor import Outcome
     from offboard.profile import apply_overrides, load_profile
 
     identity_line: str | None = None
@@ -95,6 +109,8 @@ def run(
                 connect, _identify_timeout_s(overrides or []), show_waiting=not quiet
             )
         loaded = apply_overrides(load_profile(profile), overrides or [])
+        if not dry_run and not clear_of_vehicle:
+            _refuse_unconfirmed_roles(loaded)
         options = FlightOptions(
             connect_url=connect,
             clock=clock,
@@ -119,7 +135,10 @@ def run(
     result = asyncio.run(flight.run())
     tracking = result.summary.get("tracking") or {}
     timing = result.summary.get("timing") or {}
-    typer.echo(f"offboard: {result.outcome.value}: {result.reason}")
+    reason = result.reason
+    if result.outcome is Outcome.DRY_RUN_OK and "checks_verdict" in result.summary:
+        reason = f"{result.summary['checks_verdict']}; not armed (dry run)"
+    typer.echo(f"offboard: {result.outcome.value}: {reason}")
     if tracking:
         rms, peak = tracking["rms_pos_m"], tracking["max_pos_m"]
         typer.echo(
@@ -130,6 +149,16 @@ def run(
     if result.record_dir is not None:
         typer.echo(f"offboard: flight record in {result.record_dir}")
     raise typer.Exit(result.exit_code)
+
+
+def _refuse_unconfirmed_roles(profile: Profile) -> None:
+    """A real vehicle that this process arms or lifts off: the operator says it is clear."""
+    roles = profile.offboard_flight_roles
+    if profile.is_field and roles:
+        raise ConfigError(
+            f"field profile {profile.name} has {' and '.join(roles)}: the vehicle's motors "
+            f"start without the pilot; add {CLEAR_OF_VEHICLE_FLAG} once no one is near it"
+        )
 
 
 def _identify_timeout_s(overrides: list[str]) -> float:

@@ -366,6 +366,11 @@ class FailsafeConfig(StrictModel):
     on_link_degraded: HandBackAction = "land"
 
 
+# who arms and who takes off: a field profile states both (FlightConfig's defaults
+# are the simulators')
+FLIGHT_ROLES = ("arming", "takeoff")
+
+
 class FlightConfig(StrictModel):
     # offboard: this process arms; pilot: wait for the pilot to arm (field)
     arming: Literal["offboard", "pilot"] = "offboard"
@@ -378,6 +383,21 @@ class FlightConfig(StrictModel):
     touchdown_hold_s: float = Field(1.0, gt=0.0, le=30.0)
 
 
+class PreflightConfig(StrictModel):
+    # checks by name (as the dry run prints them: "tank", "GPS", "SPRAY", ...) whose
+    # failure a field profile flies with; a check that refuses on every profile (an
+    # unsafe failsafe parameter, GUID_OPTIONS) is never waived
+    waive: tuple[str, ...] = ()
+
+    @field_validator("waive")
+    @classmethod
+    def _names(cls, names: tuple[str, ...]) -> tuple[str, ...]:
+        for name in names:
+            if not name or not name.isprintable() or len(name) > 64:
+                raise ValueError("each waived check is its name, 1..64 printable characters")
+        return names
+
+
 class RecordConfig(StrictModel):
     dir: Path = Path("records")
     tlog: bool = True
@@ -387,6 +407,9 @@ class RecordConfig(StrictModel):
 
 class Profile(StrictModel):
     name: str = "unnamed"
+    # field: a real vehicle - flight roles stated, every failed pre-flight check refuses
+    # unless waived, arming or taking off from here needs the CLI's confirmation
+    kind: Literal["simulation", "field"] = "simulation"
     connection: ConnectionConfig = ConnectionConfig()
     autopilot: AutopilotConfig = AutopilotConfig()
     control: ControlConfig = ControlConfig()
@@ -397,7 +420,21 @@ class Profile(StrictModel):
     geofence: GeofenceConfig = GeofenceConfig()
     failsafe: FailsafeConfig = FailsafeConfig()
     flight: FlightConfig = FlightConfig()
+    preflight: PreflightConfig = PreflightConfig()
     record: RecordConfig = RecordConfig()
+
+    @property
+    def is_field(self) -> bool:
+        return self.kind == "field"
+
+    @property
+    def offboard_flight_roles(self) -> list[str]:
+        """``flight.arming`` / ``flight.takeoff`` where this process is the one that does it."""
+        return [
+            f"flight.{role} = 'offboard'"
+            for role in FLIGHT_ROLES
+            if getattr(self.flight, role) == "offboard"
+        ]
 
     @field_validator("name")
     @classmethod
@@ -407,6 +444,23 @@ class Profile(StrictModel):
                 "name must be 1..64 letters, digits, '.', '_' or '-' (it names the record folder)"
             )
         return name
+
+    @model_validator(mode="after")
+    def _field_states_its_roles(self) -> Profile:
+        if self.name.startswith("field-") and not self.is_field:
+            raise ValueError(f"kind: a profile named {self.name!r} must say kind = 'field'")
+        if not self.is_field:
+            return self
+        unstated = [
+            f"flight.{role}" for role in FLIGHT_ROLES if role not in self.flight.model_fields_set
+        ]
+        if unstated:
+            raise ValueError(
+                f"{' and '.join(unstated)}: a field profile states who arms and who takes off "
+                "(arming = 'pilot' or 'offboard', takeoff = 'airborne' or 'offboard'); "
+                "no default does it for a real vehicle"
+            )
+        return self
 
     @model_validator(mode="after")
     def _finite(self) -> Profile:

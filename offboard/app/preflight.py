@@ -54,7 +54,7 @@ async def connect_driver(
     while not link.autopilot_heartbeat.is_set():
         waited = time.monotonic() - started
         if waited > timeout_s:
-            raise PreflightRefused(f"no autopilot HEARTBEAT on {url} within {timeout_s:.0f} s")
+            raise PreflightRefused(no_heartbeat_reason(link, profile, url))
         if status is not None:
             status(waiting_line([("heartbeat", f"none on {url}")], waited, timeout_s))
         with contextlib.suppress(TimeoutError):
@@ -82,6 +82,25 @@ async def connect_driver(
     return driver
 
 
+def no_heartbeat_reason(link: VehicleLink, profile: Profile, url: str) -> str:
+    """Why no autopilot was heard, in one line; names unsigned frames the link dropped
+    (an autopilot that does not sign, e.g. PX4 v1.16, behind signing that requires it)."""
+    connection = profile.connection
+    reason = f"no autopilot HEARTBEAT on {url} within {connection.connect_timeout_s:.0f} s"
+    stats = getattr(link.endpoint, "stats", None)
+    dropped: dict[int, int] = dict(getattr(stats, "unsigned_rejected", None) or {})
+    if connection.target_system is not None:
+        dropped = {s: n for s, n in dropped.items() if s == connection.target_system}
+    if not dropped:
+        return reason
+    system, count = max(dropped.items(), key=lambda item: item[1])
+    return (
+        f"{reason}; {count} unsigned frames from system {system} dropped: this autopilot "
+        "does not sign; set connection.signing.enabled = false (PX4 v1.16 cannot sign) "
+        "or set up signing on the autopilot with the same key"
+    )
+
+
 async def check_vehicle(
     driver: AutopilotDriver,
     decoder: TelemetryDecoder,
@@ -97,7 +116,9 @@ async def check_vehicle(
     reading comes (:func:`settle_tank_mass`).
     """
     await driver.request_streams(profile.tank.source)
-    report = PrepareReport()
+    report = PrepareReport(
+        findings_refuse=profile.is_field, waived=frozenset(profile.preflight.waive)
+    )
     await driver.prepare(report, profile.autopilot.check_failsafe_params)
     gps = _GpsWatch()
     driver.link.add_listener(gps.on_telemetry)
@@ -206,18 +227,35 @@ async def _wait_until_ready(
     report.add("telemetry", fine, f"position {np.round(state.position_enu_m, 2).tolist()} m ENU")
     if gps.healthy is False:
         report.add("GPS", False, "SYS_STATUS: GPS not healthy", fatal=False)
-    _tank_check(report, tank.source, tank.reading_timeout_s, tank_reading())
+    tank_check(report, tank.source, tank.reading_timeout_s, tank.capacity_l, tank_reading())
 
 
-def _tank_check(
-    report: PrepareReport, source: str, timeout_s: float, volume_l: float | None
+# a first reading this far outside 0..capacity (litres) is not the tank
+TANK_READING_MARGIN_L = 0.5
+
+
+def tank_check(
+    report: PrepareReport,
+    source: str,
+    timeout_s: float,
+    capacity_l: float,
+    volume_l: float | None,
 ) -> None:
+    """A silent or implausible sensor is a finding (a field profile refuses it unless
+    ``preflight.waive`` names "tank"); the mass then comes from the pump model."""
     if source == "none":
         report.add("tank", True, "no tank sensor (tank.source = 'none')", fatal=False)
-    elif volume_l is not None:
-        report.add("tank", True, f"{source}: {volume_l:.2f} L")
-    else:
+    elif volume_l is None:
         report.add("tank", False, f"no {source} reading in {timeout_s:.0f} s", fatal=False)
+    elif not -TANK_READING_MARGIN_L <= volume_l <= capacity_l + TANK_READING_MARGIN_L:
+        report.add(
+            "tank",
+            False,
+            f"{source}: {volume_l:.2f} L is outside 0..{capacity_l:g} L (tank.capacity_l)",
+            fatal=False,
+        )
+    else:
+        report.add("tank", True, f"{source}: {volume_l:.2f} L")
 
 
 def refuse_if_moving(decoder: TelemetryDecoder, profile: Profile) -> None:
@@ -253,6 +291,7 @@ def publish_checks(report: PrepareReport, recorder: FlightRecorder, ground_stati
     """Every check in the record and each finding on the ground station before anything
     moves; ``PreflightRefused`` if a check that refuses failed."""
     recorder.summary["checks"] = [c.__dict__ for c in report.checks]
+    recorder.summary["checks_verdict"] = report.verdict()
     for check in report.checks:
         verdict = "ok" if check.ok else "FAIL"
         recorder.event(0.0, "check", f"{check.name}: {verdict} {check.detail}")

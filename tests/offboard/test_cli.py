@@ -45,10 +45,15 @@ def write_profile(tmp_path: Path, key_file: Path, connect_timeout_s: float = 15.
 
 @contextlib.contextmanager
 def mock_process(
-    personality: str, tmp_path: Path, profile: str = "fast-test", params: dict | None = None
+    personality: str,
+    tmp_path: Path,
+    profile: str = "fast-test",
+    params: dict | None = None,
+    signing: bool = True,
 ) -> Iterator[str]:
-    """``vehicle-mock`` signing with KEY_HEX on a free port; ``params`` written to its
-    parameter store first (the rest at their defaults). Yields offboard's URL."""
+    """``vehicle-mock`` on a free port, signing with KEY_HEX unless ``signing`` is False;
+    ``params`` written to its parameter store first (the rest at their defaults). Yields
+    offboard's URL."""
     port = free_udp_port()
     params_file = tmp_path / f"{personality}-params.json"
     params_file.write_text(json.dumps(params or {}))
@@ -57,7 +62,8 @@ def mock_process(
             sys.executable, "-m", "vehicle_mock.cli", "--autopilot", personality,
             "--profile", str(REPO / "configs" / "mock" / profile),
             "--no-default-links", "--link", f"udpout://127.0.0.1:{port}",
-            "--params-file", str(params_file), "--signing-key", KEY_HEX, "--quiet",
+            "--params-file", str(params_file), "--quiet",
+            *(["--signing-key", KEY_HEX] if signing else []),
         ],
         cwd=REPO,
         stdout=subprocess.DEVNULL,
@@ -93,6 +99,33 @@ def test_bad_profile_is_one_line_naming_the_field_exit_2(tmp_path):
 def test_bad_connection_url_exit_2(tmp_path):
     result = run_offboard("--profile", "configs/sim-px4", "--connect", "carrier-pigeon:1")
     assert result.returncode == 2 and "--connect" in result.stderr
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [["flight.arming=offboard"], ["flight.takeoff=offboard"]],
+)
+def test_a_field_profile_that_arms_or_takes_off_by_itself_needs_the_operators_word(overrides):
+    sets = [arg for item in overrides for arg in ("--set", item)]
+    result = run_offboard("--profile", "configs/field-px4", *sets, "--quiet")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "--i-am-clear-of-the-vehicle" in lines[0]
+    assert f"{overrides[0].replace('=', ' = ')}" in lines[0].replace("'", "")
+
+
+def test_the_operators_word_lets_a_field_profile_arm():
+    """With the flag the flight goes on to the link (here: nobody there, exit 3)."""
+    port = free_udp_port()
+    result = run_offboard(
+        "--profile", "configs/field-px4", "--set", "flight.arming=offboard",
+        "--set", "connection.connect_timeout_s=0.5", "--connect", f"udp:127.0.0.1:{port}",
+        "--i-am-clear-of-the-vehicle", "--quiet", "--record-dir", "/nonexistent/records",
+    )  # fmt: skip
+    assert "--i-am-clear-of-the-vehicle" not in result.stderr
+    assert result.returncode == 3, result.stdout + result.stderr
+    assert "no autopilot HEARTBEAT" in result.stdout + result.stderr
 
 
 @pytest.mark.slow
@@ -140,17 +173,21 @@ FIELD_PARAMS = {"px4": {}, "ardupilot": FIELD_ARDUPILOT_PARAMS}
 def test_field_profile_on_the_simulators_port_passes_a_dry_run(personality, tmp_path):
     """configs/field-<personality> as shipped, but for its connection (the serial port
     becomes the simulator's, the signing key a test key), checks out against the mock's
-    30 kg sprayer set up as the field guide says."""
+    30 kg sprayer set up as the field guide says; PX4 v1.16 does not sign, nor does its
+    mock here. A field profile refuses any failed check: every one passes."""
     key = tmp_path / "key.hex"
     key.write_text(KEY_HEX)
-    with mock_process(personality, tmp_path, "sprayer-30kg", FIELD_PARAMS[personality]) as url:
+    signs = personality == "ardupilot"
+    params = FIELD_PARAMS[personality]
+    with mock_process(personality, tmp_path, "sprayer-30kg", params, signing=signs) as url:
         text = (REPO / "configs" / f"field-{personality}.toml").read_text()
         connection = {
             'url = "serial:///dev/ttyTHS1:921600"': f'url = "{url}"',
-            'key_file = "/etc/sprayer/mavlink-signing.key"': f'key_file = "{key}"',
             # the profile is moved away from configs/, where its gains are
             '= "gains/': f'= "{REPO / "configs" / "gains"}/',
         }
+        if signs:
+            connection['key_file = "/etc/sprayer/mavlink-signing.key"'] = f'key_file = "{key}"'
         for field, simulator in connection.items():
             assert field in text, field
             text = text.replace(field, simulator)
@@ -161,5 +198,21 @@ def test_field_profile_on_the_simulators_port_passes_a_dry_run(personality, tmp_
             "--record-dir", str(tmp_path / "records"),
         )  # fmt: skip
     assert result.returncode == 0, result.stdout + result.stderr
-    assert "dry_run_ok" in result.stdout
+    assert "dry_run_ok: all checks passed; not armed (dry run)" in result.stdout
     assert "refused" not in result.stdout
+
+
+def test_a_dry_run_with_a_finding_never_says_all_checks_passed(tmp_path):
+    """A simulation profile flies with a failed check that does not refuse, and says so."""
+    with mock_process("px4", tmp_path, signing=False) as url:
+        result = run_offboard(
+            "--profile", "configs/sim-px4", "--connect", url, "--dry-run", "--quiet",
+            "--set", "tank.fuel_status_id=9", "--set", "tank.reading_timeout_s=1",
+            "--record-dir", str(tmp_path / "records"),
+        )  # fmt: skip
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "all checks passed" not in result.stdout
+    assert (
+        "dry_run_ok: checks passed with 1 finding: tank: no fuel_status reading in 1 s; "
+        "not armed (dry run)" in result.stdout
+    )

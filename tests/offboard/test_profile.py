@@ -26,9 +26,14 @@ REPO = Path(__file__).resolve().parents[2]
 def test_bundled_profiles_load(name):
     profile = load_profile(REPO / "configs" / name)
     assert profile.name == name
+    assert profile.is_field is name.startswith("field")
     if name.startswith("field"):
-        assert profile.connection.signing.enabled
-        assert profile.flight.arming == "pilot"
+        # PX4 v1.16 never signs: a field-px4 that required signing would hear nothing
+        assert profile.connection.signing.enabled is (name == "field-ardupilot")
+        assert profile.flight.arming == "pilot" and profile.flight.takeoff == "airborne"
+        assert profile.offboard_flight_roles == []
+        assert profile.control.link_delay_s == "measured"
+        assert profile.preflight.waive == ()
         assert profile.limits.max_tilt_deg <= 25.0
         # AIPI-SMC has not completed the firmware campaign: the field flies PID on the
         # gains measured through the firmware (the profile's comment has the figures)
@@ -107,3 +112,58 @@ def test_overrides_change_one_value_each_and_keep_the_rest():
 def test_a_bad_override_is_one_error_naming_it(assignment, message):
     with pytest.raises(ConfigError, match=message):
         apply_overrides(load_profile(REPO / "configs" / "sim-px4"), [assignment])
+
+
+FIELD_HEAD = (
+    'name = "field-test"\nkind = "field"\n[vehicle]\ndry_mass_kg = 18\nmax_thrust_n = 900\n'
+)
+
+
+@pytest.mark.parametrize(
+    ("flight", "unstated"),
+    [
+        ("", "flight.arming and flight.takeoff"),
+        ('[flight]\narming = "pilot"\n', "flight.takeoff"),
+        ('[flight]\ntakeoff = "airborne"\nlanding = "hold"\n', "flight.arming"),
+    ],
+)
+def test_a_field_profile_must_state_who_arms_and_takes_off(tmp_path, flight, unstated):
+    path = tmp_path / "field-test.toml"
+    path.write_text(FIELD_HEAD + flight)
+    with pytest.raises(ConfigError) as raised:
+        load_profile(path)
+    message = str(raised.value)
+    assert "\n" not in message
+    assert f"{unstated}: a field profile states who arms" in message
+
+
+def test_a_field_profile_stating_its_roles_loads_whatever_it_chose(tmp_path):
+    path = tmp_path / "field-test.toml"
+    path.write_text(FIELD_HEAD + '[flight]\narming = "offboard"\ntakeoff = "airborne"\n')
+    profile = load_profile(path)
+    assert profile.is_field
+    assert profile.offboard_flight_roles == ["flight.arming = 'offboard'"]
+    # a simulation profile keeps the simulators' defaults: it arms and takes off by itself
+    sim = load_profile(REPO / "configs" / "sim-px4")
+    assert not sim.is_field
+    assert sim.offboard_flight_roles == [
+        "flight.arming = 'offboard'",
+        "flight.takeoff = 'offboard'",
+    ]
+
+
+def test_a_profile_named_field_must_say_it_is_one(tmp_path):
+    path = tmp_path / "field-test.toml"
+    path.write_text(FIELD_HEAD.replace('kind = "field"\n', ""))
+    with pytest.raises(ConfigError, match="kind: a profile named 'field-test' must say kind"):
+        load_profile(path)
+
+
+def test_overrides_keep_a_field_profile_explicit():
+    field = load_profile(REPO / "configs" / "field-px4")
+    changed = apply_overrides(field, ["flight.arming=offboard", 'preflight.waive=["tank"]'])
+    assert changed.offboard_flight_roles == ["flight.arming = 'offboard'"]
+    assert changed.preflight.waive == ("tank",)
+    # a field- profile cannot pass for a simulation one
+    with pytest.raises(ValueError, match="must say kind = 'field'"):
+        Profile.model_validate({**field.model_dump(), "kind": "simulation"})
