@@ -25,6 +25,9 @@ class Recorder:
     def event(self, t_s: float, kind: str, text: str) -> None:
         self.events.append(f"{kind}: {text}")
 
+    def check_writable(self) -> str | None:
+        return None
+
 
 class GroundStation:
     def __init__(self) -> None:
@@ -55,11 +58,11 @@ def test_on_a_field_profile_every_failed_check_refuses_unless_waived():
     report = _report(findings_refuse=True, waived=frozenset({"tank"}))
     assert [c.name for c in report.refused] == ["GPS"]
     with pytest.raises(PreflightRefused, match="GPS: SYS_STATUS: GPS not healthy"):
-        publish_checks(report, Recorder(), GroundStation())
+        publish_checks(report, Recorder(), GroundStation(), "PX4")
 
     waived_all = _report(findings_refuse=True, waived=frozenset({"tank", "GPS"}))
     recorder = Recorder()
-    publish_checks(waived_all, recorder, GroundStation())
+    publish_checks(waived_all, recorder, GroundStation(), "PX4")
     assert recorder.summary["checks_verdict"].startswith("checks passed with 2 waived findings:")
     assert "all checks passed" not in recorder.summary["checks_verdict"]
 
@@ -74,7 +77,7 @@ def test_all_checks_passed_only_when_none_failed():
     report = PrepareReport(findings_refuse=True)
     report.add("telemetry", True, "position [0, 0, 0] m ENU")
     recorder = Recorder()
-    publish_checks(report, recorder, GroundStation())
+    publish_checks(report, recorder, GroundStation(), "PX4")
     assert recorder.summary["checks_verdict"] == "all checks passed"
 
 
