@@ -50,5 +50,6 @@ fi
 # (SPRAYER_SKIP_KERNEL_CACHE=1 skips it, to see what a cold cache does to a flight.)
 if [ -z "${SPRAYER_SKIP_KERNEL_CACHE:-}" ]; then
     "$venv/bin/python" -m vehicle_mock.plant.kernels >&2
+    "$venv/bin/python" -m vehicle_mock.autopilot.cascade_kernels >&2
     "$venv/bin/python" -m offboard.control.kernels >&2
 fi

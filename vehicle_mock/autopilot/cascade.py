@@ -35,6 +35,7 @@ from offboard.frames import (
     quat_from_euler,
     quat_normalize,
 )
+from vehicle_mock.autopilot import cascade_kernels as _k
 
 _DEG = math.pi / 180.0
 
@@ -88,74 +89,65 @@ class CascadeGains(StrictModel):
     torque_scale_nm: tuple[float, float, float] | None = None
 
 
-def _low_pass_alpha(dt_s: float, cutoff_hz: float) -> float:
-    """Discrete first-order low-pass coefficient (exact for a held input)."""
-    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
-
-
-def _constrain_xy(v0: np.ndarray, v1: np.ndarray, max_norm: float) -> np.ndarray:
-    """PX4 ``ControlMath::constrainXY``: limit ``|v0 + v1|``, giving ``v0`` priority."""
-    total: np.ndarray = v0 + v1
-    if np.linalg.norm(total) <= max_norm:
-        return total
-    norm0 = float(np.linalg.norm(v0))
-    if norm0 >= max_norm or np.linalg.norm(v1 - v0) < 1e-3:
-        along_v0: np.ndarray = v0 / norm0 * max_norm
-        return along_v0
-    u1 = v1 / float(np.linalg.norm(v1))
-    if norm0 < 1e-3:
-        along_v1: np.ndarray = u1 * max_norm
-        return along_v1
-    m = float(u1 @ v0)
-    c = float(v0 @ v0) - max_norm * max_norm
-    s = -m + math.sqrt(m * m - c)
-    on_limit: np.ndarray = v0 + u1 * s
-    return on_limit
-
-
-def _limit_tilt(body_z: np.ndarray, max_angle_rad: float) -> np.ndarray:
-    """PX4 ``ControlMath::limitTilt`` against world up."""
-    cos_tilt = float(np.clip(body_z[2], -1.0, 1.0))
-    angle = min(math.acos(cos_tilt), max_angle_rad)
-    rejection = body_z - cos_tilt * np.array([0.0, 0.0, 1.0])
-    norm = float(np.linalg.norm(rejection))
-    if norm * norm < 1e-7:
-        rejection, norm = np.array([1.0, 0.0, 0.0]), 1.0
-    limited: np.ndarray = (
-        math.cos(angle) * np.array([0.0, 0.0, 1.0]) + math.sin(angle) * rejection / norm
-    )
-    return limited
-
-
 class PositionCascade:
     """Position P -> velocity PID -> acceleration setpoint (PX4 ``PositionControl``).
 
     Works in specific-force units (m/s^2) instead of PX4's normalised thrust: a
     normalised thrust ``t`` is ``t * g / hover_thrust`` here. The returned
     acceleration excludes gravity and already respects the tilt and thrust limits, so
-    ``force = mass * (acc + [0, 0, g])`` can be sent as is.
+    ``force = mass * (acc + [0, 0, g])`` can be sent as is. The step is compiled
+    (:func:`.cascade_kernels.position_step`); the plain-numpy original is
+    :class:`.cascade_reference.ReferencePositionCascade`.
     """
 
     def __init__(self, gains: CascadeGains | None = None) -> None:
         self.gains = gains or CascadeGains()
         g = self.gains
-        self._pos_p = np.array([g.xy_p, g.xy_p, g.z_p])
-        self._vel_p = np.array([g.xy_vel_p, g.xy_vel_p, g.z_vel_p])
-        self._vel_i = np.array([g.xy_vel_i, g.xy_vel_i, g.z_vel_i])
-        self._vel_d = np.array([g.xy_vel_d, g.xy_vel_d, g.z_vel_d])
         scale = g.gravity_mps2 / g.hover_thrust
-        self._specific_thrust_min = max(g.thrust_min, 1e-3) * scale
-        self._specific_thrust_max = g.thrust_max * scale
-        self._xy_margin = g.thrust_xy_margin * scale
+        k = np.zeros(_k.N_POSITION_GAINS)
+        k[_k.P_POS_P : _k.P_POS_P + 3] = (g.xy_p, g.xy_p, g.z_p)
+        k[_k.P_VEL_P : _k.P_VEL_P + 3] = (g.xy_vel_p, g.xy_vel_p, g.z_vel_p)
+        k[_k.P_VEL_I : _k.P_VEL_I + 3] = (g.xy_vel_i, g.xy_vel_i, g.z_vel_i)
+        k[_k.P_VEL_D : _k.P_VEL_D + 3] = (g.xy_vel_d, g.xy_vel_d, g.z_vel_d)
+        k[_k.P_GRAVITY] = g.gravity_mps2
+        k[_k.P_XY_VEL_MAX] = g.xy_vel_max_mps
+        k[_k.P_Z_VEL_MAX_DOWN] = g.z_vel_max_down_mps
+        k[_k.P_Z_VEL_MAX_UP] = g.z_vel_max_up_mps
+        k[_k.P_TILT_MAX] = g.tilt_max_rad
+        k[_k.P_THRUST_MIN] = max(g.thrust_min, 1e-3) * scale
+        k[_k.P_THRUST_MAX] = g.thrust_max * scale
+        k[_k.P_XY_MARGIN] = g.thrust_xy_margin * scale
+        k[_k.P_VEL_D_CUTOFF_HZ] = g.velocity_derivative_cutoff_hz
+        k[_k.P_XY_VEL_P] = g.xy_vel_p
+        self._k = k
+        self._s = np.zeros(_k.N_POSITION_STATE)
+        self._out = np.zeros(3)
         self.reset()
 
     def reset(self) -> None:
-        self.velocity_integral = np.zeros(3)
-        self.velocity_sp_enu_mps = np.zeros(3)
-        self.thrust_specific_enu_mps2 = np.array([0.0, 0.0, self.gains.gravity_mps2])
-        self.saturated = False
-        self._previous_velocity: np.ndarray | None = None
-        self._velocity_derivative = np.zeros(3)
+        s = self._s
+        s[:] = 0.0
+        s[_k.PS_THRUST + 2] = self.gains.gravity_mps2
+
+    @property
+    def velocity_integral(self) -> np.ndarray:
+        return self._s[_k.PS_INTEGRAL : _k.PS_INTEGRAL + 3].copy()
+
+    @velocity_integral.setter
+    def velocity_integral(self, value: np.ndarray) -> None:
+        self._s[_k.PS_INTEGRAL : _k.PS_INTEGRAL + 3] = checked_vector("velocity_integral", value, 3)
+
+    @property
+    def velocity_sp_enu_mps(self) -> np.ndarray:
+        return self._s[_k.PS_VEL_SP : _k.PS_VEL_SP + 3].copy()
+
+    @property
+    def thrust_specific_enu_mps2(self) -> np.ndarray:
+        return self._s[_k.PS_THRUST : _k.PS_THRUST + 3].copy()
+
+    @property
+    def saturated(self) -> bool:
+        return bool(self._s[_k.PS_SATURATED] > 0.5)
 
     def update(
         self,
@@ -173,93 +165,27 @@ class PositionCascade:
         (PX4's ``vel_dot``); without it the velocity is differentiated and low-passed
         at ``velocity_derivative_cutoff_hz``.
         """
-        g = self.gains
-        gravity = g.gravity_mps2
         dt = float(dt_s)
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt_s must be positive and finite, got {dt_s!r}")
-        position = checked_vector("position_enu_m", position_enu_m, 3)
-        velocity = checked_vector("velocity_enu_mps", velocity_enu_mps, 3)
-        position_sp = checked_vector("position_sp_enu_m", position_sp_enu_m, 3)
-        velocity_ff = (
-            np.zeros(3)
-            if velocity_ff_enu_mps is None
-            else checked_vector("velocity_ff_enu_mps", velocity_ff_enu_mps, 3)
+        inputs = (
+            _vec3("position_enu_m", position_enu_m),
+            _vec3("velocity_enu_mps", velocity_enu_mps),
+            _vec3("position_sp_enu_m", position_sp_enu_m),
+            _ZERO3 if velocity_ff_enu_mps is None
+            else _vec3("velocity_ff_enu_mps", velocity_ff_enu_mps),
+            _ZERO3 if accel_ff_enu_mps2 is None else _vec3("accel_ff_enu_mps2", accel_ff_enu_mps2),
+            _ZERO3 if acceleration_enu_mps2 is None
+            else _vec3("acceleration_enu_mps2", acceleration_enu_mps2),
+        )  # fmt: skip
+        out = self._out
+        status = _k.position_step(
+            self._s, self._k, dt, *inputs, acceleration_enu_mps2 is not None, out
         )
-        accel_ff = (
-            np.zeros(3)
-            if accel_ff_enu_mps2 is None
-            else checked_vector("accel_ff_enu_mps2", accel_ff_enu_mps2, 3)
-        )
-        if acceleration_enu_mps2 is not None:
-            self._velocity_derivative = checked_vector(
-                "acceleration_enu_mps2", acceleration_enu_mps2, 3
-            )
-        elif self._previous_velocity is not None:
-            raw = (velocity - self._previous_velocity) / dt
-            alpha = _low_pass_alpha(dt, g.velocity_derivative_cutoff_hz)
-            self._velocity_derivative = self._velocity_derivative + alpha * (
-                raw - self._velocity_derivative
-            )
-        self._previous_velocity = velocity.copy()
-
-        # _positionControl
-        vel_sp_position = (position_sp - position) * self._pos_p
-        vel_sp = velocity_ff + vel_sp_position
-        vel_sp_xy = _constrain_xy(vel_sp_position[:2], velocity_ff[:2], g.xy_vel_max_mps)
-        vel_sp_z = min(max(vel_sp[2], -g.z_vel_max_down_mps), g.z_vel_max_up_mps)
-        vel_sp = np.array([vel_sp_xy[0], vel_sp_xy[1], vel_sp_z])
-        self.velocity_sp_enu_mps = vel_sp
-
-        # _velocityControl
-        vel_error = vel_sp - velocity
-        acc_sp = (
-            accel_ff
-            + vel_error * self._vel_p
-            + self.velocity_integral
-            - self._velocity_derivative * self._vel_d
-        )
-        # _accelerationControl: attitude from the horizontal demand against gravity.
-        body_z = np.array([acc_sp[0], acc_sp[1], gravity])
-        body_z = _limit_tilt(body_z / np.linalg.norm(body_z), g.tilt_max_rad)
-        collective = (acc_sp[2] + gravity) / body_z[2]
-        collective = max(collective, self._specific_thrust_min)
-        thrust = body_z * collective
-
-        # Vertical anti-windup (ENU: up is positive).
-        if (thrust[2] <= self._specific_thrust_min and vel_error[2] <= 0.0) or (
-            thrust[2] >= self._specific_thrust_max and vel_error[2] >= 0.0
-        ):
-            vel_error[2] = 0.0
-        # Vertical priority with a horizontal margin.
-        thrust_xy_norm = float(np.hypot(thrust[0], thrust[1]))
-        thrust_max_sq = self._specific_thrust_max**2
-        allocated_xy = min(thrust_xy_norm, self._xy_margin)
-        thrust[2] = min(thrust[2], math.sqrt(thrust_max_sq - allocated_xy**2))
-        thrust_max_xy_sq = thrust_max_sq - thrust[2] ** 2
-        thrust_max_xy = math.sqrt(thrust_max_xy_sq) if thrust_max_xy_sq > 0.0 else 0.0
-        saturated = False
-        if thrust_xy_norm > thrust_max_xy:
-            thrust[:2] = thrust[:2] / thrust_xy_norm * thrust_max_xy
-            saturated = True
-        # Tracking anti-windup for the horizontal integrator (Rundqwist 1990, as PX4).
-        acc_xy_produced = thrust[:2]
-        arw_gain = 2.0 / g.xy_vel_p if g.xy_vel_p > 0.0 else 0.0
-        acc_xy = acc_sp[:2]
-        acc_xy_limited = (
-            acc_xy_produced if acc_xy @ acc_xy > acc_xy_produced @ acc_xy_produced else acc_xy
-        )
-        vel_error[:2] = vel_error[:2] - arw_gain * (acc_xy - acc_xy_limited)
-        self.velocity_integral = self.velocity_integral + vel_error * self._vel_i * dt
-        self.velocity_integral[2] = min(abs(self.velocity_integral[2]), gravity) * math.copysign(
-            1.0, self.velocity_integral[2]
-        )
-        self.thrust_specific_enu_mps2 = thrust
-        self.saturated = saturated or bool(
-            np.linalg.norm(thrust - acc_sp - np.array([0.0, 0.0, gravity])) > 1e-9
-        )
-        acceleration: np.ndarray = thrust - np.array([0.0, 0.0, gravity])
-        return acceleration
+        if status:
+            name = _POSITION_INPUTS[status - _k.BAD_POSITION]
+            checked_vector(name, inputs[status - _k.BAD_POSITION], 3)  # raises
+        return out.copy()
 
 
 def quat_shortest_arc(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
@@ -285,7 +211,12 @@ def quat_shortest_arc(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
 
 
 class AttitudeControl:
-    """PX4 quaternion attitude controller: reduced (tilt-first) attitude, yaw weight."""
+    """PX4 quaternion attitude controller: reduced (tilt-first) attitude, yaw weight.
+
+    Compiled (:func:`.cascade_kernels.attitude_step`, scalar quaternion algebra as
+    PX4's matrix library); the plain original is
+    :class:`.cascade_reference.ReferenceAttitudeControl`.
+    """
 
     def __init__(self, gains: CascadeGains | None = None) -> None:
         self.gains = gains or CascadeGains()
@@ -298,6 +229,11 @@ class AttitudeControl:
         self._rate_limit = np.array(
             [g.roll_rate_max_radps, g.pitch_rate_max_radps, g.yaw_rate_max_radps]
         )
+        k = np.zeros(_k.N_ATTITUDE)
+        k[_k.A_P : _k.A_P + 3] = self._p
+        k[_k.A_YAW_WEIGHT] = self._yaw_weight
+        k[_k.A_RATE_LIMIT : _k.A_RATE_LIMIT + 3] = self._rate_limit
+        self._k = k
 
     def reset(self) -> None:
         """Stateless; present for symmetry with the other loops."""
@@ -309,97 +245,15 @@ class AttitudeControl:
         yaw_rate_ff_radps: float = 0.0,
     ) -> np.ndarray:
         """Body FLU rate setpoint (rad/s) driving ``q_body_to_enu`` to the setpoint."""
-        # Scalar quaternion algebra (tuples): the same operations as PX4's matrix
-        # library, an order of magnitude cheaper than 4-element numpy arrays.
-        q = _unit_tuple("q_body_to_enu", q_body_to_enu)
-        qd = _unit_tuple("q_sp_body_to_enu", q_sp_body_to_enu)
-        e_z = _dcm_z(q)
-        e_z_d = _dcm_z(qd)
-        qd_red = _shortest_arc(e_z, e_z_d)
-        if abs(qd_red[1]) > 1.0 - 1e-5 or abs(qd_red[2]) > 1.0 - 1e-5:
-            # Thrust exactly opposite: full attitude control already gives the answer.
-            qd_red = qd
-        else:
-            qd_red = _qmul(qd_red, q)
-        # Mix full and reduced attitude: only a fraction (yaw weight) of the yaw error.
-        q_mix = _qmul(_qconj(qd_red), qd)
-        if q_mix[0] < 0.0:
-            q_mix = (-q_mix[0], -q_mix[1], -q_mix[2], -q_mix[3])
-        w = min(max(q_mix[0], -1.0), 1.0)
-        z = min(max(q_mix[3], -1.0), 1.0)
-        yaw_w = self._yaw_weight
-        qd = _qmul(
-            qd_red, (math.cos(yaw_w * math.acos(w)), 0.0, 0.0, math.sin(yaw_w * math.asin(z)))
-        )
-        qe = _qmul(_qconj(q), qd)
-        sign = -2.0 if qe[0] < 0.0 else 2.0
-        gain = self._p
-        rate_sp = np.array([sign * qe[1] * gain[0], sign * qe[2] * gain[1], sign * qe[3] * gain[2]])
-        yaw_rate_ff = float(yaw_rate_ff_radps)
-        if math.isfinite(yaw_rate_ff):
-            # World-up axis expressed in body axes (third row of R), times the yaw rate.
-            qw, qx, qy, qz = q
-            up_in_body = np.array(
-                [2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)]
-            )
-            rate_sp = rate_sp + up_in_body * yaw_rate_ff
-        limited: np.ndarray = np.clip(rate_sp, -self._rate_limit, self._rate_limit)
-        return limited
-
-
-Quat = tuple[float, float, float, float]
-
-
-def _unit_tuple(name: str, value: np.ndarray) -> Quat:
-    w, x, y, z = (float(v) for v in checked_vector(name, value, 4))
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    if norm < 1e-9:
-        raise ValueError(f"{name} has zero norm")
-    return (w / norm, x / norm, y / norm, z / norm)
-
-
-def _qmul(a: Quat, b: Quat) -> Quat:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return (
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    )
-
-
-def _qconj(q: Quat) -> Quat:
-    return (q[0], -q[1], -q[2], -q[3])
-
-
-def _dcm_z(q: Quat) -> tuple[float, float, float]:
-    """Third column of the rotation matrix: the body z axis in world axes."""
-    w, x, y, z = q
-    return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
-
-
-def _shortest_arc(src: tuple[float, float, float], dst: tuple[float, float, float]) -> Quat:
-    q = quat_shortest_arc(np.array(src), np.array(dst)) if _nearly_opposite(src, dst) else None
-    if q is not None:
-        return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-    cx = src[1] * dst[2] - src[2] * dst[1]
-    cy = src[2] * dst[0] - src[0] * dst[2]
-    cz = src[0] * dst[1] - src[1] * dst[0]
-    dot = src[0] * dst[0] + src[1] * dst[1] + src[2] * dst[2]
-    ns = src[0] ** 2 + src[1] ** 2 + src[2] ** 2
-    nd = dst[0] ** 2 + dst[1] ** 2 + dst[2] ** 2
-    w = dot + math.sqrt(ns * nd)
-    norm = math.sqrt(w * w + cx * cx + cy * cy + cz * cz)
-    return (w / norm, cx / norm, cy / norm, cz / norm)
-
-
-def _nearly_opposite(src: tuple[float, float, float], dst: tuple[float, float, float]) -> bool:
-    cx = src[1] * dst[2] - src[2] * dst[1]
-    cy = src[2] * dst[0] - src[0] * dst[2]
-    cz = src[0] * dst[1] - src[1] * dst[0]
-    dot = src[0] * dst[0] + src[1] * dst[1] + src[2] * dst[2]
-    return math.sqrt(cx * cx + cy * cy + cz * cz) < 1e-5 and dot < 0.0
+        q = _vec4("q_body_to_enu", q_body_to_enu)
+        qd = _vec4("q_sp_body_to_enu", q_sp_body_to_enu)
+        out = np.empty(3)
+        status = _k.attitude_step(q, qd, float(yaw_rate_ff_radps), self._k, out)
+        if status:
+            name, value = ("q_body_to_enu", q) if status in (1, 3) else ("q_sp_body_to_enu", qd)
+            checked_vector(name, value, 4)  # raises if not finite
+            raise ValueError(f"{name} has zero norm")
+        return out
 
 
 class RateControl:
@@ -408,7 +262,9 @@ class RateControl:
     Anti-windup as PX4: the integrator does not grow further in a direction in which the
     output is saturated, its gain fades for large errors (``i_factor``), and it is
     clamped to ``*_rate_int_lim``. The D term acts on the measured angular acceleration
-    (rate differentiated and low-passed at ``rate_derivative_cutoff_hz``).
+    (rate differentiated and low-passed at ``rate_derivative_cutoff_hz``). Compiled
+    (:func:`.cascade_kernels.rate_step`); the plain original is
+    :class:`.cascade_reference.ReferenceRateControl`.
     """
 
     def __init__(
@@ -422,24 +278,46 @@ class RateControl:
         self.torque_scale_nm = checked_vector("torque_scale_nm", scale, 3)
         if np.any(self.torque_scale_nm <= 0.0):
             raise ValueError(f"torque_scale_nm must be positive, got {self.torque_scale_nm!r}")
-        self._p = np.array([g.roll_rate_p, g.pitch_rate_p, g.yaw_rate_p])
-        self._i = np.array([g.roll_rate_i, g.pitch_rate_i, g.yaw_rate_i])
-        self._d = np.array([g.roll_rate_d, g.pitch_rate_d, g.yaw_rate_d])
-        self._int_lim = np.array([g.roll_rate_int_lim, g.pitch_rate_int_lim, g.yaw_rate_int_lim])
+        k = np.zeros(_k.N_RATE_GAINS)
+        k[_k.R_P : _k.R_P + 3] = (g.roll_rate_p, g.pitch_rate_p, g.yaw_rate_p)
+        k[_k.R_I : _k.R_I + 3] = (g.roll_rate_i, g.pitch_rate_i, g.yaw_rate_i)
+        k[_k.R_D : _k.R_D + 3] = (g.roll_rate_d, g.pitch_rate_d, g.yaw_rate_d)
+        k[_k.R_INT_LIM : _k.R_INT_LIM + 3] = (
+            g.roll_rate_int_lim, g.pitch_rate_int_lim, g.yaw_rate_int_lim,
+        )  # fmt: skip
+        k[_k.R_SCALE : _k.R_SCALE + 3] = self.torque_scale_nm
+        k[_k.R_CUTOFF_HZ] = g.rate_derivative_cutoff_hz
+        self._k = k
+        self._s = np.zeros(_k.N_RATE_STATE)
         self.reset()
 
     def reset(self) -> None:
-        self.rate_integral = np.zeros(3)
-        self.torque_normalised = np.zeros(3)
-        self.saturated_positive = np.zeros(3, dtype=bool)
-        self.saturated_negative = np.zeros(3, dtype=bool)
-        self._previous_rate: np.ndarray | None = None
-        self._angular_accel = np.zeros(3)
+        self._s[:] = 0.0
+
+    @property
+    def rate_integral(self) -> np.ndarray:
+        return self._s[_k.RS_INTEGRAL : _k.RS_INTEGRAL + 3].copy()
+
+    @rate_integral.setter
+    def rate_integral(self, value: np.ndarray) -> None:
+        self._s[_k.RS_INTEGRAL : _k.RS_INTEGRAL + 3] = checked_vector("rate_integral", value, 3)
+
+    @property
+    def torque_normalised(self) -> np.ndarray:
+        return self._s[_k.RS_TORQUE_NORM : _k.RS_TORQUE_NORM + 3].copy()
+
+    @property
+    def saturated_positive(self) -> np.ndarray:
+        return self._s[_k.RS_SAT_POS : _k.RS_SAT_POS + 3] > 0.5
+
+    @property
+    def saturated_negative(self) -> np.ndarray:
+        return self._s[_k.RS_SAT_NEG : _k.RS_SAT_NEG + 3] > 0.5
 
     def set_saturation(self, positive: np.ndarray, negative: np.ndarray) -> None:
         """Saturation reported by the mixer (PX4 control allocator), per axis."""
-        self.saturated_positive = np.asarray(positive, dtype=bool).copy()
-        self.saturated_negative = np.asarray(negative, dtype=bool).copy()
+        self._s[_k.RS_SAT_POS : _k.RS_SAT_POS + 3] = np.asarray(positive, dtype=bool)
+        self._s[_k.RS_SAT_NEG : _k.RS_SAT_NEG + 3] = np.asarray(negative, dtype=bool)
 
     def update(
         self,
@@ -452,33 +330,44 @@ class RateControl:
         dt = float(dt_s)
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt_s must be positive and finite, got {dt_s!r}")
-        rate = checked_vector("omega_flu_radps", omega_flu_radps, 3)
-        rate_sp = checked_vector("rate_sp_flu_radps", rate_sp_flu_radps, 3)
-        if self._previous_rate is not None:
-            raw = (rate - self._previous_rate) / dt
-            alpha = _low_pass_alpha(dt, self.gains.rate_derivative_cutoff_hz)
-            self._angular_accel = self._angular_accel + alpha * (raw - self._angular_accel)
-        self._previous_rate = rate.copy()
+        rate = _vec3("omega_flu_radps", omega_flu_radps)
+        rate_sp = _vec3("rate_sp_flu_radps", rate_sp_flu_radps)
+        out = np.empty(3)
+        status = _k.rate_step(self._s, self._k, rate, rate_sp, dt, bool(landed), out)
+        if status:
+            name, value = (
+                ("omega_flu_radps", rate) if status == _k.BAD_RATE
+                else ("rate_sp_flu_radps", rate_sp)
+            )  # fmt: skip
+            checked_vector(name, value, 3)  # raises
+        return out
 
-        rate_error = rate_sp - rate
-        torque = self._p * rate_error + self.rate_integral - self._d * self._angular_accel
-        # The output itself is limited to [-1, 1]; that limit also counts as saturation.
-        positive = self.saturated_positive | (torque >= 1.0)
-        negative = self.saturated_negative | (torque <= -1.0)
-        torque = np.clip(torque, -1.0, 1.0)
-        if not landed:
-            error = np.where(positive, np.minimum(rate_error, 0.0), rate_error)
-            error = np.where(negative, np.maximum(error, 0.0), error)
-            i_factor = np.maximum(0.0, 1.0 - (error / math.radians(400.0)) ** 2)
-            candidate = self.rate_integral + i_factor * self._i * error * dt
-            self.rate_integral = np.where(
-                np.isfinite(candidate),
-                np.clip(candidate, -self._int_lim, self._int_lim),
-                self.rate_integral,
-            )
-        self.torque_normalised = torque
-        torque_nm: np.ndarray = torque * self.torque_scale_nm
-        return torque_nm
+
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+_POSITION_INPUTS = (
+    "position_enu_m",
+    "velocity_enu_mps",
+    "position_sp_enu_m",
+    "velocity_ff_enu_mps",
+    "accel_ff_enu_mps2",
+    "acceleration_enu_mps2",
+)
+
+
+def _vec3(name: str, value: np.ndarray) -> np.ndarray:
+    """``value`` as the kernels take it (a float64 3-vector): as is when it already is
+    one, else through the library's check (a clear error for a wrong shape). The
+    kernels check finiteness."""
+    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
+        return value
+    return checked_vector(name, value, 3)
+
+
+def _vec4(name: str, value: np.ndarray) -> np.ndarray:
+    if type(value) is np.ndarray and value.shape == (4,) and value.dtype == np.float64:
+        return value
+    return checked_vector(name, value, 4)
 
 
 class Px4CascadeController:
