@@ -233,8 +233,10 @@ class Mixer:
 
     def allocate(self, collective_thrust_n: float, torque_body_nm: ArrayLike) -> np.ndarray:
         thrust = float(collective_thrust_n)
-        tx, ty, tz = (float(v) for v in np.asarray(torque_body_nm, dtype=float))
-        if not all(math.isfinite(v) for v in (thrust, tx, ty, tz)):
+        tx, ty, tz = np.asarray(torque_body_nm, dtype=float).tolist()
+        if not (
+            math.isfinite(thrust) and math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz)
+        ):
             raise ValueError(f"non-finite allocation request T={thrust}, tau={torque_body_nm!r}")
         core.allocate_rotor_speeds(
             self.inverse,
@@ -472,6 +474,13 @@ class QuadrotorPlant:
         return slosh_mode(self.params, self._x[core.S_LIQUID])
 
     # --- outputs --------------------------------------------------------------------
+    def kinematics(self) -> np.ndarray:
+        """Position, velocity (ENU), ``q_body_to_enu`` and body rates (FLU) now, as one
+        13-vector (a copy, in that order): what an inner loop at the rate-loop rate reads,
+        without building the whole :attr:`state`."""
+        kinematics: np.ndarray = self._x[core.S_POS : core.S_OMEGA + 3].copy()
+        return kinematics
+
     @property
     def state(self) -> PlantState:
         if self._state_cache is None:

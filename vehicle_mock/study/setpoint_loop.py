@@ -40,7 +40,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -151,6 +151,82 @@ def _estimate(plant_state: Any, t_s: float) -> Estimate:
     )  # fmt: skip
 
 
+# the plant's kinematics vector (QuadrotorPlant.kinematics): position, velocity,
+# attitude quaternion, body rates
+_POS, _VEL, _Q, _OMEGA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
+
+
+def _estimate_from(kinematics: np.ndarray, t_s: float) -> Estimate:
+    """The autopilot's estimate (the truth, as :func:`_estimate`) from the kinematics."""
+    from offboard.frames import euler_from_quat
+
+    q = kinematics[_Q]
+    roll, pitch, yaw = euler_from_quat(q)
+    return Estimate(
+        t_s, kinematics[_POS], kinematics[_VEL], np.zeros(3), q, kinematics[_OMEGA],
+        roll, pitch, yaw,
+    )  # fmt: skip
+
+
+def _observed_state(t_then_s: float, kinematics: np.ndarray, received_s: float) -> VehicleState:
+    """The vehicle state observed at ``t_then_s`` (kinematics then), received now."""
+    return VehicleState(
+        t_then_s, received_s, kinematics[_POS].copy(), kinematics[_VEL].copy(),
+        kinematics[_Q].copy(), kinematics[_OMEGA].copy(), t_then_s,
+    )  # fmt: skip
+
+
+class _TraceRows:
+    """The trace's rows in arrays preallocated for the whole run (one per offboard tick)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = 0
+        self.t_s = np.empty(n)
+        self.position_enu_m = np.empty((n, 3))
+        self.velocity_enu_mps = np.empty((n, 3))
+        self.q_body_to_enu = np.empty((n, 4))
+        self.position_ref_enu_m = np.empty((n, 3))
+        self.velocity_ref_enu_mps = np.empty((n, 3))
+        self.q_sp_body_to_enu = np.empty((n, 4))
+        self.thrust_sp_n = np.empty(n)
+        self.saturated = np.empty(n, dtype=bool)
+        self.pump_on = np.empty(n, dtype=bool)
+        self.total_mass_true_kg = np.empty(n)
+        self.total_mass_est_kg = np.empty(n)
+
+    def add(
+        self,
+        t_s: float,
+        state: Any,
+        ref: ReferenceSample,
+        q_sp: np.ndarray,
+        thrust_n: float,
+        saturated: bool,
+        pump_on: bool,
+        total_mass_est_kg: float,
+    ) -> None:
+        i = self.n
+        self.t_s[i] = t_s
+        self.position_enu_m[i] = state.position_enu_m
+        self.velocity_enu_mps[i] = state.velocity_enu_mps
+        self.q_body_to_enu[i] = state.q_body_to_enu
+        self.position_ref_enu_m[i] = ref.position_enu_m
+        self.velocity_ref_enu_mps[i] = ref.velocity_enu_mps
+        self.q_sp_body_to_enu[i] = q_sp
+        self.thrust_sp_n[i] = thrust_n
+        self.saturated[i] = saturated
+        self.pump_on[i] = pump_on
+        self.total_mass_true_kg[i] = state.total_mass_kg
+        self.total_mass_est_kg[i] = total_mass_est_kg
+        self.n = i + 1
+
+    def trace(self) -> SetpointTrace:
+        n = self.n
+        return SetpointTrace(
+            **{name: getattr(self, name)[:n].copy() for name in SetpointTrace.__dataclass_fields__}
+        )
+
+
 def simulate_setpoint(
     scenario: Scenario,
     controller: str = "aipi_smc",
@@ -208,7 +284,7 @@ def simulate_setpoint(
     if any(not 0.0 <= f <= 1.0 for _, f in dumps):
         raise ValueError(f"liquid_dumps fractions must be within [0, 1], got {dumps!r}")
     # the observations of the last obs_ticks + 1 rate ticks; (due rate tick, target)
-    observed_history: deque[VehicleState] = deque(maxlen=obs_ticks + 1)
+    observed_history: deque[tuple[float, np.ndarray]] = deque(maxlen=obs_ticks + 1)
     pending: deque[tuple[int, AttitudeTarget]] = deque()
 
     plant = make_plant(scenario)
@@ -256,21 +332,29 @@ def simulate_setpoint(
     engaged_mode = tick.traits.engaged_mode
 
     n_ticks = round(duration / dt_control)
-    rows: dict[str, list[Any]] = {name: [] for name in SetpointTrace.__dataclass_fields__}
+    trace_rows = _TraceRows(n_ticks)
     diverged = None
     saturated = False
     ref: ReferenceSample = reference.sample(0.0)
     mass: MassEstimate = estimator.estimate
+    loads_of = scenario.loads
+    # a load source that declares ``reads_state = False`` (the campaign's force step)
+    # is handed the state of the last offboard tick instead of a fresh one
+    loads_read_state = loads_of is not None and getattr(loads_of, "reads_state", True)
+    state = plant.state
     wall_start = time.perf_counter()
     for k in range(n_ticks * per_control):
         t = k * dt_rate
         while dumps and dumps[0][0] <= t + 1e-9:
             _, fraction = dumps.pop(0)
             plant.set_liquid_mass_kg(float(plant.state.liquid_mass_kg) * (1.0 - fraction))
-        state = plant.state
+        # position, velocity, attitude, rates now (a copy: the plant integrates in place)
+        kinematics = plant.kinematics()
         if obs_ticks:
-            observed_history.append(_vehicle_state(state, t))
-        if k % per_control == 0:  # the offboard tick
+            observed_history.append((t, kinematics))
+        offboard_tick = k % per_control == 0
+        if offboard_tick:  # the offboard tick
+            state = plant.state
             position = state.position_enu_m
             if not (np.all(np.isfinite(position)) and np.max(np.abs(position)) < 1e5):
                 diverged = f"non-finite state at t = {t:.3f} s"
@@ -278,9 +362,7 @@ def simulate_setpoint(
             # the oldest kept observation: obs_ticks rate ticks ago (fewer at the start),
             # stamped with the vehicle's time then and received now
             observed = (
-                replace(observed_history[0], received_s=t)
-                if obs_ticks
-                else _vehicle_state(state, t)
+                _observed_state(*observed_history[0], t) if obs_ticks else _vehicle_state(state, t)
             )
             levels = level_sensor.read(t, float(state.liquid_volume_l))
             out = tick.update(
@@ -319,13 +401,15 @@ def simulate_setpoint(
             )  # fmt: skip
             autopilot.set_attitude_target(q_enu, rates_flu, thrust)
         # the autopilot's rate-loop tick, as the mock's personality flies its setpoint
-        estimate = _estimate(state, t)
+        q_now = kinematics[_Q]
+        omega_now = kinematics[_OMEGA]
+        estimate = _estimate_from(kinematics, t)
         q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.navigator.external(dt_rate, estimate)
         if rate_sp is None:
-            rate_sp = autopilot.attitude_ctrl.update(state.q_body_to_enu, q_sp, yaw_rate_ff)
-        torque = autopilot.rate_ctrl.update(dt_rate, state.omega_body_flu_radps, rate_sp)
-        thrust_n = float(np.clip(thrust_n, 0.0, autopilot.thrust_max_n))
-        if k % per_control == 0:
+            rate_sp = autopilot.attitude_ctrl.update(q_now, q_sp, yaw_rate_ff)
+        torque = autopilot.rate_ctrl.update(dt_rate, omega_now, rate_sp)
+        thrust_n = min(max(float(thrust_n), 0.0), float(autopilot.thrust_max_n))
+        if offboard_tick:
             if own_position_loop:  # at the autopilot's tilt or thrust limit
                 limits = autopilot.limits
                 saturated = bool(
@@ -333,23 +417,17 @@ def simulate_setpoint(
                     or thrust_n >= limits.thrust_max_n * (1 - 1e-6)
                     or thrust_n <= limits.thrust_min_n * (1 + 1e-6)
                 )
-            rows["t_s"].append(t)
-            rows["position_enu_m"].append(state.position_enu_m.copy())
-            rows["velocity_enu_mps"].append(state.velocity_enu_mps.copy())
-            rows["q_body_to_enu"].append(state.q_body_to_enu.copy())
-            rows["position_ref_enu_m"].append(ref.position_enu_m)
-            rows["velocity_ref_enu_mps"].append(ref.velocity_enu_mps)
-            rows["q_sp_body_to_enu"].append(np.asarray(q_sp, dtype=float).copy())
-            rows["thrust_sp_n"].append(thrust_n)
-            rows["saturated"].append(saturated)
-            rows["pump_on"].append(tick.pump_on)
-            rows["total_mass_true_kg"].append(float(state.total_mass_kg))
-            rows["total_mass_est_kg"].append(mass.total_mass_kg)
+            trace_rows.add(
+                t, state, ref, q_sp, thrust_n, saturated, tick.pump_on, mass.total_mass_kg
+            )
         rotor_cmd = plant.allocate(thrust_n, torque)
-        loads = scenario.loads(t, state) if scenario.loads is not None else None
+        if loads_of is None:
+            loads = None
+        else:
+            loads = loads_of(t, plant.state if loads_read_state else state)
         plant.step(dt_rate, rotor_cmd, loads)
     wall = time.perf_counter() - wall_start
-    trace = SetpointTrace(**{name: np.asarray(values) for name, values in rows.items()})
+    trace = trace_rows.trace()
     result = SetpointResult(
         scenario.name, controller, trace, step, autopilot, diverged=diverged, wall_time_s=wall
     )

@@ -114,6 +114,9 @@ def mission_events(reference: SprayPass) -> CampaignEvents:
 class ForceStep:
     """World force ``force`` from ``t0`` for ``hold_s`` (a picklable load source)."""
 
+    # depends on time alone: the setpoint loop need not build a fresh plant state for it
+    reads_state = False
+
     def __init__(
         self, t0_s: float, hold_s: float, force_world_n: tuple[float, float, float]
     ) -> None:
