@@ -161,7 +161,7 @@ def _estimate_from(kinematics: np.ndarray, t_s: float) -> Estimate:
     from offboard.frames import euler_from_quat
 
     q = kinematics[_Q]
-    roll, pitch, yaw = euler_from_quat(q)
+    roll, pitch, yaw = euler_from_quat(q.tolist())  # the same floats, without numpy scalars
     return Estimate(
         t_s, kinematics[_POS], kinematics[_VEL], np.zeros(3), q, kinematics[_OMEGA],
         roll, pitch, yaw,
