@@ -93,7 +93,7 @@ def quick_grid() -> list[Cell]:
     """8 cells: every fill in still air (nominal) and in 6 m/s gusty wind, the windy
     cells at a perturbation corner (sluggish at fills 100 % and 10 %, twitchy at 50 %
     and 3 %). Sized for 10 minutes on 2 cores with 4 controllers and 3 seeds (one
-    ~38 s mission takes 8-13 s of one core)."""
+    ~38 s mission took 8-13 s of one core then, 1-4 s now)."""
     cells = []
     for index, fill in enumerate(FILLS):
         cells.append(Cell(fill=fill, wind_mps=0.0))
