@@ -141,23 +141,13 @@ def _tilt(q_body_to_enu: np.ndarray) -> float:
     return math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (x * x + y * y))))
 
 
-def _estimate(plant_state: Any, t_s: float) -> Estimate:
-    from offboard.frames import euler_from_quat
-
-    roll, pitch, yaw = euler_from_quat(plant_state.q_body_to_enu)
-    return Estimate(
-        t_s, plant_state.position_enu_m, plant_state.velocity_enu_mps, np.zeros(3),
-        plant_state.q_body_to_enu, plant_state.omega_body_flu_radps, roll, pitch, yaw,
-    )  # fmt: skip
-
-
 # the plant's kinematics vector (QuadrotorPlant.kinematics): position, velocity,
 # attitude quaternion, body rates
 _POS, _VEL, _Q, _OMEGA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 
 
 def _estimate_from(kinematics: np.ndarray, t_s: float) -> Estimate:
-    """The autopilot's estimate (the truth, as :func:`_estimate`) from the kinematics."""
+    """The autopilot's estimate: the truth, from the kinematics (no estimator noise)."""
     from offboard.frames import euler_from_quat
 
     q = kinematics[_Q]
