@@ -99,7 +99,7 @@ class Flight:
             self.period_s,
             self.stats,
             vehicle=self.clock_mode == "vehicle",
-            spin_s=opts.spin_s,
+            fine_s=opts.fine_s,
             wait_s=max(profile.failsafe.telemetry_timeout_s, opts.vehicle_clock_wall_timeout_s),
         )
         self.supervisor = FlightSupervisor(
@@ -290,6 +290,7 @@ class Flight:
             stream.on = False
             watchdog.cancel()
             status.stop()
+            self.clock.close()
 
     async def _loop(
         self, session: Session, driver: AutopilotDriver, tick: FlightTick, status: ConsoleStatus

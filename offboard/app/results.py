@@ -20,7 +20,9 @@ class FlightOptions:
     console: bool | None = None
     controller: str | None = None  # override the profile's
     install_signal_handlers: bool = True
-    spin_s: float = 0.0015  # busy-wait before each wall-clock deadline
+    # without a timerfd (not Linux): the last stretch before each wall-clock deadline
+    # slept by the OS timer rather than by asyncio (which wakes up to 1 ms late)
+    fine_s: float = 0.0015
     # --clock vehicle: how long (wall) without a fresh position counts as lost; longer
     # than the wall timeout because a loaded simulator may run slower than real time
     vehicle_clock_wall_timeout_s: float = 1.0

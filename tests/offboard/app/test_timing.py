@@ -3,6 +3,9 @@ the loop statistics."""
 
 from __future__ import annotations
 
+import asyncio
+import time
+
 import numpy as np
 import pytest
 
@@ -32,7 +35,7 @@ def fake_sleep(monkeypatch):
 async def test_deadlines_do_not_drift_with_work_and_late_wakeups(fake_sleep):
     clock = fake_sleep
     stats = LoopStats(0.01)
-    ticker = WallTicker(0.01, stats, spin_s=0.0, clock=clock)
+    ticker = WallTicker(0.01, stats, fine_s=0.0, clock=clock)
     rng = np.random.default_rng(0)
     ticks = []
     for _ in range(1000):
@@ -48,7 +51,7 @@ async def test_deadlines_do_not_drift_with_work_and_late_wakeups(fake_sleep):
 async def test_a_long_stall_skips_periods_instead_of_bursting(fake_sleep):
     clock = fake_sleep
     stats = LoopStats(0.01)
-    ticker = WallTicker(0.01, stats, spin_s=0.0, clock=clock)
+    ticker = WallTicker(0.01, stats, fine_s=0.0, clock=clock)
     t0 = await ticker.next()
     clock.now += 0.055  # a 55 ms stall
     late = await ticker.next()
@@ -68,3 +71,50 @@ def test_loop_stats_percentiles_and_overruns():
     assert s["period_ms_p50"] == pytest.approx(10.0)
     assert s["overruns"] == 1
     assert s["period_ms_max"] == pytest.approx(30.0)
+
+
+async def test_the_wall_ticker_sleeps_on_a_timerfd_to_each_deadline_without_spinning():
+    stats = LoopStats(0.01)
+    ticker = WallTicker(0.01, stats)
+    assert ticker.waits_on == "timerfd"
+    cpu0 = time.process_time()
+    ticks, deadlines = [], []
+    for _ in range(31):
+        ticks.append(await ticker.next())
+        deadlines.append(ticker._deadline)
+    cpu_s = time.process_time() - cpu0
+    ticker.close()
+    # the kernel's timer never fires before the absolute deadline, and each deadline is
+    # t0 + k T whatever the wake-up latency of the ticks before (a descheduled process
+    # may skip whole periods, never drift off the grid)
+    assert np.all(np.array(ticks) >= np.array(deadlines))
+    periods = (np.array(deadlines) - deadlines[0]) / 0.01
+    np.testing.assert_allclose(periods, np.round(periods), atol=1e-6)
+    # 0.3 s of ticking costs far less than 0.3 s of CPU (a spin would cost ~all of it)
+    assert cpu_s < 0.1
+
+
+async def test_the_timerfd_wait_lets_the_event_loop_run_meanwhile():
+    ticker = WallTicker(0.02, LoopStats(0.02))
+    await ticker.next()
+    ran: list[float] = []
+    asyncio.get_running_loop().call_later(0.005, lambda: ran.append(time.monotonic()))
+    tick = await ticker.next()
+    ticker.close()
+    assert ran and ran[0] < tick  # the callback ran while the ticker waited
+
+
+async def test_without_a_timerfd_the_ticker_falls_back_to_sleeping(monkeypatch):
+    def no_timerfd() -> None:
+        raise OSError("no timerfd here")
+
+    monkeypatch.setattr(timing, "DeadlineTimer", no_timerfd)
+    ticker = WallTicker(0.01, LoopStats(0.01), fine_s=0.002)
+    assert ticker.waits_on == "asyncio.sleep"
+    cpu0 = time.process_time()
+    ticks, deadlines = [], []
+    for _ in range(21):
+        ticks.append(await ticker.next())
+        deadlines.append(ticker._deadline)
+    assert time.process_time() - cpu0 < 0.1
+    assert np.all(np.array(ticks) >= np.array(deadlines))
