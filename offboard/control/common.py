@@ -12,6 +12,7 @@ ENU force in N for x, y, z (gravity included, ``u_z ~ M g`` at hover) and, for
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Protocol, runtime_checkable
@@ -20,6 +21,7 @@ import numpy as np
 from pydantic import AfterValidator, Field
 
 from offboard.frames import GRAVITY_MPS2 as GRAVITY_MPS2
+from offboard.vec import all_finite
 
 
 class ControllerError(ArithmeticError):
@@ -147,17 +149,19 @@ SixPositive = Annotated[tuple[float, ...], AfterValidator(six_per_channel(0.0, s
 
 def checked_vector(name: str, value: object, size: int) -> np.ndarray:
     """``value`` as a finite float vector of ``size`` entries, else NonFiniteInputError."""
-    array = np.asarray(value, dtype=float).reshape(-1)
+    array = np.asarray(value, dtype=float)
+    if array.ndim != 1:
+        array = array.reshape(-1)
     if array.shape != (size,):
         raise ValueError(f"{name} must have {size} entries, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not all_finite(array):
         raise NonFiniteInputError(f"{name} is not finite: {array!r}")
     return array
 
 
 def checked_scalar(name: str, value: object, *, positive: bool = False) -> float:
     number = float(value)  # type: ignore[arg-type]
-    if not np.isfinite(number):
+    if not math.isfinite(number):
         raise NonFiniteInputError(f"{name} is not finite: {number!r}")
     if positive and number <= 0.0:
         raise ValueError(f"{name} must be positive, got {number!r}")

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from offboard.estimation.hover_thrust import GRAVITY_MPS2
+from offboard.vec import clip
 
 
 @dataclass(frozen=True)
@@ -107,32 +108,43 @@ class StatePredictor:
         it (the aligned applied force, None if not known); ``mass_kg`` the mass the law
         was told when that force was sent."""
         cfg = self.config
-        velocity = np.asarray(velocity_enu_mps, dtype=float)
-        prev, self._velocity_prev = self._velocity_prev, velocity.copy()
+        velocity = np.array(velocity_enu_mps, dtype=float)
+        prev, self._velocity_prev = self._velocity_prev, velocity
         if prev is None or applied_force_n is None or dt_s <= 0.0 or cfg.residual_filter_s <= 0:
             return
         if not (mass_kg > 0.0 and math.isfinite(mass_kg)):
             return
-        seen = (velocity - prev) / dt_s - np.asarray(applied_force_n, float) / mass_kg
+        # in floats: numpy's per-call overhead is most of the cost on 3-vectors
+        v = velocity.tolist()
+        v0 = prev.tolist()
+        f = np.asarray(applied_force_n, float).tolist()
+        seen = [(v[i] - v0[i]) / dt_s - f[i] / mass_kg for i in range(3)]
         seen[2] += cfg.gravity_mps2
-        if not np.all(np.isfinite(seen)):
+        if not all(map(math.isfinite, seen)):
             return
         blend = 1.0 - math.exp(-dt_s / cfg.residual_filter_s)
-        residual = self.residual_mps2 + blend * (seen - self.residual_mps2)
+        r = self.residual_mps2.tolist()
         limit = cfg.max_residual_mps2
-        self.residual_mps2 = np.asarray(np.clip(residual, -limit, limit), dtype=float)
+        self.residual_mps2 = np.array(
+            [clip(r[i] + blend * (seen[i] - r[i]), -limit, limit) for i in range(3)]
+        )
 
     def acceleration(self, command: SentCommand) -> np.ndarray:
         """The acceleration ``command`` gives the point mass (bounded)."""
+        return np.array(self._acceleration(command, self.residual_mps2.tolist()))
+
+    def _acceleration(self, command: SentCommand, residual: list[float]) -> list[float]:
         cfg = self.config
-        accel = np.asarray(command.force_world_n, dtype=float) / command.mass_kg
-        accel[2] -= cfg.gravity_mps2
-        accel += self.residual_mps2
-        norm = float(np.linalg.norm(accel))
+        mass = command.mass_kg
+        fx, fy, fz = np.asarray(command.force_world_n, dtype=float).tolist()
+        ax = fx / mass + residual[0]
+        ay = fy / mass + residual[1]
+        az = (fz / mass - cfg.gravity_mps2) + residual[2]
+        norm = math.hypot(ax, ay, az)
         if norm > cfg.max_accel_mps2:
-            accel *= cfg.max_accel_mps2 / norm
-        bounded: np.ndarray = accel
-        return bounded
+            scale = cfg.max_accel_mps2 / norm
+            ax, ay, az = ax * scale, ay * scale, az * scale
+        return [ax, ay, az]
 
     def predict(
         self,
@@ -142,18 +154,20 @@ class StatePredictor:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity after every command of ``in_flight`` (oldest first)
         has been held for its tick: exact for a point mass under those forces."""
-        position = np.asarray(position_enu_m, dtype=float).copy()
-        velocity = np.asarray(velocity_enu_mps, dtype=float).copy()
+        p = np.asarray(position_enu_m, dtype=float).tolist()
+        v = np.asarray(velocity_enu_mps, dtype=float).tolist()
+        residual = self.residual_mps2.tolist()
         for command in in_flight:
             if not (command.mass_kg > 0.0 and command.dt_s > 0.0):
                 raise ValueError(f"in-flight command with mass/dt not positive: {command!r}")
-            accel = self.acceleration(command)
+            accel = self._acceleration(command, residual)
             dt = command.dt_s
-            position += velocity * dt + 0.5 * accel * dt * dt
-            velocity += accel * dt
-        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))):
+            for i in range(3):
+                p[i] += v[i] * dt + 0.5 * accel[i] * dt * dt
+                v[i] += accel[i] * dt
+        if not (all(map(math.isfinite, p)) and all(map(math.isfinite, v))):
             raise ValueError("state prediction is not finite")
-        return position, velocity
+        return np.array(p), np.array(v)
 
 
 __all__ = ["CommandHistory", "PredictorConfig", "SentCommand", "StatePredictor"]

@@ -176,16 +176,22 @@ class TankMassEstimator:
         if self._x[0] <= 0.0:
             self._flow_model_lpm = 0.0
         drain_l = self._flow_model_lpm * LPM_TO_LPS * dt_s  # modelled litres out this step
-        f = np.array([[1.0, -drain_l], [0.0, 1.0]])
-        self._model_drained_l += drain_l * (1.0 + float(self._x[1]))
-        self._x = f @ self._x + np.array([-drain_l, 0.0])
-        q = np.diag(
+        # x' = F x - [drain, 0], P' = F P F^T + Q with F = [[1, -drain], [0, 1]], in
+        # floats (numpy's per-call overhead is most of the cost on 2 x 2 matrices)
+        x0, x1 = self._x.tolist()
+        (p00, p01), (p10, p11) = self._p.tolist()
+        self._model_drained_l += drain_l * (1.0 + x1)
+        self._x = np.array([(x0 - drain_l * x1) - drain_l, x1])
+        a00, a01 = p00 - drain_l * p10, p01 - drain_l * p11  # the first row of F P
+        self._p = np.array(
             [
-                cfg.volume_process_noise_l_per_sqrt_s**2 * dt_s,
-                cfg.flow_scale_process_noise_per_sqrt_s**2 * dt_s,
+                [
+                    (a00 - drain_l * a01) + cfg.volume_process_noise_l_per_sqrt_s**2 * dt_s,
+                    a01,
+                ],
+                [p10 - drain_l * p11, p11 + cfg.flow_scale_process_noise_per_sqrt_s**2 * dt_s],
             ]
         )
-        self._p = f @ self._p @ f.T + q
         self._clamp()
         self._t_s += dt_s
         self._age_since_accept_s += dt_s

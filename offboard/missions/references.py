@@ -13,12 +13,16 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from offboard.vec import all_finite
+
 
 def _vector3(values: object, name: str) -> np.ndarray:
-    array = np.array(values, dtype=float).reshape(-1)
+    array = np.array(values, dtype=float)
+    if array.shape != (3,):
+        array = array.reshape(-1)
     if array.shape != (3,):
         raise ValueError(f"{name} must have 3 components, got {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not all_finite(array):
         raise ValueError(f"{name} must be finite, got {array!r}")
     return array
 
