@@ -4,10 +4,11 @@
 (``vehicle_mock.study.campaign.run.simulate_run``; the sluggish windy corner: full
 tank, mass under-estimated, heavy inertia, soft autopilot, 50 ms latency, 6 m/s
 gusty wind, so the link-delay predictor is on) per controller, every call timed with
-``time.perf_counter``. The field runs the same tick; the edge adds, per tick, the
-telemetry decode (``TelemetryDecoder.handle`` of one LOCAL_POSITION_NED and one
-ATTITUDE_QUATERNION, and ``state()``) and the record row (``FlightRecorder.row``),
-timed here on their own.
+``time.perf_counter`` (wall) and ``time.thread_time`` (this thread's CPU: what another
+process's work on a busy machine steals is left out). The field runs the same tick;
+the edge adds, per tick, the telemetry decode (``TelemetryDecoder.handle`` of one
+LOCAL_POSITION_NED and one ATTITUDE_QUATERNION, and ``state()``) and the record row
+(``FlightRecorder.row``), timed here on their own.
 
 ``--save FILE`` keeps every tick's setpoint (quaternion, thrust, body rates) and
 ``--compare FILE`` checks them against such a file: the same commands, within
@@ -49,6 +50,7 @@ def time_updates(controller: str, duration_s: float, profile: bool) -> dict[str,
         wind_mps=6.0,
     )  # fmt: skip
     samples: list[float] = []
+    cpu_samples: list[float] = []  # this thread's CPU time: preemption by other work excluded
     commands: list[np.ndarray] = []
     original = tick_module.FlightTick.update
     profiler = cProfile.Profile() if profile else None
@@ -56,9 +58,10 @@ def time_updates(controller: str, duration_s: float, profile: bool) -> dict[str,
     def timed(self: Any, inp: Any) -> Any:
         if profiler is not None:
             profiler.enable()
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.thread_time()
         out = original(self, inp)
         samples.append(time.perf_counter() - start)
+        cpu_samples.append(time.thread_time() - cpu_start)
         if profiler is not None:
             profiler.disable()
         target = out.target
@@ -85,8 +88,11 @@ def time_updates(controller: str, duration_s: float, profile: bool) -> dict[str,
     if result.diverged:
         raise RuntimeError(f"{controller}: {result.diverged}")
     micro = np.array(samples[50:]) * 1e6  # the first ticks warm up
+    cpu_micro = np.array(cpu_samples[50:]) * 1e6
     figures = {
         "ticks": len(samples),
+        "cpu_median_us": float(np.median(cpu_micro)),
+        "cpu_mean_us": float(np.mean(cpu_micro)),
         "median_us": float(np.median(micro)),
         "mean_us": float(np.mean(micro)),
         "p99_us": float(np.percentile(micro, 99)),
@@ -149,8 +155,9 @@ def main() -> int:
         results["controllers"][controller] = f
         saved[controller] = run["commands"]
         line = (
-            f"{controller:10s} FlightTick.update median {f['median_us']:7.1f} us  mean "
-            f"{f['mean_us']:7.1f} us  p99 {f['p99_us']:7.1f} us  ({f['ticks']} ticks; run "
+            f"{controller:10s} FlightTick.update median {f['median_us']:6.1f} us (CPU "
+            f"{f['cpu_median_us']:6.1f} us)  mean {f['mean_us']:6.1f} us (CPU "
+            f"{f['cpu_mean_us']:6.1f})  p99 {f['p99_us']:7.1f} us  ({f['ticks']} ticks; run "
             f"{f['run_cpu_s']:.2f} CPU-s)"
         )
         if reference is not None:

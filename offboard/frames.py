@@ -20,6 +20,7 @@ MAVLink uses world **NED** and body **FRD**. Only the functions named
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -37,10 +38,16 @@ _Q_ENU_TO_NED = np.array([0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0])
 _Q_FLU_TO_FRD = np.array([0.0, 1.0, 0.0, 0.0])
 
 
+def _entries(v: Any) -> Any:
+    """An array's entries as Python floats (numpy scalars are slow to compute with;
+    the arithmetic is the same IEEE double arithmetic), anything else as given."""
+    return v.tolist() if isinstance(v, np.ndarray) else v
+
+
 def quat_multiply(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Hamilton product ``q1 * q2`` (apply ``q2`` first, then ``q1``)."""
-    w1, x1, y1, z1 = q1
-    w2, x2, y2, z2 = q2
+    w1, x1, y1, z1 = _entries(q1)
+    w2, x2, y2, z2 = _entries(q2)
     return np.array(
         [
             w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
@@ -56,7 +63,7 @@ def quat_conjugate(q: np.ndarray) -> np.ndarray:
 
 
 def quat_normalize(q: np.ndarray) -> np.ndarray:
-    norm = float(np.linalg.norm(q))
+    norm = math.hypot(*_entries(q))
     if not math.isfinite(norm) or norm < 1e-9:
         raise ValueError(f"cannot normalise quaternion {q!r}")
     normalized: np.ndarray = np.asarray(q, dtype=float) / norm
@@ -65,7 +72,7 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
 
 def quat_to_rotation_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion (``v_to = R @ v_from``)."""
-    w, x, y, z = q
+    w, x, y, z = _entries(q)
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -73,6 +80,18 @@ def quat_to_rotation_matrix(q: np.ndarray) -> np.ndarray:
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def body_z_axis(q: np.ndarray) -> np.ndarray:
+    """The body z axis in the world: ``quat_to_rotation_matrix(q)[:, 2]``."""
+    w, x, y, z = _entries(q)
+    return np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+
+
+def body_z_up(q: np.ndarray) -> float:
+    """The world z component of the body z axis: ``quat_to_rotation_matrix(q)[2, 2]``."""
+    _, x, y, _ = _entries(q)
+    return float(1 - 2 * (x * x + y * y))
 
 
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
@@ -92,7 +111,7 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
     """ZYX Euler angles ``(roll, pitch, yaw)`` of a unit quaternion."""
-    w, x, y, z = q
+    w, x, y, z = _entries(q)
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     sin_pitch = max(-1.0, min(1.0, 2 * (w * y - z * x)))
     pitch = math.asin(sin_pitch)

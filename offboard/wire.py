@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offboard.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_to_rotation_matrix
+from offboard.frames import body_z_up, flu_to_frd, quat_enu_flu_to_ned_frd
+from offboard.vec import all_finite, norm
 
 # SET_ATTITUDE_TARGET type_mask bits (MAVLink common.xml ATTITUDE_TARGET_TYPEMASK)
 BODY_ROLL_RATE_IGNORE = 1
@@ -119,7 +120,7 @@ def attitude_target(
     rates = None
     if body_rate_flu_radps is not None:
         rates = flu_to_frd(np.asarray(body_rate_flu_radps, dtype=float))
-        if rates.shape != (3,) or not np.all(np.isfinite(rates)):
+        if rates.shape != (3,) or not all_finite(rates):
             raise ValueError(f"non-finite body-rate setpoint {body_rate_flu_radps!r}")
     return AttitudeTarget(
         quat_enu_flu_to_ned_frd(q_body_to_enu), float(thrust), rates, rate_ignore_mask
@@ -131,16 +132,16 @@ def check_setpoint(
 ) -> str | None:
     """The final guard: why this setpoint must not be sent, or None if it may."""
     q = np.asarray(q_ned_frd, dtype=float)
-    if q.shape != (4,) or not np.all(np.isfinite(q)):
+    if q.shape != (4,) or not all_finite(q):
         return "non-finite attitude setpoint"
-    if abs(float(np.linalg.norm(q)) - 1.0) > 1e-3:
+    if abs(norm(q) - 1.0) > 1e-3:
         return "attitude quaternion not unit length"
     if not math.isfinite(thrust):
         return "non-finite thrust"
     if not 0.0 <= thrust <= max_thrust + 1e-9:
         return f"thrust {thrust:.3f} outside 0..{max_thrust:.3f}"
     # tilt: the angle between body down (FRD z) and world down (NED z)
-    tilt_cos = float(quat_to_rotation_matrix(q)[2, 2])
+    tilt_cos = body_z_up(q)
     if tilt_cos < math.cos(max_tilt_rad) - 1e-6:
         return f"tilt {math.degrees(math.acos(max(-1.0, tilt_cos))):.1f} deg above the limit"
     return None

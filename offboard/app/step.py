@@ -15,6 +15,7 @@ from typing import Literal
 
 import numpy as np
 
+from offboard import vec
 from offboard.control import (
     ControlInput,
     Controller,
@@ -37,6 +38,8 @@ from offboard.estimation.delay import (
     StatePredictor,
 )
 from offboard.frames import (
+    body_z_axis,
+    body_z_up,
     quat_conjugate,
     quat_from_euler,
     quat_multiply,
@@ -121,7 +124,7 @@ def clamp_tilt(q_body_to_enu: np.ndarray, max_tilt_rad: float) -> tuple[np.ndarr
     its heading, if it leans further (a slew between two admissible attitudes, or
     one started from the vehicle's own, may pass outside the cone)."""
     q = np.asarray(q_body_to_enu, float)
-    body_z = quat_to_rotation_matrix(q)[:, 2]
+    body_z = body_z_axis(q)
     if float(body_z[2]) >= math.cos(max_tilt_rad) - 1e-9:
         return q, False
     horizontal = float(np.hypot(body_z[0], body_z[1]))
@@ -225,7 +228,7 @@ class ControlStep:
         sent = self.aligned_command(ticks)
         if sent is None or sent.thrust_n is None:
             return None
-        body_z = quat_to_rotation_matrix(state.q_body_to_enu)[:, 2]
+        body_z = body_z_axis(state.q_body_to_enu)
         force: np.ndarray = body_z * sent.thrust_n
         return force
 
@@ -264,7 +267,7 @@ class ControlStep:
     def _record_sent(
         self, dt_s: float, q_axis: np.ndarray, thrust_norm: float, thrust_n: float, mass_kg: float
     ) -> None:
-        force = quat_to_rotation_matrix(q_axis)[:, 2] * thrust_n
+        force = body_z_axis(q_axis) * thrust_n
         self._sent.push(SentCommand(force, thrust_n, thrust_norm, mass_kg, dt_s))
 
     def lead_s(self) -> float:
@@ -318,8 +321,9 @@ class ControlStep:
         if self._accel_ref_prev is not None:
             self._jerk_f += alpha * ((accel - self._accel_ref_prev) / dt_s - self._jerk_f)
         self._accel_ref_prev = accel.copy()
-        z_des = quat_to_rotation_matrix(q_des)[:, 2]
-        specific = max(float(np.linalg.norm(force_world_n)) / mass_kg, 0.5 * GRAVITY_MPS2)
+        z_des = body_z_axis(q_des)
+        force_n = vec.norm(np.asarray(force_world_n, dtype=float))
+        specific = max(force_n / mass_kg, 0.5 * GRAVITY_MPS2)
         omega_ref = np.cross(z_des, self._jerk_f) / specific  # world, rad/s
         if self._z_des_prev is not None:
             turn = np.cross(self._z_des_prev, z_des) / dt_s
@@ -330,7 +334,7 @@ class ControlStep:
         if lead > 0.0:
             omega = omega_ref if lag.lead_source == "reference" else self._tilt_rate_f
             theta = lead * omega
-            angle = float(np.linalg.norm(theta))
+            angle = vec.norm(theta)
             if angle > lag.max_lead_rad:
                 theta *= lag.max_lead_rad / angle
                 angle = lag.max_lead_rad
@@ -343,7 +347,7 @@ class ControlStep:
         omega_world = omega_ref + np.array([0.0, 0.0, ref.yaw_rate_radps])
         rates = quat_to_rotation_matrix(q_cmd).T @ omega_world
         limit = self.limits.max_attitude_rate_radps
-        norm = float(np.linalg.norm(rates))
+        norm = vec.norm(rates)
         if norm > limit:
             rates *= limit / norm
         return q_cmd, rates
@@ -371,7 +375,7 @@ class ControlStep:
         axis times the thrust we sent (through the learned thrust map)."""
         if self._last_thrust_n is None:
             return None
-        body_z = quat_to_rotation_matrix(state.q_body_to_enu)[:, 2]
+        body_z = body_z_axis(state.q_body_to_enu)
         force: np.ndarray = body_z * self._last_thrust_n
         return force
 
@@ -385,7 +389,7 @@ class ControlStep:
             thrust_norm = None if aligned is None else aligned.thrust_norm
         if self._last_velocity is not None and thrust_norm is not None and dt_s > 0:
             accel_up = (velocity[2] - self._last_velocity[2]) / dt_s
-            tilt_cos = float(quat_to_rotation_matrix(state.q_body_to_enu)[2, 2])
+            tilt_cos = body_z_up(state.q_body_to_enu)
             if self.learn_thrust:
                 self.thrust_model.update(
                     dt_s, thrust_norm, tilt_cos, accel_up, mass.total_mass_kg, airborne
@@ -426,7 +430,7 @@ class ControlStep:
         except Exception as exc:  # a bug in a control law must still end in a hand-back
             raise ControlFault(f"controller failed: {type(exc).__name__}: {exc}") from exc
         force = np.asarray(force, dtype=float)
-        if force.shape != (3,) or not np.all(np.isfinite(force)):
+        if force.shape != (3,) or not vec.all_finite(force):
             raise ControlFault(f"controller returned a non-finite force {force!r}")
         force = self._shaped_force(dt_s, force, ref, mass)
         k = self.thrust_model.thrust_scale_n
@@ -440,7 +444,7 @@ class ControlStep:
         rates: np.ndarray | None = None
         if self.lag.mode != "off" or self.lag.rate_feedforward:
             q, rates = self.compensate_lag(dt_s, state, ref, q, force, mass.total_mass_kg)
-            if rates is not None and not np.all(np.isfinite(rates)):
+            if rates is not None and not vec.all_finite(rates):
                 raise ControlFault(f"non-finite body-rate feed-forward {rates!r}")
         slewed = False
         if self._q_prev is not None:

@@ -53,6 +53,7 @@ from offboard.control.common import (
     checked_inputs,
 )
 from offboard.control.mapping import TiltThrustLimits, force_to_attitude_thrust
+from offboard.vec import all_finite, norm
 
 Matrix = list[list[float]]
 
@@ -74,7 +75,7 @@ def _shape_checked(value: Matrix | None, shape: tuple[int, int], name: str) -> M
     array = np.asarray(value, dtype=float)
     if array.shape != shape:
         raise ValueError(f"{name} must be a {shape[0]}x{shape[1]} matrix, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not all_finite(array):
         raise ValueError(f"{name} must be finite")
     return value
 
@@ -332,7 +333,7 @@ class AipiSmc:
             record["tan_tilt_max"] = math.tan(limits.tilt_max_rad)
         if torque_limit_nm is not None and channels is Channels.ALL:
             bounds = np.asarray(torque_limit_nm, dtype=float).reshape(3)
-            if not np.all(np.isfinite(bounds)) or np.any(bounds <= 0.0):
+            if not all_finite(bounds) or np.any(bounds <= 0.0):
                 raise ValueError(f"torque_limit_nm must be positive, got {bounds!r}")
             record["torque_limited"] = True
             record["torque_max_x_nm"], record["torque_max_y_nm"], record["torque_max_z_nm"] = bounds
@@ -436,7 +437,7 @@ class AipiSmc:
         non_positive = not (phys[0] > 0.0) or (
             channels is Channels.ALL and not np.all(phys[2:5] > 0.0)
         )
-        if non_positive and np.all(np.isfinite(phys[:8])):
+        if non_positive and all_finite(phys[:8]):
             raise ValueError(f"mass and inertia must be positive, got {phys[:5]!r}")
         realised_thrust = False
         if applied_input_prev is not None and not self._first:
@@ -515,7 +516,7 @@ class AipiSmc:
         count = applied.shape[0]
         if count not in (3, self.channels.count):
             raise ValueError(f"applied_input_prev must have 3 or {self.channels.count} entries")
-        if not np.all(np.isfinite(applied)):
+        if not all_finite(applied):
             raise NonFiniteInputError(f"applied_input_prev is not finite: {applied!r}")
         # The stored observer derivative used u_prev / ginv_prev; swap in the applied input.
         ginv_prev = self._ginv_prev[:count]
@@ -528,8 +529,8 @@ class AipiSmc:
         if tolerance <= 0.0:
             return
         saturated = self._vstate[7]
-        commanded_force = float(np.linalg.norm(self._u[:3]))
-        force_short = abs(float(np.linalg.norm(applied[:3])) - commanded_force)
+        commanded_force = norm(self._u[:3])
+        force_short = abs(norm(applied[:3]) - commanded_force)
         if force_short > tolerance * max(commanded_force, 1e-9):
             saturated[:3] = 1.0
         for i in range(3, count):

@@ -32,6 +32,7 @@ from offboard.control.common import (
     input_gain_inverse,
     known_acceleration,
 )
+from offboard.vec import all_finite
 
 
 class PidGains(StrictModel):
@@ -88,7 +89,7 @@ class PidController:
             inp.inertia_diag_kgm2,
             self.gains.inertia_diag_kgm2,
         )
-        if not np.all(np.isfinite(reference)):
+        if not all_finite(reference):
             raise NonFiniteInputError(f"xi_ref is not finite: {reference!r}")
         inertia_rate = (
             np.zeros(3)
@@ -101,14 +102,14 @@ class PidController:
             error[5] = math.remainder(error[5], 2.0 * math.pi)
         error_rate = reference[1::2] - state[1::2]
         feedback = self._kp * error + self._ki * self.integral + self._kd * error_rate
-        limited = np.clip(feedback, -self._fb_limit, self._fb_limit)
+        limited = np.minimum(np.maximum(feedback, -self._fb_limit), self._fb_limit)
         # Conditional integration: hold the integrator where the output is pinned and
         # the error would push it further.
         pinned = (limited != feedback) & (np.sign(error) == np.sign(feedback))
         self.integral = np.where(
             pinned,
             self.integral,
-            np.clip(self.integral + error * dt, -self._int_limit, self._int_limit),
+            np.minimum(np.maximum(self.integral + error * dt, -self._int_limit), self._int_limit),
         )
         ginv = input_gain_inverse(self.channels, mass, inertia)
         # the acceleration the law cancels: the known dynamics, or gravity alone

@@ -35,6 +35,7 @@ from offboard.control.common import (
     SixPositive,
 )
 from offboard.control.pid import PidController, PidGains
+from offboard.vec import all_finite, norm
 
 
 class PidDobGains(PidGains):
@@ -104,9 +105,9 @@ class PidDobController:
             seen = (rate - self._rate_prev) / dt - u_in / self._ginv_prev - self._model_accel_prev
             blend = 1.0 - np.exp(-self._lam * dt)
             estimate = np.where(frozen, estimate, estimate + blend * (seen - estimate))
-            estimate = np.clip(estimate, -self._limit, self._limit)
+            estimate = np.minimum(np.maximum(estimate, -self._limit), self._limit)
         u: np.ndarray = u_pid - ginv * estimate
-        if not np.all(np.isfinite(u)):
+        if not all_finite(u):
             raise NonFiniteOutputError(f"PID + DOB produced a non-finite output {u!r}")
         # commit the observer's state for the next interval (the drift the PID cancelled)
         model = self.pid.drift_acceleration.copy()
@@ -131,7 +132,7 @@ class PidDobController:
         applied = np.asarray(applied_input_prev, dtype=float).reshape(-1)
         if applied.shape[0] not in (3, self.channels.count):
             raise ValueError(f"applied_input_prev must have 3 or {self.channels.count} entries")
-        if not np.all(np.isfinite(applied)):
+        if not all_finite(applied):
             raise NonFiniteInputError(f"applied_input_prev is not finite: {applied!r}")
         return applied
 
@@ -141,10 +142,10 @@ class PidDobController:
         it), each torque by itself."""
         tolerance = self.gains.saturation_tolerance
         frozen = np.zeros(self.channels.count, dtype=bool)
-        force_cmd = float(np.linalg.norm(commanded[:3]))
-        short = abs(float(np.linalg.norm(applied[:3])) - force_cmd)
+        force_cmd = norm(commanded[:3])
+        short = abs(norm(applied[:3]) - force_cmd)
         frozen[:3] = short > tolerance * max(force_cmd, 1e-9)
         if applied.shape[0] > 3:
-            torque_scale = max(float(np.linalg.norm(commanded[3:])), 1e-9)
+            torque_scale = max(norm(commanded[3:]), 1e-9)
             frozen[3:] = np.abs(applied[3:] - commanded[3:]) > tolerance * torque_scale
         return frozen
