@@ -40,6 +40,7 @@ at 100 Hz, loop period p99 within 11 ms at a 25 % quota.
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
 import os
 import resource
@@ -171,9 +172,15 @@ def child(args: argparse.Namespace) -> int:
             wall0 = time.monotonic()
             r0 = resource.getrusage(resource.RUSAGE_SELF)
             threads0 = _thread_cpu_s()
+            profiler = cProfile.Profile() if args.profile_out else None
+            if profiler is not None:
+                profiler.enable()
             try:
                 return await super()._control_loop(session, driver, tick)
             finally:
+                if profiler is not None:
+                    profiler.disable()
+                    profiler.dump_stats(args.profile_out)
                 r1 = resource.getrusage(resource.RUSAGE_SELF)
                 meter["loop_wall_s"] = time.monotonic() - wall0
                 meter["loop_user_s"] = r1.ru_utime - r0.ru_utime
@@ -244,7 +251,9 @@ def start_mock(port: int, state_dir: Path) -> subprocess.Popen[bytes]:
     return mock
 
 
-def fly_once(budget: float, sched: str, record_dir: Path, timeout_s: float) -> dict[str, Any]:
+def fly_once(
+    budget: float, sched: str, record_dir: Path, timeout_s: float, profile_out: Path | None = None
+) -> dict[str, Any]:
     port = free_udp_port()
     group: Cgroup | None = None
     confinement = "none"
@@ -265,6 +274,7 @@ def fly_once(budget: float, sched: str, record_dir: Path, timeout_s: float) -> d
             sys.executable, str(Path(__file__).resolve()), "--child", "--port", str(port),
             "--out", str(out), "--record-dir", str(record_dir),
             "--priority", str(PRIORITY if sched == "fifo" else 0),
+            *(["--profile-out", str(profile_out)] if profile_out is not None else []),
         ]  # fmt: skip
         wall0 = time.monotonic()
         proc = subprocess.Popen(
@@ -340,6 +350,11 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--record-dir", type=Path, default=None)
     parser.add_argument("--timeout", type=float, default=240.0, help="per flight, s")
+    parser.add_argument(
+        "--profile-out",
+        type=Path,
+        help="cProfile the control loop of the (first) flight into this file (slows it)",
+    )
     # the flight process
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--port", type=int, help=argparse.SUPPRESS)
@@ -356,7 +371,8 @@ def main() -> int:
         for sched in scheds:
             for budget in args.budgets:
                 print(f"flying: budget {budget:.0%} of a core, {sched} scheduling ...", flush=True)
-                run = fly_once(budget, sched, record_root, args.timeout)
+                profile_out = args.profile_out if not runs else None
+                run = fly_once(budget, sched, record_root, args.timeout, profile_out)
                 run["repeat"] = repeat
                 runs.append(run)
                 t = run["timing"]

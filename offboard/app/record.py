@@ -25,6 +25,7 @@ import logging
 import math
 import queue
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
@@ -42,6 +43,8 @@ logger = logging.getLogger(__name__)
 
 # rows waiting for the writer thread (100 Hz: ~40 s of a stalled disk)
 ROW_QUEUE_SIZE = 4096
+# the writer thread gathers this long's rows into one write (not woken per row)
+BATCH_S = 0.1
 FileOpener = Callable[[Path, str], IO[Any]]
 
 
@@ -103,7 +106,8 @@ class RecordWriter:
             if row is None:
                 break
             batch = [row]
-            while len(batch) < 256:
+            time.sleep(BATCH_S)  # let the batch gather
+            while len(batch) < 1024:
                 try:
                     more = self._queue.get_nowait()
                 except queue.Empty:

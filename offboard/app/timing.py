@@ -108,6 +108,8 @@ class DeadlineTimer:
             raise OSError(errno, f"timerfd_create: {os.strerror(errno)}")
         self.fd = fd
         self._spec = _ITimerspec()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._woken: asyncio.Future[None] | None = None
         self._closer = weakref.finalize(self, os.close, fd)
 
     def _arm(self, deadline_s: float) -> None:
@@ -124,24 +126,33 @@ class DeadlineTimer:
     async def wait_until(self, deadline_s: float) -> None:
         """Return once CLOCK_MONOTONIC (``time.monotonic``) has reached ``deadline_s``."""
         loop = asyncio.get_running_loop()
-        woken: asyncio.Future[None] = loop.create_future()
-
-        def expired() -> None:
-            try:
-                os.read(self.fd, 8)
-            except BlockingIOError:
-                return
-            if not woken.done():
-                woken.set_result(None)
-
+        if self._loop is not loop:  # registered once per loop (not twice a tick)
+            self._unregister()
+            loop.add_reader(self.fd, self._expired)
+            self._loop = loop
+        woken = self._woken = loop.create_future()
         self._arm(deadline_s)
-        loop.add_reader(self.fd, expired)
         try:
             await woken
         finally:
+            self._woken = None
+
+    def _expired(self) -> None:
+        try:
+            os.read(self.fd, 8)
+        except BlockingIOError:
+            return
+        woken = self._woken
+        if woken is not None and not woken.done():
+            woken.set_result(None)
+
+    def _unregister(self) -> None:
+        loop, self._loop = self._loop, None
+        if loop is not None and not loop.is_closed():
             loop.remove_reader(self.fd)
 
     def close(self) -> None:
+        self._unregister()
         self._closer()
 
 

@@ -159,32 +159,34 @@ class TelemetryDecoder:
         return bool(self.landed_state == MAV_LANDED_STATE_ON_GROUND)
 
     def _local_position(self, msg: Any, received_s: float) -> str | None:
-        ned = np.array([msg.x, msg.y, msg.z], dtype=float)
-        vel_ned = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-        if not (np.all(np.isfinite(ned)) and np.all(np.isfinite(vel_ned))):
+        # in floats: numpy's per-call overhead is most of the cost on 3-vectors
+        x, y, z = float(msg.x), float(msg.y), float(msg.z)
+        vx, vy, vz = float(msg.vx), float(msg.vy), float(msg.vz)
+        if not all(map(math.isfinite, (x, y, z, vx, vy, vz))):
             self._reject("position_nonfinite")
             return None
-        if float(np.linalg.norm(vel_ned)) > self.max_speed_mps:
+        if math.hypot(vx, vy, vz) > self.max_speed_mps:
             self._reject("position_implausible_speed")
             return None
         t_s = self._vehicle_time(msg)
         if math.isfinite(self.position.vehicle_time_s) and t_s < self.position.vehicle_time_s:
             self._reject("position_out_of_order")
             return None
-        self._position_enu_m = ned_to_enu(ned)
-        self._velocity_enu_mps = ned_to_enu(vel_ned)
+        self._position_enu_m = np.array([y, x, -z])  # ned_to_enu
+        self._velocity_enu_mps = np.array([vy, vx, -vz])
         self._stamp(self.position, t_s, received_s)
         return "position"
 
     def _attitude_quaternion(self, msg: Any, received_s: float) -> str | None:
-        q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-        rates = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-        norm = float(np.linalg.norm(q))
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(rates))) or abs(norm - 1.0) > 0.01:
+        q = (float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4))
+        rates = (float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed))
+        finite = all(map(math.isfinite, q)) and all(map(math.isfinite, rates))
+        norm = math.hypot(*q)
+        if not finite or abs(norm - 1.0) > 0.01:
             self._reject("attitude_quaternion_invalid")
             return None
-        self._q_body_to_enu = quat_ned_frd_to_enu_flu(q / norm)
-        self._omega_flu = frd_to_flu(rates)
+        self._q_body_to_enu = quat_ned_frd_to_enu_flu(np.array(q) / norm)
+        self._omega_flu = np.array([rates[0], -rates[1], -rates[2]])  # frd_to_flu
         self._quaternion_seen = True
         self._stamp(self.attitude, self._vehicle_time(msg), received_s)
         return "attitude"

@@ -20,6 +20,9 @@ from typing import IO, Any
 from offboard.mavlink.dialect import new_mavlink
 
 _TIMESTAMP = struct.Struct(">Q")
+# the writer thread gathers this long's frames into one write: woken per frame (a few
+# hundred a second) its wake-ups and writes cost more CPU than the flight's tick
+BATCH_S = 0.05
 logger = logging.getLogger(__name__)
 
 
@@ -82,7 +85,8 @@ class TlogWriter:
             done = item is None
             if item is not None:
                 chunks.append(item)
-            while not done and len(chunks) < 1024:
+                time.sleep(BATCH_S)  # let the batch gather
+            while not done and len(chunks) < 16384:
                 try:
                     more = self._queue.get_nowait()
                 except queue.Empty:
