@@ -129,13 +129,13 @@ async def test_speedup_runner_applies_setpoints_at_the_next_tick_and_serves_tick
     tick_ms = round(vehicle.tick_s * 1000)
     try:
         await client.recv_match("HEARTBEAT", timeout_s=5)
-        # the default onboard ATTITUDE rate stays PX4's 100 Hz
-        default_stamps = [(await client.recv_match("ATTITUDE", timeout_s=5)).time_boot_ms]
+        # the default onboard ATTITUDE rate stays PX4's 100 Hz (a queue, not recv_match in
+        # a loop: on a loaded machine two datagrams arrive in one loop iteration)
+        default_queue = client.subscribe("ATTITUDE", maxsize=100)
+        default_stamps = [(await asyncio.wait_for(default_queue.get(), 5)).time_boot_ms]
         while len(default_stamps) < 4:
-            msg = await client.recv_match(
-                "ATTITUDE", timeout_s=5, condition=lambda m: m.time_boot_ms > default_stamps[-1]
-            )
-            default_stamps.append(msg.time_boot_ms)
+            default_stamps.append((await asyncio.wait_for(default_queue.get(), 5)).time_boot_ms)
+        client.unsubscribe(default_queue)
         # (the first one comes at the first tick, the schedule then keeps to 10 ms)
         assert [b - a for a, b in itertools.pairwise(default_stamps[1:])] == [10, 10]
         # a client asks for 1 kHz and gets the tick rate (500 Hz)
@@ -169,7 +169,11 @@ async def test_speedup_runner_applies_setpoints_at_the_next_tick_and_serves_tick
                 )
             )
             stamps.append((await asyncio.wait_for(queue.get(), 5)).time_boot_ms)
-        while len(stamps) < 60:
+        # until the ATTITUDE of the tick that applied the last setpoint is in (under load
+        # the vehicle may apply it after more than 40 further stamps have come)
+        applied_ms = vehicle.stats.setpoint_applied_ms
+        while len(stamps) < 60 or len(applied_ms) < 20 or stamps[-1] < max(applied_ms):
+            assert len(stamps) < 2000, f"{len(applied_ms)} of 20 setpoints applied"
             stamps.append((await asyncio.wait_for(queue.get(), 5)).time_boot_ms)
         client.unsubscribe(queue)
         # after the request, one ATTITUDE per tick (drop the stamps queued before it)
