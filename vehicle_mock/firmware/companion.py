@@ -11,19 +11,57 @@ companion sends and each position report (LOCAL_POSITION_NED) it is sent.
 at least ``min_lead_s`` past its last setpoint), as the mock's lockstep
 advances one period per setpoint, whatever the firmware's stream rates. A companion
 that stops sending for ``release_wall_s`` of wall time has gone (killed, or
-done): the gate opens and the firmware's own failsafes play out.
+done): the gate opens and the firmware's own failsafes play out. A companion that
+sends the firmware a take-off command (MAV_CMD_NAV_TAKEOFF: ArduCopter's GUIDED
+take-off for position targets) holds its targets until the vehicle is in the air:
+the gate stands aside until its next setpoint.
+
+A relay with ``latency_s`` > 0 holds every datagram that long in *vehicle* time
+each way (a radio link's delay, the campaign's latency cell): a datagram
+received at plant time t leaves at t + latency_s. While the companion is
+active the gate holds the plant at a held datagram's due time until the relay
+has sent it, so the delay is exact in lockstep whatever the machine's load.
 """
 
 from __future__ import annotations
 
 import contextlib
+import heapq
+import itertools
 import select
 import socket
 import threading
 import time
+from collections.abc import Callable
 
 SETPOINT_IDS = frozenset({82, 84, 86})  # attitude, local position, global position targets
 POSITION_IDS = frozenset({32})  # LOCAL_POSITION_NED: what the companion's loop ticks on
+COMMAND_LONG_ID = 76
+MAV_CMD_NAV_TAKEOFF = 22
+
+
+def mavlink_commands(datagram: bytes) -> list[int]:
+    """The MAV_CMD of each COMMAND_LONG in a datagram (MAVLink 1 and 2)."""
+    commands: list[int] = []
+    at = 0
+    while at < len(datagram):
+        magic = datagram[at]
+        if magic == 0xFD and at + 10 <= len(datagram):
+            length, incompat = datagram[at + 1], datagram[at + 2]
+            msgid = datagram[at + 7] | (datagram[at + 8] << 8) | (datagram[at + 9] << 16)
+            payload = datagram[at + 10 : at + 10 + length]
+            at += 10 + length + 2 + (13 if incompat & 0x01 else 0)
+        elif magic == 0xFE and at + 6 <= len(datagram):
+            length, msgid = datagram[at + 1], datagram[at + 5]
+            payload = datagram[at + 6 : at + 6 + length]
+            at += 6 + length + 2
+        else:
+            break
+        if msgid == COMMAND_LONG_ID:
+            # seven float params, then the uint16 command (MAVLink 2 may cut trailing zeros)
+            raw = payload[28:30].ljust(2, b"\0")
+            commands.append(raw[0] | (raw[1] << 8))
+    return commands
 
 
 def mavlink_message_ids(datagram: bytes) -> list[int]:
@@ -60,6 +98,20 @@ class CompanionGate:
         self._last_setpoint_wall = 0.0
         self.setpoints = 0
         self.waits = 0
+        # the earliest due time (plant s) of a datagram a delaying relay holds
+        self._held_due: float | None = None
+        self.on_due: Callable[[], None] | None = None  # wakes the relay
+
+    @property
+    def sim_now(self) -> float:
+        """The plant time the bridge last reported (at its latest ``wait``)."""
+        return self._sim_now
+
+    def set_held_due(self, due_s: float | None) -> None:
+        """The relay's earliest held datagram (None: holds nothing)."""
+        with self._cond:
+            self._held_due = due_s
+            self._cond.notify_all()
 
     def setpoint_seen(self) -> None:
         with self._cond:
@@ -67,6 +119,15 @@ class CompanionGate:
             self._last_setpoint_wall = time.monotonic()
             self._unanswered = 0
             self.setpoints += 1
+            self._cond.notify_all()
+
+    def suspend(self) -> None:
+        """The companion has handed the vehicle to the firmware's own take-off: it sends
+        no setpoints until that has lifted the vehicle, and the plant does not wait for
+        them (the gate closes again at the companion's next setpoint)."""
+        with self._cond:
+            self._last_setpoint_sim = None
+            self._unanswered = 0
             self._cond.notify_all()
 
     def position_sent(self) -> None:
@@ -79,18 +140,32 @@ class CompanionGate:
             and time.monotonic() - self._last_setpoint_wall < self.release_wall_s
         )
 
+    def _owed(self, sim_t_s: float) -> bool:
+        return (
+            self._unanswered >= self.max_unanswered
+            and self._last_setpoint_sim is not None
+            and sim_t_s > self._last_setpoint_sim + self.min_lead_s
+        )
+
+    def _held(self, sim_t_s: float) -> bool:
+        return self._held_due is not None and sim_t_s >= self._held_due
+
     def wait(self, sim_t_s: float, stop: threading.Event | None = None) -> None:
-        """Block while the companion owes answers to its position reports."""
+        """Block while the companion owes answers to its position reports, or a delayed
+        datagram is due and not yet sent."""
         with self._cond:
             self._sim_now = sim_t_s
             waited = False
+            woke = False
             while (
                 self._last_setpoint_sim is not None
-                and self._unanswered >= self.max_unanswered
-                and sim_t_s > self._last_setpoint_sim + self.min_lead_s
+                and (self._owed(sim_t_s) or self._held(sim_t_s))
                 and time.monotonic() - self._last_setpoint_wall < self.release_wall_s
                 and not (stop is not None and stop.is_set())
             ):
+                if self._held(sim_t_s) and not woke and self.on_due is not None:
+                    woke = True
+                    self.on_due()
                 waited = True
                 self._cond.wait(0.05)
             if waited:
@@ -111,8 +186,20 @@ class MavlinkRelay:
         companion_port: int,
         gate: CompanionGate,
         firmware_port: int | None = None,
+        latency_s: float = 0.0,
     ) -> None:
+        if not 0.0 <= latency_s <= 1.0:
+            raise ValueError(f"latency_s must be within 0..1 s, got {latency_s!r}")
         self.gate = gate
+        self.latency_s = float(latency_s)
+        # (due plant time, order, to the companion?, datagram)
+        self._held: list[tuple[float, int, bool, bytes]] = []
+        self._order = itertools.count()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        if self.latency_s > 0.0:
+            gate.on_due = self._wake
         self.companion_addr = ("127.0.0.1", companion_port)
         self.firmware_addr: tuple[str, int] | None = (
             None if firmware_port is None else ("127.0.0.1", firmware_port)
@@ -133,35 +220,73 @@ class MavlinkRelay:
 
     def stop(self) -> None:
         self._stop.set()
+        self._wake()
         self._thread.join(2.0)
-        for sock in (self._firmware_sock, self._companion_sock):
+        for sock in (self._firmware_sock, self._companion_sock, self._wake_r, self._wake_w):
             with contextlib.suppress(OSError):
                 sock.close()
 
+    def _wake(self) -> None:
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
+    def _forward(self, to_companion: bool, data: bytes) -> None:
+        if to_companion:
+            # counted as sent when it leaves: a held report is owed no answer yet
+            if not POSITION_IDS.isdisjoint(mavlink_message_ids(data)):
+                self.gate.position_sent()
+            with contextlib.suppress(OSError):
+                self._companion_sock.sendto(data, self.companion_addr)
+                self.to_companion += 1
+        elif self.firmware_addr is not None:
+            with contextlib.suppress(OSError):
+                self._firmware_sock.sendto(data, self.firmware_addr)
+                self.to_firmware += 1
+
+    def _release_due(self) -> None:
+        now = self.gate.sim_now
+        released = False
+        while self._held and self._held[0][0] <= now:
+            _, _, to_companion, data = heapq.heappop(self._held)
+            self._forward(to_companion, data)
+            released = True
+        if released or not self._held:
+            self.gate.set_held_due(self._held[0][0] if self._held else None)
+
     def _run(self) -> None:
-        socks = [self._firmware_sock, self._companion_sock]
+        socks = [self._firmware_sock, self._companion_sock, self._wake_r]
         while not self._stop.is_set():
+            # holding datagrams: look at the plant clock often (the gate also wakes us)
+            timeout = 0.002 if self._held else 0.2
             try:
-                readable, _, _ = select.select(socks, [], [], 0.2)
+                readable, _, _ = select.select(socks, [], [], timeout)
             except (OSError, ValueError):
                 return
             for sock in readable:
+                if sock is self._wake_r:
+                    with contextlib.suppress(OSError):
+                        self._wake_r.recv(4096)
+                    continue
                 try:
                     data, peer = sock.recvfrom(65535)
                 except OSError:
                     continue
-                if sock is self._firmware_sock:
+                to_companion = sock is self._firmware_sock
+                if to_companion:
                     if self.firmware_addr is None or peer != self.companion_addr:
                         self.firmware_addr = peer  # the firmware's link port
-                    if not POSITION_IDS.isdisjoint(mavlink_message_ids(data)):
-                        self.gate.position_sent()
-                    with contextlib.suppress(OSError):
-                        self._companion_sock.sendto(data, self.companion_addr)
-                        self.to_companion += 1
                 else:
-                    if not SETPOINT_IDS.isdisjoint(mavlink_message_ids(data)):
+                    ids = mavlink_message_ids(data)
+                    if not SETPOINT_IDS.isdisjoint(ids):
+                        # the companion has answered (its setpoint travels on, delayed)
                         self.gate.setpoint_seen()
-                    if self.firmware_addr is not None:
-                        with contextlib.suppress(OSError):
-                            self._firmware_sock.sendto(data, self.firmware_addr)
-                            self.to_firmware += 1
+                    if COMMAND_LONG_ID in ids and MAV_CMD_NAV_TAKEOFF in mavlink_commands(data):
+                        self.gate.suspend()
+                if self.latency_s <= 0.0:
+                    self._forward(to_companion, data)
+                    continue
+                due = self.gate.sim_now + self.latency_s
+                heapq.heappush(self._held, (due, next(self._order), to_companion, data))
+                self.gate.set_held_due(self._held[0][0])
+            if self._held:
+                self._release_due()
