@@ -88,9 +88,44 @@ async def hand_back(driver: AutopilotDriver, action: str, event: EventSink) -> N
     event("hand_back", f"{action}: {result.value}")
 
 
-async def lift_off(driver: AutopilotDriver, height_m: float, event: EventSink) -> None:
-    """Whatever the stack needs to leave the ground for position targets."""
-    result = await driver.lift_off(height_m)
-    if not result.ok:
-        logger.warning("take-off for position targets: %s", result.value)
-    event("lift_off", f"{height_m:.1f} m: {result.value}")
+# the stack's own take-off has lifted the vehicle when it is this high (or half the
+# lift-off height, if less) above where it started and its land detector agrees
+LIFTED_HEIGHT_M = 0.5
+LIFT_OFF_PATIENCE_S = 20.0  # wall: then our targets go on, whatever the take-off did
+
+
+async def lift_off(
+    driver: AutopilotDriver,
+    height_m: float,
+    event: EventSink,
+    hold: Callable[[bool], None] | None = None,
+) -> None:
+    """Whatever the stack needs to leave the ground for position targets.
+
+    ``hold`` (the stream's position-target hold) is released once the stack's own
+    take-off has lifted the vehicle, where our targets would have ended it
+    (:attr:`AutopilotDriver.takeoff_holds_targets`)."""
+    try:
+        result = await driver.lift_off(height_m)
+        if not result.ok:
+            logger.warning("take-off for position targets: %s", result.value)
+        event("lift_off", f"{height_m:.1f} m: {result.value}")
+        if hold is None or not result.ok:
+            return
+        decoder = driver.link.decoder
+        start_z = decoder.state().position_enu_m[2] if decoder.has_state else None
+        wanted = min(LIFTED_HEIGHT_M, 0.5 * height_m)
+        deadline = time.monotonic() + LIFT_OFF_PATIENCE_S
+        while time.monotonic() < deadline:
+            if decoder.has_state and start_z is not None:
+                climbed = decoder.state().position_enu_m[2] - start_z
+                if climbed >= wanted and decoder.on_ground is not True:
+                    event("lift_off", f"airborne ({climbed:.2f} m): position targets on")
+                    return
+            elif decoder.has_state:
+                start_z = decoder.state().position_enu_m[2]
+            await asyncio.sleep(0.02)
+        event("lift_off", f"not airborne after {LIFT_OFF_PATIENCE_S:.0f} s: targets on")
+    finally:
+        if hold is not None:
+            hold(False)

@@ -366,7 +366,12 @@ class Flight:
         if self.session is not None and out.reference is not None:
             self.session.ground_station.phase(out.phase)
         if out.lift_off_m is not None:
-            self.side_tasks.spawn(lift_off(driver, out.lift_off_m, self._event_now))
+            assert self.stream is not None
+            hold = None
+            if driver.takeoff_holds_targets:
+                self.stream.hold_position_targets(True)  # from this tick's target on
+                hold = self.stream.hold_position_targets
+            self.side_tasks.spawn(lift_off(driver, out.lift_off_m, self._event_now, hold))
         if out.pump_on is not None:
             self.side_tasks.spawn(self._pump(out.pump_on))
         assert self.stream is not None

@@ -27,6 +27,12 @@ class SetpointStream:
         self.on = False
         self.last_sent_s = math.nan  # time.monotonic() of the last setpoint sent
         self.stopped_reason: str | None = None  # the watchdog's, once it has handed back
+        # position targets wait (the stack's own take-off is lifting the vehicle: a
+        # target would end it); the loop is alive, so the watchdog sees it as sent
+        self.holding_position_targets = False
+
+    def hold_position_targets(self, on: bool) -> None:
+        self.holding_position_targets = on
 
     def send(self, message: Any) -> None:
         """Send one setpoint while the stream is on (after a hand-back: nothing)."""
@@ -40,6 +46,10 @@ class SetpointStream:
         if out.target is not None:
             self.send(attitude_target_message(out.target, vehicle_time_s, system, component))
         if (ref := out.position_target) is not None:
+            if self.holding_position_targets:
+                if self.on:
+                    self.last_sent_s = time.monotonic()
+                return
             a, v = ref.acceleration_enu_mps2, ref.velocity_enu_mps
             self.send(
                 position_target_message(ref.position_enu_m, v, a, ref.yaw_rad, system, component)

@@ -108,6 +108,12 @@ class AutopilotDriver:
         the ground for them (PX4's position controller climbs to the first target)."""
         return CommandResult.ACCEPTED
 
+    @property
+    def takeoff_holds_targets(self) -> bool:
+        """True when our position targets must wait while the stack's own take-off
+        (started by :meth:`lift_off`) leaves the ground: a target would end it."""
+        return False
+
     async def pump(self, on: bool, fraction: float) -> CommandResult:
         raise NotImplementedError
 
@@ -305,6 +311,13 @@ class ArduPilotDriver(AutopilotDriver):
                 retries=1,
             )
         return result
+
+    @property
+    def takeoff_holds_targets(self) -> bool:
+        # every position target switches GUIDED out of its take-off sub-mode
+        # (ModeGuided::set_destination -> pos_control_start), back to the landed
+        # vehicle's ground handling: targets wait until the take-off has lifted it
+        return self.position_targets
 
     async def lift_off(self, height_m: float) -> CommandResult:
         # GUIDED keeps a landed vehicle on the ground whatever the position target
