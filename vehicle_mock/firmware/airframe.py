@@ -15,8 +15,9 @@ import math
 
 import numpy as np
 
-from vehicle_mock.plant import QuadrotorPlant, VehicleParams
+from vehicle_mock.plant import ExternalLoads, QuadrotorPlant, VehicleParams
 
+from .field_events import FieldEventScript
 from .sensors import Home, NoiseFigures, SensorSuite
 
 
@@ -42,13 +43,23 @@ class FirmwareAirframe:
         seed: int = 0,
         home: Home | None = None,
         noise: NoiseFigures | None = None,
+        fill: float | None = None,
+        events: FieldEventScript | None = None,
     ) -> None:
+        """``fill``: the initial liquid as a fraction of the tank (None: the vehicle
+        file's); ``events``: the campaign's dump and gust step, keyed to the pump."""
         self.params = params
         self.plant = QuadrotorPlant(params, physics_hz=physics_hz, seed=seed)
+        if fill is not None:
+            if not 0.0 <= fill <= 1.0:
+                raise ValueError(f"fill must be within 0..1, got {fill!r}")
+            self.plant.set_liquid_mass_kg(fill * params.tank.capacity_kg)
         self.sensors = SensorSuite(home, noise, seed=seed + 1)
         self._rotor_cmd = np.zeros(4)
         self.pump_fraction = 0.0
         self.armed = False
+        self.events = events
+        self.event_log: list[tuple[float, str]] = []
 
     @property
     def hover_output(self) -> float:
@@ -75,7 +86,19 @@ class FirmwareAirframe:
         self.plant.set_pump_flow_cmd_lpm(f * self.params.discharge.pump_max_flow_lpm)
 
     def step(self, duration_s: float) -> None:
-        self.plant.step(duration_s, self._rotor_cmd)
+        loads = None
+        if self.events is not None:
+            t = self.plant.t_s
+            dump, force = self.events.update(t, self.pump_fraction)
+            if dump > 0.0:
+                liquid = self.plant.state.liquid_mass_kg
+                self.plant.set_liquid_mass_kg(max(liquid * (1.0 - dump), 0.0))
+                self.event_log.append((t, f"dump {dump:.0%} of {liquid:.2f} kg"))
+            if force is not None:
+                if not self.event_log or self.event_log[-1][1] != "gust":
+                    self.event_log.append((t, "gust"))
+                loads = ExternalLoads(force_world_n=np.array(force))
+        self.plant.step(duration_s, self._rotor_cmd, loads)
 
     TRUTH_COLUMNS = (
         "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",

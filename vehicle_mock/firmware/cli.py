@@ -30,12 +30,20 @@ def run_firmware(
     gust_std_mps: float | None = None,
     quiet: bool = False,
     truth_csv: Path | None = None,
+    seed: int | None = None,
+    fill: float | None = None,
+    field_events: bool = False,
+    latency_s: float = 0.0,
+    params: dict[str, str] | None = None,
 ) -> int:
     """Run until interrupted (or ``duration_s`` of sim time); returns the exit code."""
     try:
         firmware = find_firmware(autopilot, firmware_dir)
         require_isolated_network()
-        settings = settings_from_mock_profile(profile)
+        settings = settings_from_mock_profile(profile, seed)
+        settings = dataclasses.replace(
+            settings, fill=fill, field_events=field_events, latency_s=latency_s
+        )
         if wind_enu_mps is not None or gust_std_mps is not None:
             settings = dataclasses.replace(
                 settings, wind_enu_mps=wind_enu_mps, gust_std_mps=gust_std_mps
@@ -46,6 +54,7 @@ def run_firmware(
             settings,
             instance,
             speedup=speedup,
+            extra_params=params,
             on_ready=None if quiet else _say,
         )
     except ConfigError as exc:
@@ -107,10 +116,41 @@ def main(argv: list[str] | None = None) -> None:
         "--wind", type=float, nargs=3, default=None, metavar=("E", "N", "U"), help="steady m/s"
     )
     parser.add_argument("--gust", type=float, default=None, help="gust std, m/s, horizontal")
+    parser.add_argument("--seed", type=int, default=None, help="plant seed (default: profile's)")
+    parser.add_argument("--fill", type=float, default=None, help="initial liquid, 0..1 of tank")
+    parser.add_argument(
+        "--field-events",
+        action="store_true",
+        help="the campaign's liquid dump and gust step, keyed to the pump's line starts",
+    )
+    parser.add_argument(
+        "--latency", type=float, default=0.0, help="companion link delay each way, s (vehicle)"
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a firmware parameter set at boot (repeatable)",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     if not 0 <= args.instance <= 50:
         parser.error("--instance: 0..50")
+    if args.fill is not None and not 0.0 <= args.fill <= 1.0:
+        parser.error("--fill: 0..1")
+    if not 0.0 <= args.latency <= 1.0:
+        parser.error("--latency: 0..1 s")
+    params: dict[str, str] = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        try:
+            float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.replace("_", "").isalnum():
+            parser.error(f"--param {item!r}: expected NAME=NUMBER")
+        params[name] = value
     code = run_firmware(
         args.autopilot,
         args.firmware,
@@ -123,6 +163,11 @@ def main(argv: list[str] | None = None) -> None:
         gust_std_mps=args.gust,
         quiet=args.quiet,
         truth_csv=args.truth_csv,
+        seed=args.seed,
+        fill=args.fill,
+        field_events=args.field_events,
+        latency_s=args.latency,
+        params=params,
     )
     sys.exit(code)
 

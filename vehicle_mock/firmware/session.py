@@ -43,6 +43,9 @@ class VehicleSettings:
     seed: int = 0
     wind_enu_mps: tuple[float, float, float] | None = None
     gust_std_mps: float | None = None
+    fill: float | None = None  # initial liquid, fraction of the tank (None: the file's)
+    field_events: bool = False  # the campaign's dump and gust step (field_events.py)
+    latency_s: float = 0.0  # companion link delay each way, vehicle time
 
 
 def settings_from_mock_profile(profile: str | Path, seed: int | None = None) -> VehicleSettings:
@@ -91,7 +94,15 @@ def make_airframe(settings: VehicleSettings) -> FirmwareAirframe:
             }
         )
         params = params.model_copy(update={"wind": wind})
-    return FirmwareAirframe(params, seed=settings.seed, home=settings.home)
+    from .field_events import FieldEventScript
+
+    return FirmwareAirframe(
+        params,
+        seed=settings.seed,
+        home=settings.home,
+        fill=settings.fill,
+        events=FieldEventScript() if settings.field_events else None,
+    )
 
 
 def px4_offboard_port(instance: int) -> int:
@@ -126,6 +137,7 @@ class FirmwareVehicle:
         self.workdir = workdir
         self.on_ready = on_ready
         self.airframe = make_airframe(settings)
+        self.latency_s = settings.latency_s
         self.process: FirmwareProcess | None = None
         self.monitor: ReadinessMonitor | None = None
         self.bridge: Px4HilBridge | ArduPilotJsonBridge | None = None
@@ -165,6 +177,7 @@ class FirmwareVehicle:
                 companion_port("px4", self.instance),
                 self.gate,
                 firmware_port=14580 + self.instance,
+                latency_s=self.latency_s,
             )
             self.process = start_px4(
                 self.firmware, self.instance, extra_params=self.extra_params, workdir=self.workdir
@@ -179,8 +192,14 @@ class FirmwareVehicle:
             bridge.listen()
             self.bridge = bridge
             self.relay = MavlinkRelay(
-                self._ardupilot_relay_port, companion_port("ardupilot", self.instance), self.gate
+                self._ardupilot_relay_port,
+                companion_port("ardupilot", self.instance),
+                self.gate,
+                latency_s=self.latency_s,
             )
+            extra_path = None
+            if self.extra_params:
+                extra_path = self._extra_params_file()
             self.process = start_arducopter(
                 self.firmware,
                 self.instance,
@@ -191,12 +210,23 @@ class FirmwareVehicle:
                 # the bridge paces the run; ArduPilot itself must never wait on the wall clock
                 speedup=100.0,
                 workdir=self.workdir,
+                extra_params_path=extra_path,
             )
         bridge.gate = self.gate
         self.relay.start()
         self.monitor.start()
         self._ready_thread = threading.Thread(target=self._announce, daemon=True)
         self._ready_thread.start()
+
+    def _extra_params_file(self) -> Path:
+        """The extra parameters as a defaults file, loaded after the sprayer's."""
+        import tempfile
+
+        folder = self.workdir or Path(tempfile.mkdtemp(prefix="arducopter-params-"))
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / "extra.parm"
+        path.write_text("".join(f"{k} {v}\n" for k, v in self.extra_params.items()))
+        return path
 
     def _announce(self) -> None:
         assert self.monitor is not None
@@ -271,6 +301,9 @@ class FirmwareVehicle:
             "liquid_volume_l": float(state.liquid_volume_l),
             "boot": None if self.monitor is None else self.monitor.report.summary(),
             "companion_setpoints": self.gate.setpoints,
+            "field_events": [[round(t, 3), text] for t, text in self.airframe.event_log],
+            "latency_s": self.latency_s,
+            "extra_params": dict(self.extra_params),
             "companion_waits": self.gate.waits,
         }
 
