@@ -2,24 +2,27 @@
 
 In process the campaign knows its mission clock; over real firmware the plant
 does not (offboard takes off, climbs and transits first). The spray pass
-switches the pump on at the start of every field line, so the plant counts
-the pump's switch-ons and plays the campaign's events where the in-process
-mission has them (``vehicle_mock.study.campaign.mission``):
+switches the pump on at the start of the first field line; from there the
+mission's timeline is the reference's, so the plant plays the campaign's events
+where the in-process mission has them (``vehicle_mock.study.campaign.mission``),
+at the reference's offsets of the later lines from the first
+(:func:`line_offsets_s`), whether or not the pump runs then (a 10 % tank runs
+dry on the second line):
 
 * the liquid dump: ``DUMP_FRACTION`` of the liquid leaves at once
-  ``DUMP_INTO_LINE_S`` after the second line's switch-on;
+  ``DUMP_INTO_LINE_S`` after the second line's start;
 * the gust step: a world force ``GUST_STEP_N`` to the left of the first line's
-  heading from ``GUST_INTO_LINE_S`` after the third line's switch-on, held
+  heading from ``GUST_INTO_LINE_S`` after the third line's start, held
   ``GUST_HOLD_S``.
 
-A switch-on counts only after the pump has been off for ``min_off_s`` (a
-flickering output is not a new line). :func:`line_events` finds the same times
-in a flight record from its pump column, so the metrics' event times and the
+:func:`line_events` finds the same times in a flight record from the
+reference's pump flag (``pump_ref``), so the metrics' event times and the
 plant's agree to within the link's delay.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,6 +40,17 @@ from vehicle_mock.study.campaign.mission import (
 
 PUMP_ON_FRACTION = 0.05  # a pump output above this is on
 MIN_OFF_S = 1.0
+
+
+@functools.cache
+def line_offsets_s() -> tuple[float, float]:
+    """The second and third lines' starts after the first's, on the campaign field."""
+    from offboard.missions import SprayPass
+    from vehicle_mock.study.campaign.mission import field_config
+    from vehicle_mock.study.scenario_catalogue import pump_switch_times
+
+    ons = pump_switch_times(SprayPass(field_config()))[0::2]
+    return (ons[1] - ons[0], ons[2] - ons[0])
 
 
 def gust_force_world_n(heading_rad: float = HEADING_RAD) -> tuple[float, float, float]:
@@ -89,7 +103,7 @@ def line_events(
 
 
 class FieldEventScript:
-    """Plays the dump and the gust step on the plant as its pump switches on lines.
+    """Plays the dump and the gust step on the plant from the first line's pump start.
 
     ``update(t_s, pump_fraction)`` each plant step returns the liquid fraction to dump
     now (0 almost always) and the extra world force for this step.
@@ -118,10 +132,10 @@ class FieldEventScript:
         if on and not self._on:
             if self._last_off is None or t_s - self._last_off >= self.min_off_s:
                 self.lines += 1
-                if self.lines == 2:
-                    self.dump_at_s = t_s + DUMP_INTO_LINE_S
-                elif self.lines == 3:
-                    self.gust_at_s = t_s + GUST_INTO_LINE_S
+                if self.lines == 1:
+                    second, third = line_offsets_s()
+                    self.dump_at_s = t_s + second + DUMP_INTO_LINE_S
+                    self.gust_at_s = t_s + third + GUST_INTO_LINE_S
         elif self._on and not on:
             self._last_off = t_s
         self._on = on
