@@ -29,7 +29,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vehicle_mock.firmware.campaign import (  # noqa: E402
+from vehicle_mock.firmware.locate import firmware_missing_reason  # noqa: E402
+from vehicle_mock.study.campaign.execute import execute, pending, spec_key  # noqa: E402
+from vehicle_mock.study.campaign.firmware import (  # noqa: E402
     AUTOPILOTS,
     CONTROLLERS,
     FULL_SEEDS,
@@ -40,9 +42,7 @@ from vehicle_mock.firmware.campaign import (  # noqa: E402
     quick_grid,
     summarise_firmware,
 )
-from vehicle_mock.firmware.campaign_run import firmware_run_row, namespace_prefix  # noqa: E402
-from vehicle_mock.firmware.locate import firmware_missing_reason  # noqa: E402
-from vehicle_mock.study.campaign.execute import execute, pending, spec_key  # noqa: E402
+from vehicle_mock.study.campaign.firmware_run import firmware_run_row, namespace_prefix  # noqa: E402
 from vehicle_mock.study.campaign.grid import runs  # noqa: E402
 from vehicle_mock.study.campaign.report import write_figure  # noqa: E402
 from vehicle_mock.study.campaign.table import ResultsTable  # noqa: E402

@@ -32,7 +32,7 @@ def run_firmware(
     truth_csv: Path | None = None,
     seed: int | None = None,
     fill: float | None = None,
-    field_events: bool = False,
+    field_events: tuple[float, float, float, float, tuple[float, float, float]] | None = None,
     latency_s: float = 0.0,
     params: dict[str, str] | None = None,
 ) -> int:
@@ -119,9 +119,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=None, help="plant seed (default: profile's)")
     parser.add_argument("--fill", type=float, default=None, help="initial liquid, 0..1 of tank")
     parser.add_argument(
-        "--field-events",
-        action="store_true",
-        help="the campaign's liquid dump and gust step, keyed to the pump's line starts",
+        "--dump-at",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("S", "FRACTION"),
+        help="dump FRACTION of the liquid S after the first pump start (needs --gust-at)",
+    )
+    parser.add_argument(
+        "--gust-at",
+        type=float,
+        nargs=5,
+        default=None,
+        metavar=("S", "HOLD", "FE", "FN", "FU"),
+        help="a world force (N, ENU) from S after the first pump start, held HOLD s",
     )
     parser.add_argument(
         "--latency", type=float, default=0.0, help="companion link delay each way, s (vehicle)"
@@ -141,6 +152,14 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--fill: 0..1")
     if not 0.0 <= args.latency <= 1.0:
         parser.error("--latency: 0..1 s")
+    events = None
+    if (args.dump_at is None) != (args.gust_at is None):
+        parser.error("--dump-at and --gust-at go together")
+    if args.dump_at is not None:
+        (dump_s, fraction), (gust_s, hold, *force) = args.dump_at, args.gust_at
+        if not 0.0 <= fraction <= 1.0 or min(dump_s, gust_s, hold) < 0.0:
+            parser.error("--dump-at / --gust-at: times >= 0, fraction 0..1")
+        events = (dump_s, fraction, gust_s, hold, (force[0], force[1], force[2]))
     params: dict[str, str] = {}
     for item in args.param:
         name, sep, value = item.partition("=")
@@ -165,7 +184,7 @@ def main(argv: list[str] | None = None) -> None:
         truth_csv=args.truth_csv,
         seed=args.seed,
         fill=args.fill,
-        field_events=args.field_events,
+        field_events=events,
         latency_s=args.latency,
         params=params,
     )

@@ -44,7 +44,9 @@ class VehicleSettings:
     wind_enu_mps: tuple[float, float, float] | None = None
     gust_std_mps: float | None = None
     fill: float | None = None  # initial liquid, fraction of the tank (None: the file's)
-    field_events: bool = False  # the campaign's dump and gust step (field_events.py)
+    # scripted dump and gust step after the first pump start (field_events.py):
+    # (dump after s, dump fraction, gust after s, gust hold s, gust force world N xyz)
+    field_events: tuple[float, float, float, float, tuple[float, float, float]] | None = None
     latency_s: float = 0.0  # companion link delay each way, vehicle time
 
 
@@ -101,7 +103,7 @@ def make_airframe(settings: VehicleSettings) -> FirmwareAirframe:
         seed=settings.seed,
         home=settings.home,
         fill=settings.fill,
-        events=FieldEventScript() if settings.field_events else None,
+        events=None if settings.field_events is None else FieldEventScript(*settings.field_events),
     )
 
 

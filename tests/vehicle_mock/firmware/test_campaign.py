@@ -13,19 +13,15 @@ import numpy as np
 import pytest
 
 from offboard.profile import load_profile
-from vehicle_mock.firmware import campaign as fc
 from vehicle_mock.firmware.companion import (
     CompanionGate,
     MavlinkRelay,
     mavlink_commands,
     mavlink_message_ids,
 )
-from vehicle_mock.firmware.field_events import (
-    FieldEventScript,
-    gust_force_world_n,
-    line_events,
-    line_offsets_s,
-)
+from vehicle_mock.firmware.field_events import FieldEventScript
+from vehicle_mock.study.campaign import firmware as fc
+from vehicle_mock.study.campaign.firmware import gust_force_world_n, line_events, line_offsets_s
 from vehicle_mock.study.campaign.grid import Cell, RunSpec
 from vehicle_mock.study.campaign.mission import (
     DUMP_INTO_LINE_S,
@@ -119,7 +115,12 @@ def test_vehicle_args_put_the_wind_across_the_lines() -> None:
     assert args[args.index("--fill") + 1] == "0.1"
     assert args[args.index("--latency") + 1] == "0.05"
     assert args[args.index("--seed") + 1] == "4"
-    assert "--field-events" in args
+    dump = args.index("--dump-at")
+    second, third = line_offsets_s()
+    assert float(args[dump + 1]) == pytest.approx(second + DUMP_INTO_LINE_S, abs=1e-4)
+    gust = args.index("--gust-at")
+    assert float(args[gust + 1]) == pytest.approx(third + GUST_INTO_LINE_S, abs=1e-4)
+    assert float(args[gust + 2]) == GUST_HOLD_S
     still = fc.vehicle_args(Cell(), seed=0)
     assert float(still[still.index("--gust") + 1]) == 0.0
 
@@ -142,11 +143,20 @@ def test_line_events_find_the_dump_and_the_gust_behind_a_flicker() -> None:
     assert line_events(t[:1500], _pump_pattern(t[:1500])).mass_s is None
 
 
+def _script() -> FieldEventScript:
+    """The script the campaign's firmware options set up (firmware.field_event_args)."""
+    args = fc.field_event_args()
+    dump, gust = args.index("--dump-at"), args.index("--gust-at")
+    d = [float(v) for v in args[dump + 1 : dump + 3]]
+    g = [float(v) for v in args[gust + 1 : gust + 6]]
+    return FieldEventScript(d[0], d[1], g[0], g[1], (g[2], g[3], g[4]))
+
+
 def test_field_event_script_plays_the_events_on_the_references_timeline() -> None:
     second, third = line_offsets_s()
     # the field's reference: three lines, each start the turn and line length apart
     assert 0.0 < second < third and third == pytest.approx(2 * second, rel=0.05)
-    script = FieldEventScript()
+    script = _script()
     t = np.arange(0.0, 60.0, 0.01)
     # the pump runs on the first line only (a 10 % tank runs dry on the second)
     on = (t >= 10.0) & (t < 17.0)
@@ -173,7 +183,7 @@ def test_airframe_fill_and_dump_move_the_plants_liquid() -> None:
     from vehicle_mock.plant import load_vehicle
 
     params = load_vehicle("sprayer-30kg")
-    airframe = FirmwareAirframe(params, fill=0.5, events=FieldEventScript())
+    airframe = FirmwareAirframe(params, fill=0.5, events=_script())
     full_kg = params.tank.capacity_kg
     assert airframe.plant.state.liquid_mass_kg == pytest.approx(0.5 * full_kg)
     script = airframe.events

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from vehicle_mock.firmware.campaign import FIRMWARE_COLUMNS, FirmwareRunConfig
-from vehicle_mock.firmware.campaign_run import firmware_run_row
 from vehicle_mock.study.campaign.execute import execute, spec_key
+from vehicle_mock.study.campaign.firmware import FIRMWARE_COLUMNS, FirmwareRunConfig
+from vehicle_mock.study.campaign.firmware_run import firmware_run_row
 from vehicle_mock.study.campaign.grid import Cell, RunSpec
 from vehicle_mock.study.campaign.run import METRIC_COLUMNS
 from vehicle_mock.study.campaign.table import ResultsTable

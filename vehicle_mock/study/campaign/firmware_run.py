@@ -1,11 +1,11 @@
 """One firmware campaign run, in its own network namespace (the I/O edge of
-:mod:`.campaign`).
+:mod:`.firmware`).
 
 ``firmware_run_row(spec, config)`` is what the campaign's executors call (a
 process-pool worker or a Dask worker): it starts ``python -m
-vehicle_mock.firmware.campaign_run`` inside ``unshare -n`` with loopback up (or
+vehicle_mock.study.campaign.firmware_run`` inside ``unshare -n`` with loopback up (or
 directly when this process is already in a private namespace), which flies the
-run with :func:`.harness.fly_once` (``vehicle-mock --firmware`` with the cell's
+run with :func:`vehicle_mock.firmware.harness.fly_once` (``vehicle-mock --firmware`` with the cell's
 options, then ``offboard`` with the generated profile) and writes the row as JSON.
 Each run thus has a namespace of its own and a firmware instance id no other run
 on the machine holds (:func:`claimed_instance`); nothing binds a port outside it.
@@ -29,9 +29,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from vehicle_mock.study.campaign.grid import Cell, RunSpec
-
-from .campaign import (
+from vehicle_mock.study.campaign.firmware import (
     OFFBOARD_CONTROLLER,
     FirmwareRunConfig,
     build_row,
@@ -41,15 +39,16 @@ from .campaign import (
     record_metrics,
     vehicle_args,
 )
+from vehicle_mock.study.campaign.grid import Cell, RunSpec
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 RUN_TIMEOUT_S = 900.0
 
 
 def namespace_prefix() -> list[str] | None:
     """The command prefix that gives a child its own network namespace; [] when this
     process already has one; None when neither is possible here."""
-    from .locate import isolated_network
+    from vehicle_mock.firmware.locate import isolated_network
 
     if isolated_network():
         return []
@@ -115,7 +114,7 @@ def firmware_run_row(spec: RunSpec, config: FirmwareRunConfig) -> dict[str, Any]
             *prefix,
             sys.executable,
             "-m",
-            "vehicle_mock.firmware.campaign_run",
+            "vehicle_mock.study.campaign.firmware_run",
             "--spec",
             json.dumps(payload),
             "--work",
@@ -148,7 +147,7 @@ def firmware_run_row(spec: RunSpec, config: FirmwareRunConfig) -> dict[str, Any]
 
 def fly_spec(payload: dict[str, Any], work: Path) -> dict[str, Any]:
     """In the namespace: fly the run, compute its metrics (what the row is built from)."""
-    from .harness import fly_once
+    from vehicle_mock.firmware.harness import fly_once
 
     autopilot = str(payload["autopilot"])
     controller = str(payload["controller"])
@@ -193,7 +192,7 @@ def fly_spec(payload: dict[str, Any], work: Path) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m vehicle_mock.firmware.campaign_run")
+    parser = argparse.ArgumentParser(prog="python -m vehicle_mock.study.campaign.firmware_run")
     parser.add_argument("--spec", required=True, help="the run, as JSON")
     parser.add_argument("--work", type=Path, required=True)
     parser.add_argument("--out", type=Path, required=True)

@@ -20,6 +20,7 @@ No I/O here beyond reading the firmware parameter files and the base profiles.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import math
 import statistics
@@ -32,19 +33,24 @@ from typing import Any
 
 import numpy as np
 
+from vehicle_mock.firmware.field_events import MIN_OFF_S
+from vehicle_mock.firmware.launch import ARDUPILOT_PARAMS, PX4_PARAMS, read_params
 from vehicle_mock.study.campaign.grid import Cell, RunSpec
 from vehicle_mock.study.campaign.mission import (
+    DUMP_FRACTION,
+    DUMP_INTO_LINE_S,
     EVENT_WINDOW_S,
+    GUST_HOLD_S,
+    GUST_INTO_LINE_S,
     GUST_STD_PER_MPS,
+    GUST_STEP_N,
+    HEADING_RAD,
     field_config,
     wind_params,
 )
 from vehicle_mock.study.campaign.run import EVENT_TYPES, METRIC_COLUMNS, flat_metrics
 
-from .field_events import line_events
-from .launch import ARDUPILOT_PARAMS, PX4_PARAMS, read_params
-
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 AUTOPILOTS = ("px4", "ardupilot")
 # campaign name -> offboard's --controller
 OFFBOARD_CONTROLLER = {
@@ -165,11 +171,87 @@ def vehicle_args(cell: Cell, seed: int) -> list[str]:
         *steady,
         "--gust",
         f"{gust:.6g}",
-        "--field-events",
+        *field_event_args(),
         "--latency",
         f"{cell.latency_s:g}",
         "--seed",
         str(seed),
+    ]
+
+
+@functools.cache
+def line_offsets_s() -> tuple[float, float]:
+    """The second and third lines' starts after the first's, on the campaign field."""
+    from offboard.missions import SprayPass
+    from vehicle_mock.study.campaign.mission import field_config
+    from vehicle_mock.study.scenario_catalogue import pump_switch_times
+
+    ons = pump_switch_times(SprayPass(field_config()))[0::2]
+    return (ons[1] - ons[0], ons[2] - ons[0])
+
+
+def gust_force_world_n(heading_rad: float = HEADING_RAD) -> tuple[float, float, float]:
+    """The gust step's force: across the lines, to the left of the first one's heading."""
+    return (-GUST_STEP_N * math.sin(heading_rad), GUST_STEP_N * math.cos(heading_rad), 0.0)
+
+
+@dataclass(frozen=True)
+class LineEvents:
+    """Event times (s, on the clock of the samples they were found in)."""
+
+    pump_s: tuple[float, ...]
+    mass_s: float | None
+    gust_s: float | None
+
+    def by_type(self) -> dict[str, tuple[float, ...]]:
+        return {
+            "pump": self.pump_s,
+            "mass": () if self.mass_s is None else (self.mass_s,),
+            "gust": () if self.gust_s is None else (self.gust_s,),
+        }
+
+    @property
+    def all_s(self) -> tuple[float, ...]:
+        return tuple(sorted(t for times in self.by_type().values() for t in times))
+
+
+def line_events(
+    t_s: Sequence[float], pump_on: Sequence[bool], min_off_s: float = MIN_OFF_S
+) -> LineEvents:
+    """Pump switch times and the dump / gust times the plant plays, from samples."""
+    t = np.asarray(t_s, dtype=float)
+    on = np.asarray(pump_on, dtype=bool)
+    switches: list[float] = []
+    line_starts: list[float] = []
+    last_off: float | None = None
+    state = False
+    for time_s, now in zip(t, on, strict=True):
+        if now and not state:
+            if last_off is None or time_s - last_off >= min_off_s:
+                line_starts.append(float(time_s))
+            switches.append(float(time_s))
+        elif state and not now:
+            switches.append(float(time_s))
+            last_off = float(time_s)
+        state = bool(now)
+    mass = line_starts[1] + DUMP_INTO_LINE_S if len(line_starts) >= 2 else None
+    gust = line_starts[2] + GUST_INTO_LINE_S if len(line_starts) >= 3 else None
+    return LineEvents(tuple(switches), mass, gust)
+
+
+def field_event_args() -> list[str]:
+    """The firmware CLI's options for the campaign's dump and gust step (after the first
+    line's pump start, at the reference's offsets: ``FieldEventScript``)."""
+    second, third = line_offsets_s()
+    force = gust_force_world_n()
+    return [
+        "--dump-at",
+        f"{second + DUMP_INTO_LINE_S:.6g}",
+        f"{DUMP_FRACTION:g}",
+        "--gust-at",
+        f"{third + GUST_INTO_LINE_S:.6g}",
+        f"{GUST_HOLD_S:g}",
+        *(f"{v:.6g}" for v in force),
     ]
 
 
