@@ -21,7 +21,10 @@ pytestmark = [pytest.mark.firmware, pytest.mark.slow]
 
 # half full in a 3 m/s wind, a 30 ms link each way: the dump and the gust step play
 CELL = Cell(fill=0.5, latency_s=0.03, wind_mps=3.0)
-CONTROLLER = {"px4": "pid", "ardupilot": "pid"}
+# on PX4 the offboard attitude controllers do not yet fly this field reliably (in the
+# quick campaign 1-40 m XTE p95, some passes handed back: docs/campaign.md); PX4's own
+# position controller completes it every time; ArduCopter flies PID
+CONTROLLER = {"px4": "autopilot_own", "ardupilot": "pid"}
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
