@@ -66,12 +66,13 @@ def test_the_cluster_gets_the_process_pools_rows(tmp_path: Path, scheduler: str)
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_a_firmware_run_on_the_cluster(tmp_path: Path, scheduler: str, autopilot: str) -> None:
     from tests.vehicle_mock.firmware.conftest import require_firmware
+    from tests.vehicle_mock.firmware.test_firmware_campaign import CONTROLLER
     from vehicle_mock.study.campaign.firmware import FIRMWARE_COLUMNS, FirmwareRunConfig
     from vehicle_mock.study.campaign.firmware_run import firmware_run_row
 
     require_firmware(autopilot)
     config = FirmwareRunConfig(autopilot)
-    spec = RunSpec("pid", Cell(), 0)
+    spec = RunSpec(CONTROLLER[autopilot], Cell(), 0)
     pool, cluster = tmp_path / "pool.csv", tmp_path / "dask.csv"
     execute([spec], config, ResultsTable(pool), executor="process", workers=1, run=firmware_run_row)
     execute(
