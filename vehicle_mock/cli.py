@@ -174,7 +174,7 @@ async def _serve(
     warm_up_s = runner.warm_up()
     if not quiet:
         typer.echo(
-            f"vehicle-mock: plant compiled (or loaded from cache) in {warm_up_s:.2f} s", err=True
+            f"vehicle-mock: kernels compiled (or loaded from cache) in {warm_up_s:.2f} s", err=True
         )
     await runner.open_links(links)
     loop = asyncio.get_running_loop()

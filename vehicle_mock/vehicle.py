@@ -27,7 +27,7 @@ import numpy as np
 
 from offboard.frames import quat_from_euler
 from vehicle_mock import geodesy
-from vehicle_mock.autopilot import Autopilot, AutopilotKind, build_autopilot
+from vehicle_mock.autopilot import Autopilot, AutopilotKind, build_autopilot, cascade_kernels
 from vehicle_mock.autopilot.types import Estimate
 from vehicle_mock.plant import QuadrotorPlant, load_vehicle
 from vehicle_mock.profile import MockProfile
@@ -117,8 +117,11 @@ class MockVehicle:
         }
 
     def warm_up(self) -> None:
-        """Compile the plant's kernels (or load them from the cache) without stepping it."""
+        """Compile the plant's and the autopilot loops' kernels (or load them from the
+        cache) without stepping anything: compiled on first use instead, a cold cache
+        would stall the vehicle for seconds mid-flight (its first position target, say)."""
         self.plant.warm_up()
+        cascade_kernels.compile_kernels()
 
     # --- links ---------------------------------------------------------------------------
 

@@ -14,6 +14,7 @@ wraps them with the library's common ``update`` signature as a baseline.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from pydantic import Field
@@ -343,8 +344,7 @@ class RateControl:
         return out
 
 
-_ZERO3 = np.zeros(3)
-_ZERO3.flags.writeable = False
+_ZERO3 = np.zeros(3)  # the kernels only read their inputs (writable: one specialisation)
 _POSITION_INPUTS = (
     "position_enu_m",
     "velocity_enu_mps",
@@ -355,19 +355,31 @@ _POSITION_INPUTS = (
 )
 
 
+def _kernel_ready(value: Any, size: int) -> bool:
+    # numba compiles one specialisation per layout and write flag: a strided slice or a
+    # read-only array met first in flight would stall the vehicle while it compiles
+    return (
+        type(value) is np.ndarray
+        and value.shape == (size,)
+        and value.dtype == np.float64
+        and value.flags.c_contiguous
+        and value.flags.writeable
+    )
+
+
 def _vec3(name: str, value: np.ndarray) -> np.ndarray:
-    """``value`` as the kernels take it (a float64 3-vector): as is when it already is
-    one, else through the library's check (a clear error for a wrong shape). The
-    kernels check finiteness."""
-    if type(value) is np.ndarray and value.shape == (3,) and value.dtype == np.float64:
+    """``value`` as the kernels take it (a contiguous, writable float64 3-vector): as is
+    when it already is one, else a copy through the library's check (a clear error for a
+    wrong shape). The kernels check finiteness."""
+    if _kernel_ready(value, 3):
         return value
-    return checked_vector(name, value, 3)
+    return np.array(checked_vector(name, value, 3), dtype=np.float64)
 
 
 def _vec4(name: str, value: np.ndarray) -> np.ndarray:
-    if type(value) is np.ndarray and value.shape == (4,) and value.dtype == np.float64:
+    if _kernel_ready(value, 4):
         return value
-    return checked_vector(name, value, 4)
+    return np.array(checked_vector(name, value, 4), dtype=np.float64)
 
 
 class Px4CascadeController:

@@ -137,3 +137,31 @@ def test_position_cascade_names_a_bad_input() -> None:
         fast.update(0.002, np.zeros(3), np.zeros(3), np.zeros(3), np.array([0.0, math.nan, 0.0]))
     with pytest.raises(ValueError, match="position_sp_enu_m"):
         fast.update(0.002, np.zeros(3), np.zeros(3), [0.0, 1.0])  # type: ignore[arg-type]
+
+
+def test_odd_array_layouts_reuse_the_warm_up_specialisation():
+    """Strided, read-only or integer inputs reach the kernels as the contiguous float64
+    arrays the warm-up compiled for: a new specialisation met in flight would stall the
+    vehicle for the seconds numba takes to compile it."""
+    from vehicle_mock.autopilot import cascade_kernels
+
+    cascade_kernels.compile_kernels()
+    kernels = (
+        cascade_kernels.position_step,
+        cascade_kernels.attitude_step,
+        cascade_kernels.rate_step,
+    )
+    before = [set(k.signatures) for k in kernels]
+    wide = np.arange(12.0)
+    strided = wide[::4]  # non-contiguous
+    frozen = np.array([0.1, 0.2, 0.3])
+    frozen.flags.writeable = False
+    integers = np.array([1, 0, 0])
+    q_strided = np.array([1.0, 9.0, 0.0, 9.0, 0.0, 9.0, 0.0, 9.0])[::2]
+    q_frozen = np.array([1.0, 0.0, 0.0, 0.0])
+    q_frozen.flags.writeable = False
+    out = PositionCascade().update(0.01, strided, frozen, integers, frozen, strided, integers)
+    AttitudeControl().update(q_strided, q_frozen, 0.0)
+    RateControl(torque_scale_nm=SCALE).update(0.002, strided, frozen, landed=False)
+    assert np.all(np.isfinite(out))
+    assert [set(k.signatures) for k in kernels] == before
