@@ -27,7 +27,9 @@ CELL = Cell(fill=0.5, latency_s=0.03, wind_mps=3.0)
 CONTROLLER = {"px4": "autopilot_own", "ardupilot": "pid"}
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+# ArduCopter flies the same machinery in the quick firmware campaign and PID over the
+# plant in test_firmware_flights.py; in the suite one firmware keeps the tier's time
+@pytest.mark.parametrize("autopilot", ["px4"])
 def test_one_run_campaign_gives_a_complete_row(tmp_path: Path, autopilot: str) -> None:
     require_firmware(autopilot)
     config = FirmwareRunConfig(autopilot)
