@@ -38,7 +38,7 @@ from tests.offboard.takeover_metrics import (
 from vehicle_mock.firmware.launch import FirmwareProcess, start_arducopter, start_px4_sih
 from vehicle_mock.firmware.locate import find_firmware
 
-pytestmark = pytest.mark.firmware
+pytestmark = [pytest.mark.firmware, pytest.mark.slow]  # real firmware flights: not the quick tier
 
 # instance numbers move every port and PX4's instance lock in /tmp (not isolated by the
 # network namespace): clear of the other firmware tests (11, 12, 21)
