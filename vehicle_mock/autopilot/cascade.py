@@ -34,7 +34,6 @@ from offboard.control.mapping import (
 )
 from offboard.frames import (
     quat_from_euler,
-    quat_normalize,
 )
 from vehicle_mock.autopilot import cascade_kernels as _k
 
@@ -187,28 +186,6 @@ class PositionCascade:
             name = _POSITION_INPUTS[status - _k.BAD_POSITION]
             checked_vector(name, inputs[status - _k.BAD_POSITION], 3)  # raises
         return out.copy()
-
-
-def quat_shortest_arc(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Quaternion rotating vector ``src`` onto ``dst`` by the shortest arc (PX4 matrix lib)."""
-    cross = np.cross(src, dst)
-    dot = float(src @ dst)
-    if np.linalg.norm(cross) < 1e-5 and dot < 0.0:
-        # Opposite vectors: any axis perpendicular to src, 180 deg.
-        magnitudes = np.abs(src)
-        if magnitudes[0] < magnitudes[1]:
-            if magnitudes[0] < magnitudes[2]:
-                axis = np.array([0.0, src[2], -src[1]])
-            else:
-                axis = np.array([src[1], -src[0], 0.0])
-        elif magnitudes[1] < magnitudes[2]:
-            axis = np.array([-src[2], 0.0, src[0]])
-        else:
-            axis = np.array([src[1], -src[0], 0.0])
-        q = np.array([0.0, *axis])
-    else:
-        q = np.array([dot + math.sqrt(float(src @ src) * float(dst @ dst)), *cross])
-    return quat_normalize(q)
 
 
 class AttitudeControl:
