@@ -32,7 +32,7 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 SETPOINT_IDS = frozenset({82, 84, 86})  # attitude, local position, global position targets
 POSITION_IDS = frozenset({32})  # LOCAL_POSITION_NED: what the companion's loop ticks on
@@ -40,46 +40,39 @@ COMMAND_LONG_ID = 76
 MAV_CMD_NAV_TAKEOFF = 22
 
 
-def mavlink_commands(datagram: bytes) -> list[int]:
-    """The MAV_CMD of each COMMAND_LONG in a datagram (MAVLink 1 and 2)."""
-    commands: list[int] = []
+def mavlink_frames(datagram: bytes) -> Iterator[tuple[int, bytes]]:
+    """(message id, payload) of each frame in a datagram (MAVLink 1 and 2, signed or
+    not), up to the first byte that starts no frame."""
     at = 0
     while at < len(datagram):
         magic = datagram[at]
         if magic == 0xFD and at + 10 <= len(datagram):
             length, incompat = datagram[at + 1], datagram[at + 2]
             msgid = datagram[at + 7] | (datagram[at + 8] << 8) | (datagram[at + 9] << 16)
-            payload = datagram[at + 10 : at + 10 + length]
+            yield msgid, datagram[at + 10 : at + 10 + length]
             at += 10 + length + 2 + (13 if incompat & 0x01 else 0)
         elif magic == 0xFE and at + 6 <= len(datagram):
-            length, msgid = datagram[at + 1], datagram[at + 5]
-            payload = datagram[at + 6 : at + 6 + length]
+            length = datagram[at + 1]
+            yield datagram[at + 5], datagram[at + 6 : at + 6 + length]
             at += 6 + length + 2
         else:
-            break
+            return
+
+
+def mavlink_message_ids(datagram: bytes) -> list[int]:
+    """Message ids of the frames in a datagram."""
+    return [msgid for msgid, _ in mavlink_frames(datagram)]
+
+
+def mavlink_commands(datagram: bytes) -> list[int]:
+    """The MAV_CMD of each COMMAND_LONG in a datagram."""
+    commands: list[int] = []
+    for msgid, payload in mavlink_frames(datagram):
         if msgid == COMMAND_LONG_ID:
             # seven float params, then the uint16 command (MAVLink 2 may cut trailing zeros)
             raw = payload[28:30].ljust(2, b"\0")
             commands.append(raw[0] | (raw[1] << 8))
     return commands
-
-
-def mavlink_message_ids(datagram: bytes) -> list[int]:
-    """Message ids of the frames in a datagram (MAVLink 1 and 2, signed or not)."""
-    ids: list[int] = []
-    at = 0
-    while at < len(datagram):
-        magic = datagram[at]
-        if magic == 0xFD and at + 10 <= len(datagram):
-            length, incompat = datagram[at + 1], datagram[at + 2]
-            ids.append(datagram[at + 7] | (datagram[at + 8] << 8) | (datagram[at + 9] << 16))
-            at += 10 + length + 2 + (13 if incompat & 0x01 else 0)
-        elif magic == 0xFE and at + 6 <= len(datagram):
-            ids.append(datagram[at + 5])
-            at += 6 + datagram[at + 1] + 2
-        else:
-            break
-    return ids
 
 
 class CompanionGate:
