@@ -32,6 +32,7 @@ from offboard.estimation import HoverThrustConfig, TankEstimatorConfig
 from offboard.estimation.slosh_mode import TankGeometry
 from offboard.frames import GRAVITY_MPS2
 from offboard.missions import SprayPassConfig
+from offboard.missions.fields.coverage import FieldMission
 
 HandBackAction = Literal["hold", "land", "return"]
 # a profile name is the record folder's suffix: one plain path component
@@ -300,7 +301,9 @@ class CsvMission(StrictModel):
 
 
 class MissionConfig(StrictModel):
-    kind: Literal["hover", "paper", "spray_pass", "csv"] = "spray_pass"
+    # field: the coverage of a field drawn in a file (mission.field = "path.kml" or a
+    # [mission.field] table), placed by its coordinates, not relative to the start
+    kind: Literal["hover", "paper", "spray_pass", "csv", "field"] = "spray_pass"
     # reference coordinates are relative to where the vehicle stands when we take over
     relative_to_start: bool = True
     climb_speed_mps: float = Field(1.0, gt=0.0, le=5.0)  # to the mission start, if above ground
@@ -309,11 +312,32 @@ class MissionConfig(StrictModel):
     paper: PaperMission = PaperMission()
     spray_pass: SprayPassConfig = SprayPassConfig()
     csv: CsvMission | None = None
+    field: FieldMission | None = None
+
+    @field_validator("field", mode="before")
+    @classmethod
+    def _field_path(cls, value: Any) -> Any:
+        # mission.field = "path.kml" is short for [mission.field] path = "path.kml"
+        return {"path": value} if isinstance(value, str | Path) else value
 
     @model_validator(mode="after")
     def _csv_needs_path(self) -> MissionConfig:
         if self.kind == "csv" and self.csv is None:
             raise ValueError("kind = 'csv' needs a [mission.csv] table with a path")
+        if self.kind == "field" and self.field is None:
+            raise ValueError(
+                "kind = 'field' needs mission.field = \"<file>.kml\" (or .geojson, .plan)"
+            )
+        if self.field is not None and self.kind != "field":
+            raise ValueError(f"field: set, but kind is {self.kind!r}; set kind = 'field'")
+        if (
+            self.kind == "field"
+            and self.relative_to_start
+            and "relative_to_start" in self.model_fields_set
+        ):
+            raise ValueError(
+                "relative_to_start: a field is placed by its coordinates; leave it unset or false"
+            )
         return self
 
 
@@ -540,6 +564,11 @@ def _load_profile(path: str | Path) -> Profile:
             update={"path": _resolve_near(base, profile.mission.csv.path)}
         )
         updates["mission"] = profile.mission.model_copy(update={"csv": csv})
+    field = profile.mission.field
+    if field is not None and not field.path.is_absolute():
+        placed = field.model_copy(update={"path": _resolve_near(base, field.path)})
+        mission = updates.get("mission", profile.mission)
+        updates["mission"] = mission.model_copy(update={"field": placed})
     if profile.connection.signing.key_file is not None:
         key = _resolve_near(base, profile.connection.signing.key_file)
         signing = profile.connection.signing.model_copy(update={"key_file": key})

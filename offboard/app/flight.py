@@ -26,10 +26,11 @@ from offboard.app.arming import engage_and_arm
 from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import build_control_step, build_flight_tick, controller_for
 from offboard.app.critical import hand_back, lift_off, switch_pump
-from offboard.app.mission_factory import build_mission
+from offboard.app.mission_factory import FieldSite, build_mission, build_plan, field_summary
 from offboard.app.preflight import (
     check_vehicle,
     connect_driver,
+    field_check,
     publish_checks,
     record_autopilot,
     refuse_if_moving,
@@ -46,12 +47,13 @@ from offboard.app.tank_inbox import TankInbox
 from offboard.app.tasks import SideTasks
 from offboard.app.tick import EMPTY_TANK_L, FlightTick, TickInput, TickOutput
 from offboard.app.timing import LoopClock, LoopStats, set_realtime_priority
-from offboard.autopilot import AutopilotDriver, PreflightRefused, VehicleLink
+from offboard.autopilot import AutopilotDriver, PreflightRefused, PrepareReport, VehicleLink
 from offboard.autopilot.link import LinkMonitor
 from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import TankMassEstimator
 from offboard.mavlink import MavlinkEndpoint
+from offboard.missions.fields.coverage import CoveragePlan
 from offboard.profile import Profile
 
 logger = logging.getLogger(__name__)
@@ -109,6 +111,8 @@ class Flight:
         )
         # validate what can be validated before touching the link
         build_mission(profile)
+        self.field_site = FieldSite(profile) if profile.mission.kind == "field" else None
+        self.coverage: CoveragePlan | None = None
         self.signing = load_signing(profile)
         self.controller: Controller | None = controller_for(profile, self.controller_kind)
         self.tank_estimator = TankMassEstimator(
@@ -248,11 +252,29 @@ class Flight:
             waiting.stop()
         total_mass_kg = self.tank_estimator.estimate.total_mass_kg
         await prepare_takeover(profile, driver, session.decoder, self.step, total_mass_kg, report)
+        if self.field_site is not None:
+            self._place_field(self.field_site, session, report)
         publish_checks(report, recorder, session.ground_station, driver.name)
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)
         return await self._control_loop(session, driver, self.tick)
+
+    def _place_field(self, site: FieldSite, session: Session, report: PrepareReport) -> None:
+        """A field mission: placed at the autopilot's home and checked; the tick then
+        plans the flight over it at take-off."""
+        profile, tick, recorder = self.profile, self.tick, self.recorder
+        assert tick is not None and recorder is not None
+        liquid_l = self.tank_estimator.estimate.liquid_volume_l
+        placed = field_check(report, site, session.decoder, profile, liquid_l)
+        if placed is None:
+            return
+        coverage, _ = placed
+        self.coverage = coverage
+        tick.plan_for = lambda state, ground_z_m: build_plan(profile, state, ground_z_m, coverage)[
+            0
+        ]
+        recorder.summary["field"] = field_summary(site, coverage)
 
     # --- the loop ---------------------------------------------------------------------
 

@@ -2,13 +2,57 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from offboard.app.plan import FlightPlan
 from offboard.configuration import ConfigError
 from offboard.missions import CsvReference, HoverReference, PaperTrajectory, Reference, SprayPass
+from offboard.missions.fields import Field, FieldError, load_field
+from offboard.missions.fields.coverage import CoveragePlan, CoverageReference, plan_coverage
+from offboard.missions.fields.fence import PolygonFence
 from offboard.profile import Profile
 from offboard.state import VehicleState
+
+# the plan is sampled this often to check it against the fence before take-off
+PLAN_CHECK_STEP_S = 0.1
+
+
+class FieldSite:
+    """A profile's field (``mission.field``), read once; placed in the autopilot's local
+    frame once its home position is known (:meth:`place`)."""
+
+    def __init__(self, profile: Profile) -> None:
+        config = profile.mission.field
+        if config is None:
+            raise ConfigError("mission.field: kind 'field' needs a field file")
+        self.profile = profile
+        self.config = config
+        try:
+            self.field: Field = load_field(config.path)
+            # plan once in the field's own frame: a field that cannot be covered is a
+            # configuration error found before the link opens
+            self.own_plan = plan_coverage(self.field.local(), config, profile.limits.max_tilt_rad)
+        except FieldError as exc:
+            raise ConfigError(f"mission.field.path: {exc}") from None
+
+    def place(
+        self,
+        home_lat_lon_deg: tuple[float, float],
+        home_enu_m: np.ndarray,
+        start_xy: tuple[float, float] | None = None,
+    ) -> CoveragePlan:
+        """The coverage in the autopilot's local frame: the field projected around its
+        home (``home_lat_lon_deg``) and shifted to where home is in that frame."""
+        offset = (float(home_enu_m[0]), float(home_enu_m[1]))
+        try:
+            local = self.field.local(origin=home_lat_lon_deg, offset_en_m=offset)
+            return plan_coverage(
+                local, self.config, self.profile.limits.max_tilt_rad, start_xy=start_xy
+            )
+        except (FieldError, ValueError) as exc:
+            raise ConfigError(f"mission.field.path: {exc}") from None
 
 
 def build_mission(profile: Profile, start_height_m: float = 0.0) -> Reference:
@@ -32,6 +76,20 @@ def build_mission(profile: Profile, start_height_m: float = 0.0) -> Reference:
             x, y, _ = config.start_enu_m
             config = config.model_copy(update={"start_enu_m": (x, y, float(start_height_m))})
         return SprayPass(config)
+    if mission.kind == "field":
+        # the field in its own frame, from its first corner: what build_plan flies once
+        # the field is placed at the autopilot's home
+        site = FieldSite(profile)
+        corner = np.append(np.asarray(site.own_plan.field.boundary.exterior.coords[0]), 0.0)
+        try:
+            return CoverageReference(
+                site.own_plan,
+                corner,
+                site.config.altitude_m,
+                climb_speed_mps=mission.climb_speed_mps,
+            )
+        except FieldError as exc:
+            raise ConfigError(f"mission.field.path: {exc}") from None
     if mission.kind == "csv":
         if mission.csv is None:
             raise ConfigError("mission.csv: kind 'csv' needs a [mission.csv] table")
@@ -57,11 +115,17 @@ def ground_height_m(profile: Profile, state: VehicleState, home_enu_m: np.ndarra
 
 
 def build_plan(
-    profile: Profile, state: VehicleState, ground_z_m: float
+    profile: Profile,
+    state: VehicleState,
+    ground_z_m: float,
+    coverage: CoveragePlan | None = None,
 ) -> tuple[FlightPlan, Reference]:
     """The flight plan from the vehicle's state at engage: the reference starts at its
-    position, velocity and yaw (zero error), and the mission joins from there."""
+    position, velocity and yaw (zero error), and the mission joins from there.
+    ``coverage``: a field mission's plan, placed in the local frame (:class:`FieldSite`)."""
     airborne = profile.flight.takeoff == "airborne"
+    if profile.mission.kind == "field":
+        return _field_plan(profile, state, ground_z_m, coverage)
     height = float(state.position_enu_m[2]) - ground_z_m
     mission = build_mission(profile, start_height_m=max(height, 0.0) if airborne else 0.0)
     plan = FlightPlan(
@@ -78,12 +142,121 @@ def build_plan(
     return plan, mission
 
 
+def _field_plan(
+    profile: Profile, state: VehicleState, ground_z_m: float, coverage: CoveragePlan | None
+) -> tuple[FlightPlan, Reference]:
+    if coverage is None:
+        raise ConfigError(
+            "mission.field: the field is placed by the autopilot's home position "
+            "(HOME_POSITION with latitude and longitude), which has not come"
+        )
+    config = coverage.config
+    try:
+        mission = CoverageReference(
+            coverage,
+            state.position_enu_m,
+            ground_z_m + config.altitude_m,
+            initial_yaw_rad=state.yaw_rad,
+            climb_speed_mps=profile.mission.climb_speed_mps,
+        )
+    except FieldError as exc:
+        raise ConfigError(f"mission.field: {exc}") from None
+    airborne = profile.flight.takeoff == "airborne"
+    plan = FlightPlan(
+        mission,
+        state.position_enu_m,
+        relative_to_start=False,
+        climb_speed_mps=profile.mission.climb_speed_mps,
+        land_speed_mps=profile.mission.land_speed_mps,
+        land=profile.flight.landing == "offboard",
+        ground_z_m=ground_z_m,
+        start_velocity_enu_mps=state.velocity_enu_mps if airborne else None,
+        start_yaw_rad=state.yaw_rad if airborne else None,
+        fence=PolygonFence(coverage.fence, f"field {coverage.field.name!r} fence"),
+    )
+    return plan, mission
+
+
+def check_field_plan(
+    profile: Profile, plan: FlightPlan, coverage: CoveragePlan, liquid_aboard_l: float
+) -> list[tuple[str, bool, str]]:
+    """Before take-off: (name, ok, detail) of the field's checks. The whole flight stays
+    inside the fence and the height band; the liquid the plan sprays is aboard."""
+    checks: list[tuple[str, bool, str]] = []
+    fence = plan.fence
+    assert fence is not None
+    times = np.arange(0.0, plan.duration_s + PLAN_CHECK_STEP_S, PLAN_CHECK_STEP_S)
+    worst, worst_t, pump_s = 0.0, 0.0, 0.0
+    for t in times:
+        sample = plan.sample(float(t))
+        outside = fence.outside_m(float(sample.position_enu_m[0]), float(sample.position_enu_m[1]))
+        if outside > worst:
+            worst, worst_t = outside, float(t)
+        if sample.pump_on:
+            pump_s += PLAN_CHECK_STEP_S
+    if worst > 0.0:
+        checks.append(
+            (
+                "field fence",
+                False,
+                f"the plan leaves the {fence.name} by {worst:.1f} m at {worst_t:.0f} s",
+            )
+        )
+    else:
+        checks.append(
+            ("field fence", True, f"{plan.duration_s:.0f} s plan inside the {fence.name} "
+             f"(boundary + {coverage.config.fence_margin_m:g} m)")
+        )  # fmt: skip
+    band = profile.geofence
+    top = coverage.config.altitude_m
+    if band.enabled and top > band.max_altitude_m:
+        checks.append(
+            ("field height", False, f"spray height {top:g} m is above the fence ceiling "
+             f"{band.max_altitude_m:g} m (geofence.max_altitude_m)")
+        )  # fmt: skip
+    needed_l = pump_s * profile.tank.pump_flow_lpm / 60.0
+    detail = (
+        f"{len(coverage.pieces)} lines, {coverage.spray_length_m:.0f} m sprayed: "
+        f"{needed_l:.1f} L at {profile.tank.pump_flow_lpm:g} L/min, {liquid_aboard_l:.1f} L aboard"
+    )
+    if needed_l > liquid_aboard_l + 1e-6:
+        checks.append(("field liquid", False, detail + "; the field needs a refill stop"))
+    else:
+        checks.append(("field liquid", True, detail))
+    return checks
+
+
+def field_summary(site: FieldSite, coverage: CoveragePlan) -> dict[str, object]:
+    """The field and its plan for the flight record (rings in lat / lon degrees; the
+    local frame is the autopilot's: ``origin_lat_lon_deg`` at ``origin_enu_m``)."""
+    local = coverage.field
+    sprayable = coverage.sprayable
+    return {
+        "name": site.field.name,
+        "file": str(site.config.path),
+        "boundary_lat_lon_deg": [list(p) for p in site.field.boundary],
+        "exclusions_lat_lon_deg": [[list(p) for p in zone] for zone in site.field.exclusions],
+        "origin_lat_lon_deg": [local.projection.origin_lat_deg, local.projection.origin_lon_deg],
+        "origin_enu_m": list(local.offset_en_m),
+        "area_m2": round(local.area_m2, 2),
+        "sprayable_m2": round(float(sprayable.area), 2),
+        "planned_coverage_m2": round(float(coverage.coverage().intersection(sprayable).area), 2),
+        "heading_deg": round(math.degrees(coverage.heading_rad), 3),
+        "swath_m": coverage.config.swath_m,
+        "lines": [[round(float(v), 3) for v in (*p.start, *p.end)] for p in coverage.pieces],
+        "spray_length_m": round(coverage.spray_length_m, 2),
+        "fence_margin_m": coverage.config.fence_margin_m,
+    }
+
+
 def heights_summary(profile: Profile, ground_z_m: float, ground_source: str) -> str:
     """What the heights of this flight are measured from, for the pre-flight report."""
     fence = profile.geofence
     parts = [f"above {ground_source} (local z {ground_z_m:+.2f} m)"]
     if profile.mission.kind == "spray_pass":
         parts.append(f"mission {profile.mission.spray_pass.altitude_m:.1f} m")
+    if profile.mission.field is not None:
+        parts.append(f"field {profile.mission.field.altitude_m:.1f} m")
     if fence.enabled:
         parts.append(
             f"fence floor {fence.min_altitude_m:+.1f} m, ceiling {fence.max_altitude_m:.1f} m"

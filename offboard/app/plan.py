@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -25,6 +25,14 @@ PRESS_DOWN_RATE_MPS = 0.3
 # joining the mission from the state at engage: the gentlest of these bounds the time
 JOIN_MAX_ACCEL_MPS2 = 1.0  # to bring the engage velocity to rest
 JOIN_MAX_YAW_RATE_RADPS = 0.5
+
+
+class HorizontalFence(Protocol):
+    """A fence in the plan's horizontal plane (a field's boundary + margin)."""
+
+    name: str
+
+    def outside_m(self, x_m: float, y_m: float) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -103,12 +111,16 @@ class FlightPlan:
         min_climb_m: float = 0.05,
         start_velocity_enu_mps: np.ndarray | None = None,
         start_yaw_rad: float | None = None,
+        fence: HorizontalFence | None = None,
     ) -> None:
         """``ground_z_m``: the ground height (None: the vehicle stands on it at the start;
         give it when taking over in the air: the home / take-off ground).
         ``start_velocity_enu_mps`` and ``start_yaw_rad``: the vehicle's at engage; the
-        reference starts from them (None: at rest, already at the mission's yaw)."""
+        reference starts from them (None: at rest, already at the mission's yaw).
+        ``fence``: the mission's own horizontal fence (a field's), which replaces the
+        circle around the start."""
         self.mission = mission
+        self.fence = fence
         self.start_enu_m = np.asarray(start_enu_m, dtype=float).copy()
         self.ground_z_m = float(self.start_enu_m[2]) if ground_z_m is None else float(ground_z_m)
         self.offset_enu_m = np.zeros(3)

@@ -23,6 +23,13 @@ from typing import Any
 
 import numpy as np
 
+from offboard.app.mission_factory import (
+    FieldSite,
+    build_plan,
+    check_field_plan,
+    ground_height_m,
+)
+from offboard.app.plan import FlightPlan
 from offboard.app.record import FlightRecorder
 from offboard.autopilot import (
     AutopilotDriver,
@@ -34,7 +41,9 @@ from offboard.autopilot import (
 )
 from offboard.autopilot.companion_failsafe import CompanionLossPolicy
 from offboard.autopilot.telemetry import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+from offboard.configuration import ConfigError
 from offboard.estimation import TankMassEstimator
+from offboard.missions.fields.coverage import CoveragePlan
 from offboard.profile import Profile
 
 logger = logging.getLogger(__name__)
@@ -173,10 +182,14 @@ def missing_items(
     tank_source: str,
     tank_seen: bool,
     tank_waiting: bool,
+    need_home: bool = False,
 ) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
-    """``(blocking, shown)``: what arming waits for, and what is only reported."""
+    """``(blocking, shown)``: what arming waits for, and what is only reported.
+    ``need_home``: a field mission is placed at the autopilot's home position."""
     blocking: list[tuple[str, str]] = []
     shown: list[tuple[str, str]] = []
+    if need_home and decoder.home_lat_lon_deg is None:
+        blocking.append(("home position", "no HOME_POSITION with latitude and longitude"))
     if decoder.position.count == 0:
         blocking.append(("EKF local position", "no LOCAL_POSITION_NED"))
     if decoder.attitude.count == 0:
@@ -211,7 +224,12 @@ async def _wait_until_ready(
         waited = time.monotonic() - started
         tank_waiting = waited < tank.reading_timeout_s
         blocking, shown = missing_items(
-            decoder, gps.healthy, tank.source, tank_reading() is not None, tank_waiting
+            decoder,
+            gps.healthy,
+            tank.source,
+            tank_reading() is not None,
+            tank_waiting,
+            need_home=profile.mission.kind == "field",
         )
         if not blocking:
             break
@@ -259,6 +277,40 @@ def tank_check(
         )
     else:
         report.add("tank", True, f"{source}: {volume_l:.2f} L")
+
+
+def field_check(
+    report: PrepareReport,
+    site: FieldSite,
+    decoder: TelemetryDecoder,
+    profile: Profile,
+    liquid_aboard_l: float,
+) -> tuple[CoveragePlan, FlightPlan] | None:
+    """The field placed at the autopilot's home and planned from where the vehicle
+    stands, checked against the fence and the liquid aboard (each a check that refuses
+    on any profile). None when there is no home or no state to place it from."""
+    home, home_enu = decoder.home_lat_lon_deg, decoder.home_enu_m
+    if home is None or home_enu is None or not decoder.has_state:
+        report.add("field", False, "no home position (HOME_POSITION) to place the field at")
+        return None
+    state = decoder.state()
+    xy = (float(state.position_enu_m[0]), float(state.position_enu_m[1]))
+    try:
+        coverage = site.place(home, home_enu, start_xy=xy)
+        plan, _ = build_plan(profile, state, ground_height_m(profile, state, home_enu), coverage)
+    except ConfigError as exc:
+        report.add("field", False, str(exc))
+        return None
+    lat, lon = home
+    report.add(
+        "field",
+        True,
+        f"{site.field.name!r} placed at home {lat:.7f}, {lon:.7f}: "
+        f"{coverage.field.area_m2:.0f} m^2, {len(site.field.exclusions)} exclusion zones",
+    )
+    for name, ok, detail in check_field_plan(profile, plan, coverage, liquid_aboard_l):
+        report.add(name, ok, detail)
+    return coverage, plan
 
 
 def refuse_if_moving(decoder: TelemetryDecoder, profile: Profile) -> None:

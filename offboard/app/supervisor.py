@@ -126,6 +126,10 @@ class Snapshot:
     vertical_speed_mps: float = 0.0
     distance_from_start_m: float = 0.0
     height_above_start_m: float = 0.0
+    # a plan with its own fence (a field's): metres outside it (0 inside); None: the
+    # circle around the start (geofence.max_radius_m) is the fence
+    fence_outside_m: float | None = None
+    fence_name: str = ""
     on_ground: bool | None = None  # the autopilot's land detector (None: not reported)
     tank_fault: TankFault | None = None  # a tank-sensor fault the mass estimate reports
 
@@ -300,7 +304,13 @@ class FlightSupervisor:
             m.not_engaged_since = None
         fence = profile.geofence
         if fence.enabled:
-            if snap.distance_from_start_m > fence.max_radius_m:
+            if snap.fence_outside_m is not None:
+                if snap.fence_outside_m > 0.0:
+                    return self.hand_back(
+                        profile.failsafe.on_geofence,
+                        f"geofence: {snap.fence_outside_m:.1f} m outside the {snap.fence_name}",
+                    )
+            elif snap.distance_from_start_m > fence.max_radius_m:
                 return self.hand_back(
                     profile.failsafe.on_geofence,
                     f"geofence: {snap.distance_from_start_m:.1f} m from start",

@@ -247,8 +247,14 @@ class FlightTick:
             and self.profile.tank.source != "none"
         ):
             tank_fault = mass.fault
+        fence_outside_m = None
+        if plan.fence is not None:
+            x, y = float(state.position_enu_m[0]), float(state.position_enu_m[1])
+            fence_outside_m = plan.fence.outside_m(x, y)
         return dataclasses.replace(
             snap,
+            fence_outside_m=fence_outside_m,
+            fence_name="" if plan.fence is None else plan.fence.name,
             plan_phase=plan.phase(self.supervisor.flight_time_s(snap.now)),
             height_above_ground_m=float(state.position_enu_m[2] - plan.ground_z_m),
             vertical_speed_mps=float(state.velocity_enu_mps[2]),

@@ -90,6 +90,8 @@ class TelemetryDecoder:
     prearm_ok: bool | None = None
     # HOME_POSITION's local position (ENU): the take-off ground; None until it arrives
     home_enu_m: np.ndarray | None = None
+    # HOME_POSITION's latitude / longitude (degrees): where home_enu_m is on the globe
+    home_lat_lon_deg: tuple[float, float] | None = None
     # EXTENDED_SYS_STATE's MAV_LANDED_STATE (None: not reported)
     landed_state: int | None = None
     # ATTITUDE_TARGET: the collective thrust the autopilot is flying now (0..1)
@@ -135,6 +137,10 @@ class TelemetryDecoder:
                 self._reject("home_nonfinite")
                 return None
             self.home_enu_m = ned_to_enu(home_ned)
+            lat, lon = float(msg.latitude) * 1e-7, float(msg.longitude) * 1e-7
+            # 0, 0 is what a stack without a global position sends
+            if -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and (lat, lon) != (0.0, 0.0):
+                self.home_lat_lon_deg = (lat, lon)
             return "home"
         if kind == "EXTENDED_SYS_STATE":
             self.landed_state = int(msg.landed_state)

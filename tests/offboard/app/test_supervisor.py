@@ -418,3 +418,15 @@ def test_in_lockstep_a_slow_simulator_is_not_a_loop_stall():
     # a loaded machine: 0.6 s of wall time between two vehicle-clock ticks
     assert sup.step(snap(0.01, loop_gap_s=0.6)).do is Do.PRESTREAM
     assert sup.step(snap(0.02, loop_gap_s=1.5)).do is Do.RESTART_PRESTREAM
+
+
+def test_a_field_fence_replaces_the_circle_around_the_start():
+    sup = airborne()
+    # 500 m from the start but inside the field's fence: flies on
+    inside = {**FLYING, "distance_from_start_m": 500.0, "fence_outside_m": 0.0}
+    assert sup.step(snap(11.0, **inside)).do is Do.FLY
+    outside = {**inside, "fence_outside_m": 0.4, "fence_name": "field 'x' fence"}
+    decision = sup.step(snap(11.1, **outside))
+    assert decision.do is Do.HAND_BACK
+    assert decision.action == "return"
+    assert "0.4 m outside the field 'x' fence" in decision.reason
