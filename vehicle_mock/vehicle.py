@@ -110,6 +110,8 @@ class MockVehicle:
             "MISSION_REQUEST_LIST": self.microservices.on_mission_request_list,
             "MISSION_COUNT": self.microservices.on_mission_count,
             "MISSION_CLEAR_ALL": self.microservices.on_mission_clear_all,
+            "MISSION_ITEM_INT": self.microservices.on_mission_item_int,
+            "MISSION_REQUEST_INT": self.microservices.on_mission_request_int,
             "FILE_TRANSFER_PROTOCOL": self.microservices.on_file_transfer_protocol,
             "TIMESYNC": self.microservices.on_timesync,
             "PING": self.microservices.on_ping,

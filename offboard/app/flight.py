@@ -26,7 +26,13 @@ from offboard.app.arming import engage_and_arm
 from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import build_control_step, build_flight_tick, controller_for
 from offboard.app.critical import hand_back, lift_off, switch_pump
-from offboard.app.mission_factory import FieldSite, build_mission, build_plan, field_summary
+from offboard.app.mission_factory import (
+    FieldSite,
+    build_mission,
+    build_plan,
+    fence_for_autopilot,
+    field_summary,
+)
 from offboard.app.preflight import (
     check_vehicle,
     connect_driver,
@@ -48,6 +54,7 @@ from offboard.app.tasks import SideTasks
 from offboard.app.tick import EMPTY_TANK_L, FlightTick, TickInput, TickOutput
 from offboard.app.timing import LoopClock, LoopStats, set_realtime_priority
 from offboard.autopilot import AutopilotDriver, PreflightRefused, PrepareReport, VehicleLink
+from offboard.autopilot.fence_upload import FenceUploadError, upload_fence
 from offboard.autopilot.link import LinkMonitor
 from offboard.configuration import ConfigError
 from offboard.control import Controller
@@ -57,6 +64,10 @@ from offboard.missions.fields.coverage import CoveragePlan
 from offboard.profile import Profile
 
 logger = logging.getLogger(__name__)
+
+# what makes each stack act on an uploaded fence (autopilot-facts: PX4 acts unless
+# GF_ACTION is 0; ArduCopter needs FENCE_ENABLE and the polygon bit of FENCE_TYPE)
+FENCE_PARAMS = {"px4": "GF_ACTION", "ardupilot": "FENCE_ENABLE, FENCE_TYPE bit 4, FENCE_ACTION"}
 
 # events the operator must see in the log as well as in the record
 WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe"})
@@ -253,19 +264,23 @@ class Flight:
         total_mass_kg = self.tank_estimator.estimate.total_mass_kg
         await prepare_takeover(profile, driver, session.decoder, self.step, total_mass_kg, report)
         if self.field_site is not None:
-            self._place_field(self.field_site, session, report)
+            await self._place_field(self.field_site, session, driver, report)
         publish_checks(report, recorder, session.ground_station, driver.name)
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)
         return await self._control_loop(session, driver, self.tick)
 
-    def _place_field(self, site: FieldSite, session: Session, report: PrepareReport) -> None:
-        """A field mission: placed at the autopilot's home and checked; the tick then
-        plans the flight over it at take-off."""
+    async def _place_field(
+        self, site: FieldSite, session: Session, driver: AutopilotDriver, report: PrepareReport
+    ) -> None:
+        """A field mission: placed at the autopilot's home and checked, its fence
+        uploaded to the autopilot; the tick then plans the flight over it at take-off."""
         profile, tick, recorder = self.profile, self.tick, self.recorder
         assert tick is not None and recorder is not None
-        liquid_l = self.tank_estimator.estimate.liquid_volume_l
+        # the tank's reading if it sent one, else what the estimator starts from
+        reading = self.tank_inbox.latest_l()
+        liquid_l = self.tank_estimator.estimate.liquid_volume_l if reading is None else reading
         placed = field_check(report, site, session.decoder, profile, liquid_l)
         if placed is None:
             return
@@ -275,6 +290,17 @@ class Flight:
             0
         ]
         recorder.summary["field"] = field_summary(site, coverage)
+        if site.config.upload_fence:
+            vertices = fence_for_autopilot(site, coverage)
+            try:
+                await upload_fence(driver.link, vertices)
+            except FenceUploadError as exc:
+                # a finding: a field profile refuses it unless preflight.waive names it
+                report.add("autopilot fence", False, str(exc), fatal=False)
+            else:
+                acts = FENCE_PARAMS.get(driver.name, "its fence parameters")
+                detail = f"{len(vertices)} vertices uploaded (MISSION_TYPE_FENCE); acts per {acts}"
+                report.add("autopilot fence", True, detail, fatal=False)
 
     # --- the loop ---------------------------------------------------------------------
 

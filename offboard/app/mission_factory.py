@@ -11,7 +11,7 @@ from offboard.configuration import ConfigError
 from offboard.missions import CsvReference, HoverReference, PaperTrajectory, Reference, SprayPass
 from offboard.missions.fields import Field, FieldError, load_field
 from offboard.missions.fields.coverage import CoveragePlan, CoverageReference, plan_coverage
-from offboard.missions.fields.fence import PolygonFence
+from offboard.missions.fields.fence import FenceVertex, PolygonFence, fence_vertices, polygon_ring
 from offboard.profile import Profile
 from offboard.state import VehicleState
 
@@ -224,6 +224,18 @@ def check_field_plan(
     else:
         checks.append(("field liquid", True, detail))
     return checks
+
+
+def fence_for_autopilot(site: FieldSite, coverage: CoveragePlan) -> list[FenceVertex]:
+    """The fence the autopilot gets: the field's fence (boundary + margin) as the
+    inclusion polygon and the exclusion zones as drawn, in lat / lon."""
+    ring = polygon_ring(coverage.fence)
+    lat, lon = coverage.field.to_geodetic([p[0] for p in ring], [p[1] for p in ring])
+    inclusion = [(float(a), float(o)) for a, o in zip(lat, lon, strict=True)]
+    try:
+        return fence_vertices(inclusion, site.field.exclusions)
+    except ValueError as exc:
+        raise ConfigError(f"mission.field: {exc}") from None
 
 
 def field_summary(site: FieldSite, coverage: CoveragePlan) -> dict[str, object]:

@@ -75,6 +75,8 @@ class FieldMission(StrictModel):
     turn_tilt_fraction: float = PydanticField(0.5, gt=0.0, le=1.0)
     turns: Literal["auto", "stop"] = "auto"  # auto: U-turns where they fit
     min_line_m: float = PydanticField(1.0, ge=0.0, le=100.0)
+    # upload the fence (boundary + margin, exclusion zones) to the autopilot before take-off
+    upload_fence: bool = True
     hold_s: float = PydanticField(2.0, ge=0.0, le=600.0)
 
 
