@@ -233,6 +233,8 @@ class FlightRecorder:
             return None
         target = path or self.folder / "report.png"
         self._plot(target)
+        if "field" in self.summary:
+            self._field_outputs(png=True)
         return target
 
     @property
@@ -329,6 +331,7 @@ class FlightRecorder:
                 report = "report.png"
             except Exception as exc:  # a full disk, a plotting failure: the rest still goes
                 self.problems.append(f"report.png: {exc}")
+        self._field_outputs(png)
         self.summary["events"] = self.events
         self.summary["files"] = {
             "tlog": "flight.tlog",
@@ -346,6 +349,20 @@ class FlightRecorder:
         except (OSError, ValueError) as exc:
             self.problems.append(f"summary.json: {exc}")
         return self.folder
+
+    def _field_outputs(self, png: bool) -> None:
+        """A field flight: the georeferenced track and the as-applied map."""
+        if "field" not in self.summary or not self.rows:
+            return
+        from offboard.app.field_record import write_outputs
+
+        try:
+            figures = write_outputs(self.folder, self.summary, self.rows, COLUMNS, png=png)
+        except Exception as exc:  # a full disk, a record from another version
+            self.problems.append(f"as-applied map: {exc}")
+            return
+        if figures is not None:
+            self.summary["as_applied"] = figures
 
     def tracking_errors(self, phases: tuple[str, ...] = ("mission",)) -> dict[str, float]:
         """IAE per axis (m s), RMS and max 3-D position error over the given phases."""

@@ -54,6 +54,16 @@ def summary_lines(recorder: FlightRecorder) -> list[str]:
             f"  mass at the end {_num(tank.get('total_mass_kg')):.2f} kg, "
             f"liquid {_num(tank.get('liquid_volume_l')):.2f} L ({tank.get('fault', '?')})"
         )
+    applied = s.get("as_applied") or {}
+    if applied:
+        lines.append(
+            f"  as applied: {_num(applied.get('mean_l_per_ha')):.1f} L/ha "
+            f"(target {_num(applied.get('target_l_per_ha')):.1f}), CV "
+            f"{100 * _num(applied.get('cv')):.1f} %, covered {_num(applied.get('covered_m2')):.0f}"
+            f" of {_num(applied.get('planned_m2')):.0f} m^2 planned, gaps "
+            f"{_num(applied.get('gap_m2')):.0f} m^2, "
+            f"overlaps {_num(applied.get('overlap_m2')):.0f} m^2"
+        )
     for check in s.get("checks") or []:
         if not check.get("ok", True):
             lines.append(f"  check {check.get('name')}: {check.get('detail')}")
@@ -140,12 +150,16 @@ def report(
             typer.echo(f"offboard report: {folder}: not a flight record ({exc})", err=True)
             raise typer.Exit(2) from None
         recorders.append(recorder)
+        # drawn first: a field flight's as-applied figures are computed again with it
+        drawn = None if no_png else recorder.redraw()
         for line in summary_lines(recorder):
             typer.echo(line)
         if not no_png:
-            drawn = recorder.redraw()
             if drawn is not None:
                 typer.echo(f"  report {drawn}")
+            field_map = recorder.folder / "as_applied.png"
+            if "field" in recorder.summary and field_map.is_file():
+                typer.echo(f"  as-applied map {field_map}")
     if len(recorders) > 1:
         differences = profile_differences(recorders)
         typer.echo("profile differences" + ("" if differences else ": none"))

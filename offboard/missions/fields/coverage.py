@@ -8,9 +8,11 @@ Planning (:func:`plan_coverage`):
   zones grown by ``exclusion_buffer_m``;
 * spray lines run along ``heading_deg`` (degrees from east, counter-clockwise;
   None: along the boundary's longest edge), ``swath_m`` apart, centred across the
-  area; each is clipped to the sprayable area, so a line that meets an exclusion
-  zone is split and never passes through it; pieces shorter than ``min_line_m``
-  are dropped;
+  area; each is clipped to the area and, beside an exclusion zone, to where its
+  whole swath keeps ``exclusion_buffer_m`` from the zone (the zone grown by the
+  buffer and swept half a swath either side across the lines); so a line that meets
+  an exclusion zone is split and neither it nor its swath passes over the zone;
+  pieces shorter than ``min_line_m`` are dropped;
 * the pieces are flown back and forth (boustrophedon), row by row.
 
 Flying (:class:`CoverageReference`, the same timed segments as the spray pass):
@@ -27,7 +29,8 @@ Flying (:class:`CoverageReference`, the same timed segments as the spray pass):
   exclusion zones inside the fence (straight legs, rest at each corner, turning in
   place), turn onto the next line.
 
-The pump is on exactly over the pieces.
+The pump is on over the pieces, ``pump_lead_s`` early (at the spray speed) so that
+the lag of the pump reaching the nozzles is centred on the line ends.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from shapely.geometry import LineString, MultiPolygon, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
 from offboard.configuration import StrictModel
+from offboard.missions.fields.as_applied import NozzlePattern
 from offboard.missions.fields.field import FieldError, LocalField
 from offboard.missions.path import TimedPath, heading
 
@@ -75,8 +79,14 @@ class FieldMission(StrictModel):
     turn_tilt_fraction: float = PydanticField(0.5, gt=0.0, le=1.0)
     turns: Literal["auto", "stop"] = "auto"  # auto: U-turns where they fit
     min_line_m: float = PydanticField(1.0, ge=0.0, le=100.0)
+    # switch the pump this early (on and off) for the lag of pump and boom to reach the
+    # nozzles: a first-order lag tau is centred on the line ends with a lead of tau
+    pump_lead_s: float = PydanticField(0.0, ge=0.0, le=3.0)
     # upload the fence (boundary + margin, exclusion zones) to the autopilot before take-off
     upload_fence: bool = True
+    # the boom's lateral pattern (as_applied.py) and the as-applied map's cell
+    nozzle_pattern: NozzlePattern = "trapezoid"
+    as_applied_cell_m: float = PydanticField(0.5, ge=0.1, le=10.0)
     hold_s: float = PydanticField(2.0, ge=0.0, le=600.0)
 
 
@@ -151,6 +161,22 @@ def plan_coverage(
     rotated = affinity.rotate(area, -heading_rad, origin=(0.0, 0.0), use_radians=True)
     x0, y0, x1, y1 = rotated.bounds
     swath = config.swath_m
+    # where a line may run: its whole swath (half a swath either side, across) keeps
+    # the buffer from the exclusion zones; along the line the boom lays nothing ahead
+    zones = affinity.rotate(
+        field.keep_out(config.exclusion_buffer_m), -heading_rad, origin=(0.0, 0.0), use_radians=True
+    )
+    lanes: BaseGeometry = affinity.rotate(
+        field.boundary.buffer(-config.headland_m, join_style="mitre"),
+        -heading_rad,
+        origin=(0.0, 0.0),
+        use_radians=True,
+    )
+    if not zones.is_empty:
+        swept = shapely.union_all(
+            [affinity.translate(zones, 0.0, swath / 2 * f) for f in np.linspace(-1.0, 1.0, 17)]
+        )
+        lanes = lanes.difference(swept)
     rows = max(1, math.ceil((y1 - y0) / swath - 1e-6))
     first = y0 + ((y1 - y0) - rows * swath) / 2 + swath / 2
     cos_h, sin_h = math.cos(heading_rad), math.sin(heading_rad)
@@ -161,7 +187,7 @@ def plan_coverage(
     row_spans: list[tuple[float, list[tuple[float, float]]]] = []
     for k in range(rows):
         y = first + k * swath
-        cut = LineString([(x0 - 1.0, y), (x1 + 1.0, y)]).intersection(rotated)
+        cut = LineString([(x0 - 1.0, y), (x1 + 1.0, y)]).intersection(lanes)
         spans = sorted(
             (min(c[0] for c in g.coords), max(c[0] for c in g.coords))
             for g in getattr(cut, "geoms", [cut])
@@ -419,7 +445,8 @@ class CoverageReference(TimedPath):
                 route = self._router.route(position[:2], line_start)
                 yaw = self._fly_route(route, yaw)
                 yaw = self._rotate(self._at(line_start), yaw, line_yaw)
-            window = (run_in, run_in + piece.length_m)
+            lead = min(cfg.pump_lead_s * speed, run_in)
+            window = (run_in - lead, run_in + piece.length_m - lead)
             self._line(
                 self._at(line_start),
                 self._at(line_end),

@@ -130,7 +130,9 @@ class LocalField:
         assert isinstance(area, Polygon | MultiPolygon)
         return area
 
-    def to_geodetic(self, x_m: Sequence[float], y_m: Sequence[float]) -> tuple[np.ndarray, ...]:
+    def to_geodetic(
+        self, x_m: Sequence[float] | np.ndarray, y_m: Sequence[float] | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(lat, lon) degrees of local points."""
         dx, dy = self.offset_en_m
         return self.projection.to_geodetic(np.asarray(x_m) - dx, np.asarray(y_m) - dy)

@@ -128,7 +128,8 @@ def test_stop_turns_only_when_asked(tmp_path: Path) -> None:
     starts = np.flatnonzero(np.diff(on) == 1)
     speeds = np.linalg.norm(out["v"][:, :2], axis=1)
     for a, b in itertools.pairwise(starts):
-        assert speeds[a:b].min() < 1e-6
+        # at rest in between (sampled 0.05 s apart: within 0.1 m/s of it at 1.5 m/s^2)
+        assert speeds[a:b].min() < 0.1
 
 
 def test_take_off_outside_the_fence_is_refused(rect_plan) -> None:
