@@ -71,6 +71,13 @@ def run(
         str | None, typer.Option(help="aipi_smc, pid or autopilot_cascade (overrides profile)")
     ] = None,
     record_dir: Annotated[Path | None, typer.Option(help="where flight records go")] = None,
+    resume: Annotated[
+        Path | None,
+        typer.Option(
+            help="a field flight's record whose tank ran dry: after the refill, fly to "
+            "where it stopped and spray the lines it left"
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live status line")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
     overrides: Annotated[
@@ -111,8 +118,15 @@ def run(
         loaded = apply_overrides(load_profile(profile), overrides or [])
         if not dry_run and not clear_of_vehicle:
             _refuse_unconfirmed_roles(loaded)
+        if resume is not None:
+            from offboard.app.mission_factory import resume_lines
+
+            if loaded.mission.kind != "field":
+                raise ConfigError("--resume: the profile's mission is not a field (mission.kind)")
+            resume_lines(resume)  # a record without a breakpoint: refused before the link
         options = FlightOptions(
             connect_url=connect,
+            resume=resume,
             clock=clock,
             dry_run=dry_run,
             record_dir=record_dir,

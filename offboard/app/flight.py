@@ -32,6 +32,7 @@ from offboard.app.mission_factory import (
     build_plan,
     fence_for_autopilot,
     field_summary,
+    resume_lines,
 )
 from offboard.app.preflight import (
     check_vehicle,
@@ -281,7 +282,10 @@ class Flight:
         # the tank's reading if it sent one, else what the estimator starts from
         reading = self.tank_inbox.latest_l()
         liquid_l = self.tank_estimator.estimate.liquid_volume_l if reading is None else reading
-        placed = field_check(report, site, session.decoder, profile, liquid_l)
+        resume = None
+        if self.options.resume is not None:
+            resume = resume_lines(self.options.resume)
+        placed = field_check(report, site, session.decoder, profile, liquid_l, resume)
         if placed is None:
             return
         coverage, _ = placed
@@ -301,6 +305,30 @@ class Flight:
                 acts = FENCE_PARAMS.get(driver.name, "its fence parameters")
                 detail = f"{len(vertices)} vertices uploaded (MISSION_TYPE_FENCE); acts per {acts}"
                 report.add("autopilot fence", True, detail, fatal=False)
+
+    def _record_breakpoint(self, line: int, along_m: float, flight_time_s: float) -> None:
+        """Where the tank ran dry, and the lines left, in lat / lon for --resume."""
+        if self.coverage is None or self.recorder is None:
+            return
+        coverage = self.coverage
+        rest = coverage.remaining(line, along_m)
+        lines = []
+        for piece in rest.pieces:
+            lat, lon = coverage.field.to_geodetic(
+                [piece.start[0], piece.end[0]], [piece.start[1], piece.end[1]]
+            )
+            lines.append([float(lat[0]), float(lon[0]), float(lat[1]), float(lon[1]), piece.row])
+        piece = coverage.pieces[line]
+        point = piece.start + piece.direction * along_m
+        lat, lon = coverage.field.to_geodetic([point[0]], [point[1]])
+        self.recorder.summary["breakpoint"] = {
+            "t_s": round(flight_time_s, 3),
+            "line": line + 1,
+            "along_m": round(along_m, 3),
+            "lat_lon_deg": [float(lat[0]), float(lon[0])],
+            "lines_left": len(lines),
+            "remaining_lines_lat_lon_deg": lines,
+        }
 
     # --- the loop ---------------------------------------------------------------------
 
@@ -384,6 +412,8 @@ class Flight:
             if do is Do.SKIP:
                 continue
             if do is Do.HAND_BACK:
+                if out.breakpoint is not None:
+                    self._record_breakpoint(*out.breakpoint, out.flight_time_s)
                 decision = out.decision
                 outcome = decision.outcome or Outcome.ABORTED
                 return await self._hand_back(driver, decision.action, decision.reason, outcome)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -10,7 +13,12 @@ from offboard.app.plan import FlightPlan
 from offboard.configuration import ConfigError
 from offboard.missions import CsvReference, HoverReference, PaperTrajectory, Reference, SprayPass
 from offboard.missions.fields import Field, FieldError, load_field
-from offboard.missions.fields.coverage import CoveragePlan, CoverageReference, plan_coverage
+from offboard.missions.fields.coverage import (
+    CoveragePlan,
+    CoverageReference,
+    SprayPiece,
+    plan_coverage,
+)
 from offboard.missions.fields.fence import FenceVertex, PolygonFence, fence_vertices, polygon_ring
 from offboard.profile import Profile
 from offboard.state import VehicleState
@@ -42,17 +50,47 @@ class FieldSite:
         home_lat_lon_deg: tuple[float, float],
         home_enu_m: np.ndarray,
         start_xy: tuple[float, float] | None = None,
+        lines_lat_lon: list[list[float]] | None = None,
     ) -> CoveragePlan:
         """The coverage in the autopilot's local frame: the field projected around its
-        home (``home_lat_lon_deg``) and shifted to where home is in that frame."""
+        home (``home_lat_lon_deg``) and shifted to where home is in that frame.
+        ``lines_lat_lon``: fly these lines (lat0, lon0, lat1, lon1, row), the ones a
+        refill stop left (:func:`resume_lines`), instead of the whole plan's."""
         offset = (float(home_enu_m[0]), float(home_enu_m[1]))
         try:
             local = self.field.local(origin=home_lat_lon_deg, offset_en_m=offset)
-            return plan_coverage(
+            plan = plan_coverage(
                 local, self.config, self.profile.limits.max_tilt_rad, start_xy=start_xy
             )
         except (FieldError, ValueError) as exc:
             raise ConfigError(f"mission.field.path: {exc}") from None
+        if lines_lat_lon is None:
+            return plan
+        pieces = []
+        for lat0, lon0, lat1, lon1, row in lines_lat_lon:
+            east, north = local.projection.to_local([lat0, lat1], [lon0, lon1])
+            start = np.array([east[0] + offset[0], north[0] + offset[1]])
+            end = np.array([east[1] + offset[0], north[1] + offset[1]])
+            pieces.append(SprayPiece(int(row), start, end))
+        if not pieces:
+            raise ConfigError("--resume: the record has no lines left to spray")
+        return dataclasses.replace(plan, pieces=tuple(pieces))
+
+
+def resume_lines(record: Path) -> list[list[float]]:
+    """The lines a flight record's refill stop left (``summary.json`` ``breakpoint``)."""
+    path = record / "summary.json" if record.is_dir() else record
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--resume {record}: not a flight record ({exc})") from None
+    breakpoint_ = summary.get("breakpoint") if isinstance(summary, dict) else None
+    if not isinstance(breakpoint_, dict) or not breakpoint_.get("remaining_lines_lat_lon_deg"):
+        raise ConfigError(
+            f"--resume {record}: the flight has no breakpoint (its tank did not run dry)"
+        )
+    lines = breakpoint_["remaining_lines_lat_lon_deg"]
+    return [[float(v) for v in line] for line in lines]
 
 
 def build_mission(profile: Profile, start_height_m: float = 0.0) -> Reference:
@@ -173,6 +211,7 @@ def _field_plan(
         start_velocity_enu_mps=state.velocity_enu_mps if airborne else None,
         start_yaw_rad=state.yaw_rad if airborne else None,
         fence=PolygonFence(coverage.fence, f"field {coverage.field.name!r} fence"),
+        on_empty=None if config.on_empty == "continue" else config.on_empty,
     )
     return plan, mission
 
@@ -220,7 +259,15 @@ def check_field_plan(
         f"{needed_l:.1f} L at {profile.tank.pump_flow_lpm:g} L/min, {liquid_aboard_l:.1f} L aboard"
     )
     if needed_l > liquid_aboard_l + 1e-6:
-        checks.append(("field liquid", False, detail + "; the field needs a refill stop"))
+        if coverage.config.on_empty == "continue":
+            checks.append(("field liquid", False, detail + "; the field needs a refill stop "
+                           "(mission.field.on_empty = 'continue' makes none)"))  # fmt: skip
+        else:
+            loads = math.ceil(needed_l / max(profile.tank.capacity_l, 1e-9))
+            checks.append(
+                ("field liquid", True, detail + f"; about {loads} tank loads: a refill stop "
+                 f"({coverage.config.on_empty}) when it runs dry, then offboard --resume")
+            )  # fmt: skip
     else:
         checks.append(("field liquid", True, detail))
     return checks

@@ -112,15 +112,18 @@ class FlightPlan:
         start_velocity_enu_mps: np.ndarray | None = None,
         start_yaw_rad: float | None = None,
         fence: HorizontalFence | None = None,
+        on_empty: str | None = None,
     ) -> None:
         """``ground_z_m``: the ground height (None: the vehicle stands on it at the start;
         give it when taking over in the air: the home / take-off ground).
         ``start_velocity_enu_mps`` and ``start_yaw_rad``: the vehicle's at engage; the
         reference starts from them (None: at rest, already at the mission's yaw).
         ``fence``: the mission's own horizontal fence (a field's), which replaces the
-        circle around the start."""
+        circle around the start. ``on_empty``: the tank running dry in the mission hands
+        the vehicle back with this action (a field's refill stop; None: fly on)."""
         self.mission = mission
         self.fence = fence
+        self.on_empty = on_empty
         self.start_enu_m = np.asarray(start_enu_m, dtype=float).copy()
         self.ground_z_m = float(self.start_enu_m[2]) if ground_z_m is None else float(ground_z_m)
         self.offset_enu_m = np.zeros(3)

@@ -285,6 +285,7 @@ def field_check(
     decoder: TelemetryDecoder,
     profile: Profile,
     liquid_aboard_l: float,
+    resume: list[list[float]] | None = None,
 ) -> tuple[CoveragePlan, FlightPlan] | None:
     """The field placed at the autopilot's home and planned from where the vehicle
     stands, checked against the fence and the liquid aboard (each a check that refuses
@@ -296,17 +297,18 @@ def field_check(
     state = decoder.state()
     xy = (float(state.position_enu_m[0]), float(state.position_enu_m[1]))
     try:
-        coverage = site.place(home, home_enu, start_xy=xy)
+        coverage = site.place(home, home_enu, start_xy=xy, lines_lat_lon=resume)
         plan, _ = build_plan(profile, state, ground_height_m(profile, state, home_enu), coverage)
     except ConfigError as exc:
         report.add("field", False, str(exc))
         return None
     lat, lon = home
+    resumed = "" if resume is None else f"; resumed: {len(coverage.pieces)} lines left"
     report.add(
         "field",
         True,
         f"{site.field.name!r} placed at home {lat:.7f}, {lon:.7f}: "
-        f"{coverage.field.area_m2:.0f} m^2, {len(site.field.exclusions)} exclusion zones",
+        f"{coverage.field.area_m2:.0f} m^2, {len(site.field.exclusions)} exclusion zones" + resumed,
     )
     for name, ok, detail in check_field_plan(profile, plan, coverage, liquid_aboard_l):
         report.add(name, ok, detail)

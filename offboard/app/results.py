@@ -26,6 +26,8 @@ class FlightOptions:
     # --clock vehicle: how long (wall) without a fresh position counts as lost; longer
     # than the wall timeout because a loaded simulator may run slower than real time
     vehicle_clock_wall_timeout_s: float = 1.0
+    # a field flight's record whose tank ran dry: fly the lines it left (after a refill)
+    resume: Path | None = None
 
 
 @dataclass

@@ -95,6 +95,8 @@ class TickOutput:
     pump_on: bool | None = None  # switch the pump to this (None: leave it)
     took_off: bool = False
     lift_off_m: float | None = None  # position targets on the ground: climb this high first
+    # the tank ran dry mid-field: (line index, metres along it) where spraying stopped
+    breakpoint: tuple[int, float] | None = None
     row: dict[str, Any] | None = None
     events: list[tuple[float, str, str]] = field(default_factory=list)
 
@@ -192,7 +194,11 @@ class FlightTick:
         out.phase = plan.phase(flight_t)
         ref = out.reference = plan.sample(flight_t)
         airborne = float(state.position_enu_m[2]) - plan.ground_z_m > AIRBORNE_HEIGHT_M
+        was_dry = self._tank_ran_dry
         self._pump_policy(out, ref, mass, airborne)
+        refill = self._tank_ran_dry and not was_dry and plan.on_empty is not None
+        if refill and out.phase == "mission" and do is Do.FLY:
+            return self._refill_stop(out, plan, state, flight_t)
         if do in (Do.TOUCHDOWN, Do.LANDED, Do.DISARM, Do.COMPLETE):
             hold_s = self.profile.flight.touchdown_hold_s
             out.phase = "landed"
@@ -299,6 +305,24 @@ class FlightTick:
         out.flight_time_s = 0.0
         out.took_off = True
         self._event(out, "engaged", f"{mode_name} armed; flying {plan.duration_s:.1f} s plan")
+
+    def _refill_stop(
+        self, out: TickOutput, plan: FlightPlan, state: VehicleState, flight_t: float
+    ) -> TickOutput:
+        """The tank ran dry mid-field: the breakpoint recorded, the vehicle handed back
+        for the refill (the pump is already off)."""
+        breakpoint_at = getattr(plan.mission, "breakpoint", None)
+        if breakpoint_at is not None:
+            line, along = breakpoint_at(flight_t - plan.t_mission_start_s, state.position_enu_m)
+            out.breakpoint = (int(line), float(along))
+            where = f"line {line + 1}, {along:.1f} m along"
+        else:
+            where = "mid-mission"
+        self._event(out, "breakpoint", f"tank empty at {where}")
+        assert plan.on_empty is not None
+        return self._hand_back(
+            plan.on_empty, f"tank empty at {where}: refill, then offboard --resume", out
+        )
 
     def _pump_policy(
         self, out: TickOutput, ref: ReferenceSample, mass: MassEstimate, airborne: bool

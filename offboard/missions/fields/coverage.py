@@ -35,6 +35,8 @@ the lag of the pump reaching the nozzles is centred on the line ends.
 
 from __future__ import annotations
 
+import bisect
+import dataclasses
 import heapq
 import itertools
 import math
@@ -82,6 +84,11 @@ class FieldMission(StrictModel):
     # switch the pump this early (on and off) for the lag of pump and boom to reach the
     # nozzles: a first-order lag tau is centred on the line ends with a lead of tau
     pump_lead_s: float = PydanticField(0.0, ge=0.0, le=3.0)
+    # the tank runs dry mid-field: hand back (return / hold) with the breakpoint recorded,
+    # for `offboard --resume RECORD` after the refill; continue: fly on, pump off
+    on_empty: Literal["return", "hold", "continue"] = "return"
+    # a resumed line starts this far before the breakpoint (the last of the tank thins out)
+    resume_overlap_m: float = PydanticField(1.0, ge=0.0, le=20.0)
     # upload the fence (boundary + margin, exclusion zones) to the autopilot before take-off
     upload_fence: bool = True
     # the boom's lateral pattern (as_applied.py) and the as-applied map's cell
@@ -130,6 +137,21 @@ class CoveragePlan:
         half = self.config.swath_m / 2
         strips = [LineString([p.start, p.end]).buffer(half, cap_style="flat") for p in self.pieces]
         return shapely.union_all(strips)
+
+    def remaining(self, piece_index: int, along_m: float) -> CoveragePlan:
+        """The plan from ``along_m`` into piece ``piece_index`` on (a breakpoint),
+        ``config.resume_overlap_m`` earlier."""
+        if not 0 <= piece_index < len(self.pieces):
+            raise FieldError(f"breakpoint: line {piece_index + 1} is not in the plan")
+        piece = self.pieces[piece_index]
+        along = min(max(along_m - self.config.resume_overlap_m, 0.0), piece.length_m)
+        rest = list(self.pieces[piece_index + 1 :])
+        if piece.length_m - along >= max(self.config.min_line_m, 1e-3):
+            cut = SprayPiece(piece.row, piece.start + piece.direction * along, piece.end)
+            rest.insert(0, cut)
+        if not rest:
+            raise FieldError("breakpoint: nothing of the field is left to spray")
+        return dataclasses.replace(self, pieces=tuple(rest))
 
     def spray_time_s(self) -> float:
         """Time with the pump on, at the spray speed (the pieces are crossed at it)."""
@@ -338,6 +360,7 @@ class CoverageReference(TimedPath):
                 f"is outside the fence (boundary + {cfg.fence_margin_m:g} m)"
             )
         self.turns: list[str] = []  # "u" or "stop" between consecutive pieces
+        self._segment_piece: dict[int, int] = {}  # timeline index -> piece index
         self._build(start, float(initial_yaw_rad), climb_speed_mps)
 
     def _at(self, xy: np.ndarray) -> np.ndarray:
@@ -447,6 +470,7 @@ class CoverageReference(TimedPath):
                 yaw = self._rotate(self._at(line_start), yaw, line_yaw)
             lead = min(cfg.pump_lead_s * speed, run_in)
             window = (run_in - lead, run_in + piece.length_m - lead)
+            self._segment_piece[len(self._timeline)] = k
             self._line(
                 self._at(line_start),
                 self._at(line_end),
@@ -466,6 +490,17 @@ class CoverageReference(TimedPath):
                 self._arc(self._at(line_end), d3, sense, radius, math.pi, v_turns[k])
                 yaw = heading(-d3)
         self._finish()
+
+    def breakpoint(self, t_s: float, xy_m: np.ndarray) -> tuple[int, float]:
+        """(piece index, metres along it) where spraying stopped: the line being flown
+        at ``t_s`` (or the last one before it), the vehicle at ``xy_m`` projected on it."""
+        index = max(0, bisect.bisect_right(self._starts, max(t_s, 0.0)) - 1)
+        while index > 0 and index not in self._segment_piece:
+            index -= 1
+        k = self._segment_piece.get(index, 0)
+        piece = self.plan.pieces[k]
+        along = float(np.dot(np.asarray(xy_m, dtype=float)[:2] - piece.start, piece.direction))
+        return k, min(max(along, 0.0), piece.length_m)
 
     @property
     def spray_line_count(self) -> int:

@@ -99,7 +99,8 @@ def test_field_lands_in_the_autopilot_frame_at_its_home(tmp_path: Path) -> None:
 
 def test_preflight_refuses_a_field_that_needs_more_liquid_than_aboard(tmp_path: Path) -> None:
     write_rect_kml(tmp_path)
-    profile = load_profile(_profile(tmp_path, 'kind = "field"\nfield = "rect.kml"\n'))
+    no_refill = 'kind = "field"\n[mission.field]\npath = "rect.kml"\non_empty = "continue"\n'
+    profile = load_profile(_profile(tmp_path, no_refill))
     coverage = FieldSite(profile).place(ORIGIN, np.zeros(3), start_xy=(-2.0, -2.0))
     plan, _ = build_plan(profile, _state(-2.0, -2.0), 0.0, coverage)
     checks = {
@@ -116,6 +117,13 @@ def test_preflight_refuses_a_field_that_needs_more_liquid_than_aboard(tmp_path: 
     assert float(match.group(1)) == pytest.approx(needed, rel=0.05)
     full = {n: ok for n, ok, _ in check_field_plan(profile, plan, coverage, 100.0)}
     assert full["field liquid"]
+    # with refill stops (the default: return when the tank runs dry) it flies, in loads
+    refills = load_profile(_profile(tmp_path, 'kind = "field"\nfield = "rect.kml"\n'))
+    coverage = FieldSite(refills).place(ORIGIN, np.zeros(3), start_xy=(-2.0, -2.0))
+    plan, _ = build_plan(refills, _state(-2.0, -2.0), 0.0, coverage)
+    checks = {n: (ok, d) for n, ok, d in check_field_plan(refills, plan, coverage, 16.0)}
+    ok, detail = checks["field liquid"]
+    assert ok and "about 3 tank loads" in detail
 
 
 def test_preflight_refuses_a_plan_that_leaves_the_fence(tmp_path: Path) -> None:
@@ -136,3 +144,40 @@ def test_preflight_refuses_a_plan_that_leaves_the_fence(tmp_path: Path) -> None:
     checks = {name: (ok, d) for name, ok, d in check_field_plan(profile, moved, coverage, 100.0)}
     assert not checks["field fence"][0]
     assert "leaves the field" in checks["field fence"][1]
+
+
+def test_resume_flies_the_lines_a_record_left_wherever_home_is_now(tmp_path: Path) -> None:
+    import json
+
+    from offboard.app.mission_factory import resume_lines
+
+    write_rect_kml(tmp_path)
+    profile = load_profile(_profile(tmp_path, 'kind = "field"\nfield = "rect.kml"\n'))
+    site = FieldSite(profile)
+    first = site.place(ORIGIN, np.zeros(3), start_xy=(0.0, 0.0))
+    rest = first.remaining(4, 12.0)
+    lines = []
+    for piece in rest.pieces:
+        lat, lon = first.field.to_geodetic(
+            [piece.start[0], piece.end[0]], [piece.start[1], piece.end[1]]
+        )
+        lines.append([lat[0], lon[0], lat[1], lon[1], piece.row])
+    record = tmp_path / "record"
+    record.mkdir()
+    (record / "summary.json").write_text(
+        json.dumps({"breakpoint": {"remaining_lines_lat_lon_deg": lines}})
+    )
+    # after the refill the autopilot's home is elsewhere (another take-off point, its
+    # local origin moved): the same lines on the ground
+    home = geodetic(-20.0, -10.0)
+    resumed = site.place(home, np.array([3.0, 4.0, 0.0]), lines_lat_lon=resume_lines(record))
+    shift = np.array([20.0 + 3.0, 10.0 + 4.0])
+    assert len(resumed.pieces) == len(rest.pieces)
+    for a, b in zip(resumed.pieces, rest.pieces, strict=True):
+        assert np.abs(a.start - (b.start + shift)).max() < 0.05
+        assert np.abs(a.end - (b.end + shift)).max() < 0.05
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "summary.json").write_text("{}")
+    with pytest.raises(ConfigError, match="no breakpoint"):
+        resume_lines(empty)
