@@ -51,14 +51,14 @@ def _columns(
     return [np.array([float(r[i]) for r in rows], dtype=float) for i in index]
 
 
-def compute(
+# a chain of refill stops followed back at most this far
+MAX_RESUMED = 20
+
+
+def _track(
     summary: dict[str, Any], rows: list[tuple[Any, ...]], columns: tuple[str, ...]
-) -> tuple[AsApplied, LocalField, FieldMission, np.ndarray, np.ndarray] | None:
-    """(map, field, config, track xy (N, 2), pump on (N,)) from a record, or None."""
-    found = _field(summary)
-    if found is None or not rows:
-        return None
-    local, config, info = found
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(track xy (N, 2), volume per step (N - 1), pump on (N,)) in the record's frame."""
     t, x, y, pump, rate = _columns(
         rows, columns, "t_s", "x_m", "y_m", "pump_cmd", "liquid_mass_rate_est_kgps"
     )
@@ -72,13 +72,83 @@ def compute(
     # the flow the estimator carried (the stack's pump model), else the profile's
     flow_lps = np.where(np.isfinite(rate), np.clip(-rate, 0.0, None) / density, flow_lpm / 60.0)
     on = np.nan_to_num(pump) > 0.5
-    dt = np.diff(t)
-    volume = np.where(on[:-1], flow_lps[:-1] * np.clip(dt, 0.0, None), 0.0)
-    xy = np.column_stack([x, y])
+    volume = np.where(on[:-1], flow_lps[:-1] * np.clip(np.diff(t), 0.0, None), 0.0)
+    return np.column_stack([x, y]), volume, on
+
+
+def _earlier_loads(
+    summary: dict[str, Any], columns: tuple[str, ...], local: LocalField
+) -> tuple[np.ndarray, np.ndarray, list[list[float]]] | None:
+    """A resumed flight: the earlier tank loads' tracks (in this flight's frame, joined
+    pump off) and the first load's planned lines, from the records it resumed."""
+    from offboard.app.record import FlightRecorder
+
+    xy_parts: list[np.ndarray] = []
+    volume_parts: list[np.ndarray] = []
+    lines: list[list[float]] = []
+    previous = summary.get("resumed_from")
+    for _ in range(MAX_RESUMED):
+        if not previous:
+            break
+        try:
+            earlier = FlightRecorder.load(Path(previous))
+        except (OSError, ValueError):
+            break
+        found = _field(earlier.summary)
+        track = _track(earlier.summary, earlier.rows, columns)
+        if found is None or track is None:
+            break
+        their_local, _config, info = found
+        xy, volume, _on = track
+        lat, lon = their_local.to_geodetic(xy[:, 0], xy[:, 1])
+        east, north = local.projection.to_local(lat, lon)
+        dx, dy = local.offset_en_m
+        xy_parts.insert(0, np.column_stack([east + dx, north + dy]))
+        volume_parts.insert(0, np.append(volume, 0.0))  # to the next load: pump off
+        lines = _lines_into(info.get("lines", []), their_local, local)
+        previous = earlier.summary.get("resumed_from")
+    if not xy_parts:
+        return None
+    return np.concatenate(xy_parts), np.concatenate(volume_parts), lines
+
+
+def _lines_into(
+    lines: list[list[float]], source: LocalField, target: LocalField
+) -> list[list[float]]:
+    moved = []
+    dx, dy = target.offset_en_m
+    for line in lines:
+        lat, lon = source.to_geodetic([line[0], line[2]], [line[1], line[3]])
+        east, north = target.projection.to_local(lat, lon)
+        moved.append([east[0] + dx, north[0] + dy, east[1] + dx, north[1] + dy])
+    return moved
+
+
+def compute(
+    summary: dict[str, Any], rows: list[tuple[Any, ...]], columns: tuple[str, ...]
+) -> tuple[AsApplied, LocalField, FieldMission, np.ndarray, np.ndarray] | None:
+    """(map, field, config, track xy (N, 2), pump on (N,)) from a record, or None. A
+    resumed flight's map holds every tank load so far, against the whole plan."""
+    found = _field(summary)
+    if found is None or not rows:
+        return None
+    local, config, info = found
+    track = _track(summary, rows, columns)
+    if track is None:
+        return None
+    xy, volume, on = track
+    planned_lines = info.get("lines", [])
+    earlier = _earlier_loads(summary, columns, local)
+    if earlier is not None:
+        earlier_xy, earlier_volume, planned_lines = earlier
+        xy = np.concatenate([earlier_xy, xy])
+        volume = np.concatenate([earlier_volume, volume])
+        on = np.concatenate([np.zeros(len(earlier_xy), dtype=bool), on])
+    tank = (summary.get("profile_values") or {}).get("tank", {})
+    flow_lpm = float(tank.get("pump_flow_lpm", 0.0))
     half = config.swath_m / 2
     strips = [
-        LineString([line[0:2], line[2:4]]).buffer(half, cap_style="flat")
-        for line in info.get("lines", [])
+        LineString([line[0:2], line[2:4]]).buffer(half, cap_style="flat") for line in planned_lines
     ]
     planned = shapely.union_all(strips) if strips else shapely.Polygon()
     result = as_applied(

@@ -290,6 +290,10 @@ class Flight:
             return
         coverage, _ = placed
         self.coverage = coverage
+        if self.options.resume is not None:
+            # the as-applied map of this flight holds the earlier tank loads too
+            earlier = self.options.resume.resolve()
+            recorder.summary["resumed_from"] = str(earlier if earlier.is_dir() else earlier.parent)
         tick.plan_for = lambda state, ground_z_m: build_plan(profile, state, ground_z_m, coverage)[
             0
         ]

@@ -20,15 +20,21 @@ from tests.offboard.app.test_field_mission import _profile, _state
 from tests.offboard.missions.fields.field_files import ORIGIN, write_rect_kml
 
 
-def _record(tmp_path: Path) -> Path:
+def _record(
+    tmp_path: Path,
+    part: slice = slice(None),
+    name: str = "field-test",
+    resumed_from: Path | None = None,
+) -> Path:
+    """A record of the rect field flown exactly as planned (``part``: of its rows)."""
     write_rect_kml(tmp_path)
     profile = load_profile(_profile(tmp_path, 'kind = "field"\nfield = "rect.kml"\n'))
     site = FieldSite(profile)
     coverage = site.place(ORIGIN, np.zeros(3), start_xy=(-3.0, -3.0))
     plan, _ = build_plan(profile, _state(-3.0, -3.0), 0.0, coverage)
-    recorder = FlightRecorder(tmp_path / "records", "field-test", stamp="20260101-000000")
+    recorder = FlightRecorder(tmp_path / "records", name, stamp="20260101-000000")
     flow_kgps = profile.tank.pump_flow_lpm / 60.0 * profile.tank.density_kg_per_l
-    for t in np.arange(0.0, plan.duration_s, 0.05):
+    for t in np.arange(0.0, plan.duration_s, 0.05)[part]:
         ref = plan.sample(float(t))
         values = {c: math.nan for c in COLUMNS}
         x, y, z = ref.position_enu_m
@@ -42,6 +48,8 @@ def _record(tmp_path: Path) -> Path:
     recorder.summary["field"] = field_summary(site, coverage)
     recorder.summary["profile_values"] = profile.model_dump(mode="json")
     recorder.summary["outcome"] = "completed"
+    if resumed_from is not None:
+        recorder.summary["resumed_from"] = str(resumed_from)
     return recorder.write(png=False)  # the PNGs: drawn by offboard report below
 
 
@@ -74,3 +82,20 @@ def test_a_field_record_holds_the_georeferenced_track_and_the_as_applied_map(tmp
     assert result.exit_code == 0, result.output
     assert "as applied:" in result.output and "CV" in result.output
     assert (folder / "as_applied.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow  # three records
+def test_a_resumed_flights_map_holds_every_tank_load(tmp_path) -> None:
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    whole = json.loads((_record(tmp_path / "a") / "summary.json").read_text())["as_applied"]
+    first = _record(tmp_path / "b", slice(None, 2000), "load-1")
+    second = _record(tmp_path / "b", slice(2000, None), "load-2", resumed_from=first)
+    alone = json.loads((first / "summary.json").read_text())["as_applied"]
+    both = json.loads((second / "summary.json").read_text())["as_applied"]
+    assert alone["covered_m2"] < 0.8 * whole["covered_m2"]
+    # the two loads together: the whole flight's map (the join between them sprays
+    # nothing), against the whole plan
+    assert both["covered_m2"] == pytest.approx(whole["covered_m2"], rel=0.005)
+    assert both["planned_m2"] == pytest.approx(whole["planned_m2"], rel=1e-6)
+    assert both["applied_l"] == pytest.approx(whole["applied_l"], rel=0.01)
