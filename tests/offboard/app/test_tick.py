@@ -503,3 +503,44 @@ def test_fill_fraction_is_liquid_volume_over_tank_capacity(volume_l):
     assert inp.fill_fraction == pytest.approx(estimate.liquid_volume_l / CAPACITY_L)
     assert inp.fill_fraction == pytest.approx(volume_l / CAPACITY_L, abs=0.01)
     assert inp.mass_kg == pytest.approx(18.0 + estimate.liquid_mass_kg)  # sim-px4: 18 kg dry
+
+
+# --- a field's refill stop ------------------------------------------------------------
+
+
+def test_a_field_tank_running_dry_mid_line_hands_back_with_the_breakpoint(tmp_path):
+    from offboard.app.mission_factory import FieldSite, build_plan
+    from tests.offboard.app.test_field_mission import _profile
+    from tests.offboard.missions.fields.field_files import ORIGIN, write_rect_kml
+
+    write_rect_kml(tmp_path)
+    profile = load_profile(_profile(tmp_path, 'kind = "field"\nfield = "rect.kml"\n'))
+    coverage = FieldSite(profile).place(ORIGIN, np.zeros(3), start_xy=(0.0, 0.0))
+    tick = make_tick(profile)
+    tick.plan_for = lambda state, ground_z_m: build_plan(profile, state, ground_z_m, coverage)[0]
+    _, t0 = take_off(tick)
+    plan = tick.plan
+    assert plan is not None and plan.on_empty == "return"
+    # spraying, a second into a line and a second from its end, 40 s into the lines
+    spraying = [t for t in np.arange(0.0, plan.duration_s, 0.1) if plan.sample(t).pump_on]
+    third = next(
+        t
+        for t in spraying
+        if t > spraying[0] + 40.0 and plan.sample(t - 1.0).pump_on and plan.sample(t + 1.0).pump_on
+    )
+    here = plan.sample(third).position_enu_m
+    state = vehicle(z=3.0, t=t0 + third)
+    state.position_enu_m[:] = here
+    out = tick_at(tick, t0 + third, state, **IN_FLIGHT)
+    assert out.do is Do.FLY and tick.pump_on
+    t = t0 + third + PERIOD_S
+    out = tick_at(tick, t, state, (TankLevel(t, 0.04, "fuel_status"),), **IN_FLIGHT)
+    assert out.do is Do.HAND_BACK
+    assert out.decision.action == "return"
+    assert "tank empty at line" in out.decision.reason and "--resume" in out.decision.reason
+    assert not tick.pump_on
+    assert out.breakpoint is not None
+    line, along = out.breakpoint
+    piece = coverage.pieces[line]
+    assert along == pytest.approx(float(np.dot(here[:2] - piece.start, piece.direction)), abs=0.05)
+    assert any(kind == "breakpoint" for _, kind, _ in out.events)
