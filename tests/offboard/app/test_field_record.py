@@ -53,9 +53,17 @@ def _record(
     return recorder.write(png=False)  # the PNGs: drawn by offboard report below
 
 
+@pytest.fixture(scope="module")
+def whole_flight(tmp_path_factory) -> Path:
+    """The rect field flown in one tank load, exactly as planned (one record)."""
+    return _record(tmp_path_factory.mktemp("whole"))
+
+
 @pytest.mark.slow  # draws two report figures
-def test_a_field_record_holds_the_georeferenced_track_and_the_as_applied_map(tmp_path) -> None:
-    folder = _record(tmp_path)
+def test_a_field_record_holds_the_georeferenced_track_and_the_as_applied_map(
+    whole_flight,
+) -> None:
+    folder = whole_flight
     summary = json.loads((folder / "summary.json").read_text())
     applied = summary["as_applied"]
     assert applied["covered_vs_planned"] == pytest.approx(1.0, abs=0.02)
@@ -84,13 +92,11 @@ def test_a_field_record_holds_the_georeferenced_track_and_the_as_applied_map(tmp
     assert (folder / "as_applied.png").stat().st_size > 10_000
 
 
-@pytest.mark.slow  # three records
-def test_a_resumed_flights_map_holds_every_tank_load(tmp_path) -> None:
-    (tmp_path / "a").mkdir()
-    (tmp_path / "b").mkdir()
-    whole = json.loads((_record(tmp_path / "a") / "summary.json").read_text())["as_applied"]
-    first = _record(tmp_path / "b", slice(None, 2000), "load-1")
-    second = _record(tmp_path / "b", slice(2000, None), "load-2", resumed_from=first)
+@pytest.mark.slow  # two more records
+def test_a_resumed_flights_map_holds_every_tank_load(tmp_path, whole_flight) -> None:
+    whole = json.loads((whole_flight / "summary.json").read_text())["as_applied"]
+    first = _record(tmp_path, slice(None, 2000), "load-1")
+    second = _record(tmp_path, slice(2000, None), "load-2", resumed_from=first)
     alone = json.loads((first / "summary.json").read_text())["as_applied"]
     both = json.loads((second / "summary.json").read_text())["as_applied"]
     assert alone["covered_m2"] < 0.8 * whole["covered_m2"]
