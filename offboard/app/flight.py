@@ -26,10 +26,18 @@ from offboard.app.arming import engage_and_arm
 from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import build_control_step, build_flight_tick, controller_for
 from offboard.app.critical import hand_back, lift_off, switch_pump
-from offboard.app.mission_factory import build_mission
+from offboard.app.mission_factory import (
+    FieldSite,
+    build_mission,
+    build_plan,
+    fence_for_autopilot,
+    field_summary,
+    resume_lines,
+)
 from offboard.app.preflight import (
     check_vehicle,
     connect_driver,
+    field_check,
     publish_checks,
     record_autopilot,
     refuse_if_moving,
@@ -46,15 +54,21 @@ from offboard.app.tank_inbox import TankInbox
 from offboard.app.tasks import SideTasks
 from offboard.app.tick import EMPTY_TANK_L, FlightTick, TickInput, TickOutput
 from offboard.app.timing import LoopClock, LoopStats, set_realtime_priority
-from offboard.autopilot import AutopilotDriver, PreflightRefused, VehicleLink
+from offboard.autopilot import AutopilotDriver, PreflightRefused, PrepareReport, VehicleLink
+from offboard.autopilot.fence_upload import FenceUploadError, upload_fence
 from offboard.autopilot.link import LinkMonitor
 from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import TankMassEstimator
 from offboard.mavlink import MavlinkEndpoint
+from offboard.missions.fields.coverage import CoveragePlan
 from offboard.profile import Profile
 
 logger = logging.getLogger(__name__)
+
+# what makes each stack act on an uploaded fence (autopilot-facts: PX4 acts unless
+# GF_ACTION is 0; ArduCopter needs FENCE_ENABLE and the polygon bit of FENCE_TYPE)
+FENCE_PARAMS = {"px4": "GF_ACTION", "ardupilot": "FENCE_ENABLE, FENCE_TYPE bit 4, FENCE_ACTION"}
 
 # events the operator must see in the log as well as in the record
 WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe"})
@@ -109,6 +123,8 @@ class Flight:
         )
         # validate what can be validated before touching the link
         build_mission(profile)
+        self.field_site = FieldSite(profile) if profile.mission.kind == "field" else None
+        self.coverage: CoveragePlan | None = None
         self.signing = load_signing(profile)
         self.controller: Controller | None = controller_for(profile, self.controller_kind)
         self.tank_estimator = TankMassEstimator(
@@ -248,11 +264,75 @@ class Flight:
             waiting.stop()
         total_mass_kg = self.tank_estimator.estimate.total_mass_kg
         await prepare_takeover(profile, driver, session.decoder, self.step, total_mass_kg, report)
+        if self.field_site is not None:
+            await self._place_field(self.field_site, session, driver, report)
         publish_checks(report, recorder, session.ground_station, driver.name)
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)
         return await self._control_loop(session, driver, self.tick)
+
+    async def _place_field(
+        self, site: FieldSite, session: Session, driver: AutopilotDriver, report: PrepareReport
+    ) -> None:
+        """A field mission: placed at the autopilot's home and checked, its fence
+        uploaded to the autopilot; the tick then plans the flight over it at take-off."""
+        profile, tick, recorder = self.profile, self.tick, self.recorder
+        assert tick is not None and recorder is not None
+        # the tank's reading if it sent one, else what the estimator starts from
+        reading = self.tank_inbox.latest_l()
+        liquid_l = self.tank_estimator.estimate.liquid_volume_l if reading is None else reading
+        resume = None
+        if self.options.resume is not None:
+            resume = resume_lines(self.options.resume)
+        placed = field_check(report, site, session.decoder, profile, liquid_l, resume)
+        if placed is None:
+            return
+        coverage, _ = placed
+        self.coverage = coverage
+        if self.options.resume is not None:
+            # the as-applied map of this flight holds the earlier tank loads too
+            earlier = self.options.resume.resolve()
+            recorder.summary["resumed_from"] = str(earlier if earlier.is_dir() else earlier.parent)
+        tick.plan_for = lambda state, ground_z_m: build_plan(profile, state, ground_z_m, coverage)[
+            0
+        ]
+        recorder.summary["field"] = field_summary(site, coverage)
+        if site.config.upload_fence:
+            vertices = fence_for_autopilot(site, coverage)
+            try:
+                await upload_fence(driver.link, vertices)
+            except FenceUploadError as exc:
+                # a finding: a field profile refuses it unless preflight.waive names it
+                report.add("autopilot fence", False, str(exc), fatal=False)
+            else:
+                acts = FENCE_PARAMS.get(driver.name, "its fence parameters")
+                detail = f"{len(vertices)} vertices uploaded (MISSION_TYPE_FENCE); acts per {acts}"
+                report.add("autopilot fence", True, detail, fatal=False)
+
+    def _record_breakpoint(self, line: int, along_m: float, flight_time_s: float) -> None:
+        """Where the tank ran dry, and the lines left, in lat / lon for --resume."""
+        if self.coverage is None or self.recorder is None:
+            return
+        coverage = self.coverage
+        rest = coverage.remaining(line, along_m)
+        lines = []
+        for piece in rest.pieces:
+            lat, lon = coverage.field.to_geodetic(
+                [piece.start[0], piece.end[0]], [piece.start[1], piece.end[1]]
+            )
+            lines.append([float(lat[0]), float(lon[0]), float(lat[1]), float(lon[1]), piece.row])
+        piece = coverage.pieces[line]
+        point = piece.start + piece.direction * along_m
+        lat, lon = coverage.field.to_geodetic([point[0]], [point[1]])
+        self.recorder.summary["breakpoint"] = {
+            "t_s": round(flight_time_s, 3),
+            "line": line + 1,
+            "along_m": round(along_m, 3),
+            "lat_lon_deg": [float(lat[0]), float(lon[0])],
+            "lines_left": len(lines),
+            "remaining_lines_lat_lon_deg": lines,
+        }
 
     # --- the loop ---------------------------------------------------------------------
 
@@ -336,6 +416,8 @@ class Flight:
             if do is Do.SKIP:
                 continue
             if do is Do.HAND_BACK:
+                if out.breakpoint is not None:
+                    self._record_breakpoint(*out.breakpoint, out.flight_time_s)
                 decision = out.decision
                 outcome = decision.outcome or Outcome.ABORTED
                 return await self._hand_back(driver, decision.action, decision.reason, outcome)
