@@ -364,6 +364,19 @@ class FailsafeConfig(StrictModel):
     max_round_trip_s: float = Field(0.25, gt=0.0, le=5.0)
     link_degraded_s: float = Field(1.0, gt=0.0, le=10.0)
     on_link_degraded: HandBackAction = "land"
+    # the flight envelope, judged on the vehicle's measured state (not our setpoint,
+    # which the setpoint guard already bounds): beyond any limit for its time, the
+    # flight is handed back with on_control_fault and ends "control_fault".
+    # The vehicle's tilt from level; None: limits.max_tilt_deg + 15 degrees
+    max_vehicle_tilt_deg: float | None = Field(None, gt=0.0, le=90.0)
+    vehicle_tilt_s: float = Field(0.2, ge=0.0, le=5.0)
+    # the measured attitude against the attitude setpoint we sent (the autopilot lags
+    # it by ~0.2 s; a sustained error means it does not follow)
+    max_attitude_error_deg: float = Field(25.0, gt=0.0, le=180.0)
+    attitude_error_s: float = Field(1.0, gt=0.0, le=10.0)
+    # the distance from the reference position (3-D)
+    max_tracking_error_m: float = Field(5.0, gt=0.0, le=1000.0)
+    tracking_error_s: float = Field(1.0, gt=0.0, le=10.0)
 
 
 # who arms and who takes off: a field profile states both (FlightConfig's defaults
@@ -459,6 +472,24 @@ class Profile(StrictModel):
                 f"{' and '.join(unstated)}: a field profile states who arms and who takes off "
                 "(arming = 'pilot' or 'offboard', takeoff = 'airborne' or 'offboard'); "
                 "no default does it for a real vehicle"
+            )
+        return self
+
+    @property
+    def max_vehicle_tilt_rad(self) -> float:
+        """The vehicle's measured tilt beyond which the flight is handed back."""
+        limit = self.failsafe.max_vehicle_tilt_deg
+        if limit is None:
+            limit = min(self.limits.max_tilt_deg + 15.0, 90.0)
+        return math.radians(limit)
+
+    @model_validator(mode="after")
+    def _tilt_limit_above_setpoints(self) -> Profile:
+        limit = self.failsafe.max_vehicle_tilt_deg
+        if limit is not None and limit <= self.limits.max_tilt_deg:
+            raise ValueError(
+                f"failsafe.max_vehicle_tilt_deg ({limit:g}) must exceed limits.max_tilt_deg "
+                f"({self.limits.max_tilt_deg:g}): the setpoints themselves reach that tilt"
             )
         return self
 

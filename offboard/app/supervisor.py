@@ -32,6 +32,7 @@ back with the profile's failsafe action.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 from offboard.estimation import TankFault
@@ -58,6 +59,9 @@ class Outcome(enum.Enum):
     HANDED_BACK = "handed_back"  # a failsafe handed the vehicle to the autopilot
     PILOT_TOOK_OVER = "pilot_took_over"
     ABORTED = "aborted"  # stopped before take-off (Ctrl-C while waiting ...)
+    # the vehicle left the flight envelope under our control: tilt, attitude not
+    # following the setpoint, tracking error (handed back with on_control_fault)
+    CONTROL_FAULT = "control_fault"
 
     @property
     def exit_code(self) -> int:
@@ -68,6 +72,7 @@ class Outcome(enum.Enum):
             Outcome.HANDED_BACK: 4,
             Outcome.PILOT_TOOK_OVER: 4,
             Outcome.ABORTED: 5,
+            Outcome.CONTROL_FAULT: 7,
         }[self]
 
 
@@ -128,6 +133,12 @@ class Snapshot:
     height_above_start_m: float = 0.0
     on_ground: bool | None = None  # the autopilot's land detector (None: not reported)
     tank_fault: TankFault | None = None  # a tank-sensor fault the mass estimate reports
+    # the flight envelope (flying only): the vehicle's measured tilt from level, the
+    # angle between its attitude and the last attitude setpoint sent (None: we send
+    # none), its distance from the reference position (None: no reference yet)
+    tilt_rad: float = 0.0
+    attitude_error_rad: float | None = None
+    tracking_error_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -151,6 +162,8 @@ class _Memory:
     landed_at: float | None = None
     disarm_requested: bool = False
     tank_fault_reported: TankFault | None = None
+    # since when (loop clock) each envelope limit has been exceeded
+    over_limit_since: dict[str, float] = field(default_factory=dict)
     events: list[tuple[str, str]] = field(default_factory=list)
 
 
@@ -314,6 +327,8 @@ class FlightSupervisor:
                 return self.hand_back(
                     profile.failsafe.on_geofence, f"geofence: height {height:.1f} m"
                 )
+        if m.phase is Phase.FLYING and (fault := self._envelope(snap)) is not None:
+            return self.hand_back(profile.failsafe.on_control_fault, fault, Outcome.CONTROL_FAULT)
         if snap.plan_phase == "hold" and profile.flight.landing != "offboard":
             return self.hand_back(profile.flight.landing, "mission complete", Outcome.COMPLETED)
         if snap.tank_fault is not None:
@@ -373,6 +388,50 @@ class FlightSupervisor:
             m.disarm_requested = True
             return Decision(Do.DISARM)
         return Decision(Do.LANDED)
+
+    def _envelope(self, snap: Snapshot) -> str | None:
+        """The flight-envelope limit the vehicle has been beyond for its time, if any.
+
+        The setpoint guard bounds what we ask for; this judges what the vehicle does: a
+        vehicle rolled past the tilt limit, an attitude that does not follow the setpoint,
+        or a position far off the reference is out of our control, whatever we send."""
+        failsafe = self.profile.failsafe
+        checks = (
+            (
+                "tilt",
+                snap.tilt_rad,
+                self.profile.max_vehicle_tilt_rad,
+                failsafe.vehicle_tilt_s,
+                "vehicle tilt {:.0f} deg beyond {:.0f} deg",
+                math.degrees,
+            ),
+            (
+                "attitude",
+                snap.attitude_error_rad,
+                math.radians(failsafe.max_attitude_error_deg),
+                failsafe.attitude_error_s,
+                "attitude not following the setpoint: {:.0f} deg off (limit {:.0f} deg)",
+                math.degrees,
+            ),
+            (
+                "tracking",
+                snap.tracking_error_m,
+                failsafe.max_tracking_error_m,
+                failsafe.tracking_error_s,
+                "tracking error {:.1f} m beyond {:.1f} m",
+                float,
+            ),
+        )
+        since = self._m.over_limit_since
+        for name, value, limit, hold_s, text, unit in checks:
+            # a non-finite measure counts as beyond the limit
+            if value is None or (math.isfinite(value) and value <= limit):
+                since.pop(name, None)
+                continue
+            start = since.setdefault(name, snap.now)
+            if snap.now - start >= hold_s:
+                return "control fault: " + text.format(unit(value), unit(limit))
+        return None
 
     # --- transitions ----------------------------------------------------------------------
 

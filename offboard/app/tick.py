@@ -36,7 +36,7 @@ from offboard.app.plan import FlightPlan, finite
 from offboard.app.step import Command, ControlFault, ControlStep
 from offboard.app.supervisor import Decision, Do, FlightSupervisor, Outcome, Snapshot
 from offboard.estimation import MassEstimate, TankFault, TankMassEstimator
-from offboard.frames import euler_from_quat, quat_from_euler
+from offboard.frames import body_z_up, euler_from_quat, quat_from_euler
 from offboard.missions import ReferenceSample
 from offboard.profile import Profile
 from offboard.state import VehicleState
@@ -141,6 +141,10 @@ class FlightTick:
         self._q_idle: np.ndarray | None = None
         self._stalled = False
         self._tank_ran_dry = False
+        # the envelope's references: the last attitude setpoint sent and the last
+        # reference position flown (None: none yet)
+        self._q_sent: np.ndarray | None = None
+        self._ref_position: np.ndarray | None = None
 
     def _profile_pump_flow(self, on: bool, ground_speed_mps: float) -> float:
         return self.profile.tank.pump_flow_lpm if on else 0.0
@@ -191,6 +195,7 @@ class FlightTick:
         flight_t = self.flight_time_s
         out.phase = plan.phase(flight_t)
         ref = out.reference = plan.sample(flight_t)
+        self._ref_position = ref.position_enu_m
         airborne = float(state.position_enu_m[2]) - plan.ground_z_m > AIRBORNE_HEIGHT_M
         self._pump_policy(out, ref, mass, airborne)
         if do in (Do.TOUCHDOWN, Do.LANDED, Do.DISARM, Do.COMPLETE):
@@ -255,7 +260,26 @@ class FlightTick:
             distance_from_start_m=math.hypot(float(offset[0]), float(offset[1])),
             height_above_start_m=float(offset[2]),
             tank_fault=tank_fault,
+            **self._envelope(state),
         )
+
+    def _envelope(self, state: VehicleState) -> dict[str, Any]:
+        """What the supervisor judges the flight envelope on: the measured tilt, the
+        attitude against the last setpoint sent, the position against the last reference."""
+        q = state.q_body_to_enu
+        tilt = math.acos(min(1.0, max(-1.0, body_z_up(q))))
+        attitude_error = None
+        if self._q_sent is not None and not self.position_targets:
+            dot = abs(float(np.dot(self._q_sent, q)))
+            attitude_error = 2.0 * math.acos(min(1.0, dot))
+        tracking_error = None
+        if self._ref_position is not None:
+            tracking_error = float(np.linalg.norm(state.position_enu_m - self._ref_position))
+        return {
+            "tilt_rad": tilt if math.isfinite(tilt) else math.pi,
+            "attitude_error_rad": attitude_error,
+            "tracking_error_m": tracking_error,
+        }
 
     def _update_mass(self, inp: TickInput) -> MassEstimate:
         est = self.tank_estimator
@@ -337,6 +361,7 @@ class FlightTick:
             )
         out.command = command
         out.target = target
+        self._q_sent = command.q_body_to_enu
         if row:
             out.row = self._row(out, inp, row_time_s)
         return out
