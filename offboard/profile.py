@@ -364,15 +364,24 @@ class FailsafeConfig(StrictModel):
     max_round_trip_s: float = Field(0.25, gt=0.0, le=5.0)
     link_degraded_s: float = Field(1.0, gt=0.0, le=10.0)
     on_link_degraded: HandBackAction = "land"
+    # the vehicle itself fails (offboard/app/vehicle_faults.py): what the flight hands
+    # the vehicle back with while still in our mode; once the autopilot has taken over
+    # for its own reason nothing is sent to it
+    on_vehicle_navigation: HandBackAction = "land"  # GPS lost, EKF / position invalid
+    on_battery_low: HandBackAction = "return"
+    on_battery_critical: HandBackAction = "land"
+    on_rc_lost: HandBackAction = "return"
+    on_autopilot_fence: HandBackAction = "return"
+    on_motor_failure: HandBackAction = "land"  # and a failsafe of no stated reason
     # the flight envelope, judged on the vehicle's measured state (not our setpoint,
     # which the setpoint guard already bounds): beyond any limit for its time, the
     # flight is handed back with on_control_fault and ends "control_fault".
     # The vehicle's tilt from level; None: limits.max_tilt_deg + 15 degrees
     max_vehicle_tilt_deg: float | None = Field(None, gt=0.0, le=90.0)
     vehicle_tilt_s: float = Field(0.2, ge=0.0, le=5.0)
-    # the measured attitude against the attitude setpoint we sent (the autopilot lags
-    # it by ~0.2 s; a sustained error means it does not follow)
-    max_attitude_error_deg: float = Field(25.0, gt=0.0, le=180.0)
+    # the measured thrust axis against the one of the attitude setpoint we sent (the
+    # autopilot lags it by ~0.2 s; a sustained error means it does not follow)
+    max_attitude_error_deg: float = Field(30.0, gt=0.0, le=180.0)
     attitude_error_s: float = Field(1.0, gt=0.0, le=10.0)
     # the distance from the reference position (3-D)
     max_tracking_error_m: float = Field(5.0, gt=0.0, le=1000.0)

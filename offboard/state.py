@@ -7,6 +7,7 @@ without pulling in the wire layer.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,3 +34,23 @@ class VehicleState:
     @property
     def yaw_rad(self) -> float:
         return self.euler_rad[2]
+
+
+@dataclass(frozen=True)
+class StatusText:
+    received_s: float
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class VehicleHealth:
+    """What the autopilot reports about itself (None: not reported)."""
+
+    sensors_present: int | None = None  # SYS_STATUS onboard_control_sensors_present
+    sensors_health: int | None = None  # ... _health
+    battery_charge_state: int | None = None  # BATTERY_STATUS (the propulsion pack)
+    battery_remaining_pct: int | None = None  # SYS_STATUS (-1: not known)
+    estimator_flags: int | None = None  # ESTIMATOR_STATUS flags
+    system_status: int | None = None  # HEARTBEAT MAV_STATE
+    texts: Sequence[StatusText] = ()  # the latest STATUSTEXTs, oldest first

@@ -93,6 +93,7 @@ class Session:
             engage=engage_status(engage_task),
             engage_error=engage_error(engage_task),
             on_ground=decoder.on_ground,
+            health=decoder.health(),
         )
 
     async def close(self) -> None:

@@ -35,8 +35,10 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from offboard.app.vehicle_faults import VehicleFault, VehicleFaultMonitor
 from offboard.estimation import TankFault
 from offboard.profile import Profile
+from offboard.state import VehicleHealth
 
 # a heartbeat that says "not ours" for this long (wall) is a takeover, not a glitch
 TAKEOVER_GRACE_S = 0.1
@@ -62,6 +64,15 @@ class Outcome(enum.Enum):
     # the vehicle left the flight envelope under our control: tilt, attitude not
     # following the setpoint, tracking error (handed back with on_control_fault)
     CONTROL_FAULT = "control_fault"
+    # the vehicle itself failed (the autopilot's own failsafes, read from telemetry):
+    # one outcome per reason class, each with its own exit code
+    VEHICLE_NAVIGATION = "vehicle_navigation"  # GPS lost, EKF / position invalid
+    VEHICLE_BATTERY_LOW = "vehicle_battery_low"
+    VEHICLE_BATTERY_CRITICAL = "vehicle_battery_critical"
+    VEHICLE_RC_LOST = "vehicle_rc_lost"
+    VEHICLE_FENCE = "vehicle_fence"  # the autopilot's own geofence
+    VEHICLE_MOTOR = "vehicle_motor"
+    AUTOPILOT_FAILSAFE = "autopilot_failsafe"  # a failsafe whose reason it did not say
 
     @property
     def exit_code(self) -> int:
@@ -73,7 +84,26 @@ class Outcome(enum.Enum):
             Outcome.PILOT_TOOK_OVER: 4,
             Outcome.ABORTED: 5,
             Outcome.CONTROL_FAULT: 7,
+            Outcome.VEHICLE_NAVIGATION: 10,
+            Outcome.VEHICLE_BATTERY_LOW: 11,
+            Outcome.VEHICLE_BATTERY_CRITICAL: 12,
+            Outcome.VEHICLE_RC_LOST: 13,
+            Outcome.VEHICLE_FENCE: 14,
+            Outcome.VEHICLE_MOTOR: 15,
+            Outcome.AUTOPILOT_FAILSAFE: 16,
         }[self]
+
+
+# each vehicle fault's outcome
+FAULT_OUTCOMES = {
+    VehicleFault.NAVIGATION: Outcome.VEHICLE_NAVIGATION,
+    VehicleFault.BATTERY_LOW: Outcome.VEHICLE_BATTERY_LOW,
+    VehicleFault.BATTERY_CRITICAL: Outcome.VEHICLE_BATTERY_CRITICAL,
+    VehicleFault.RC_LOST: Outcome.VEHICLE_RC_LOST,
+    VehicleFault.FENCE: Outcome.VEHICLE_FENCE,
+    VehicleFault.MOTOR: Outcome.VEHICLE_MOTOR,
+    VehicleFault.FAILSAFE: Outcome.AUTOPILOT_FAILSAFE,
+}
 
 
 class Phase(enum.Enum):
@@ -139,6 +169,8 @@ class Snapshot:
     tilt_rad: float = 0.0
     attitude_error_rad: float | None = None
     tracking_error_m: float | None = None
+    # what the autopilot reports about itself (None: the study, no telemetry)
+    health: VehicleHealth | None = None
 
 
 @dataclass(frozen=True)
@@ -177,6 +209,7 @@ class FlightSupervisor:
         self.vehicle_clock = vehicle_clock
         self.vehicle_clock_wall_timeout_s = vehicle_clock_wall_timeout_s
         self._m = _Memory()
+        self.vehicle_faults = VehicleFaultMonitor()
 
     # --- what the flight reads ----------------------------------------------------------
 
@@ -284,6 +317,7 @@ class FlightSupervisor:
                 m.phase = Phase.FLYING
                 m.armed_once = True
                 m.t0 = snap.now
+                self.vehicle_faults.take_off(snap.health, snap.wall_s)
                 return Decision(Do.TAKE_OFF)
             return Decision(Do.PRESTREAM)
         return self._in_flight(snap)
@@ -300,10 +334,19 @@ class FlightSupervisor:
                 outcome=Outcome.COMPLETED,
                 events=(("disarmed", "the autopilot disarmed on the ground"),),
             )
+        vehicle_fault = self.vehicle_faults.check(snap.health) if m.landed_at is None else None
         if not snap.engaged or snap.armed is False:
             if m.not_engaged_since is None:
                 m.not_engaged_since = snap.wall_s
             if snap.wall_s - m.not_engaged_since > TAKEOVER_GRACE_S and m.landed_at is None:
+                if vehicle_fault is not None:
+                    # the autopilot took over for its own reason: it has the vehicle,
+                    # nothing is sent to it (no mode command, no re-engage)
+                    return self.hand_back(
+                        None,
+                        f"autopilot took over (mode {snap.mode_name}): {vehicle_fault.reason}",
+                        FAULT_OUTCOMES[vehicle_fault.fault],
+                    )
                 return self.hand_back(
                     None,
                     f"pilot or autopilot took over (mode {snap.mode_name})",
@@ -311,6 +354,13 @@ class FlightSupervisor:
                 )
         else:
             m.not_engaged_since = None
+            if vehicle_fault is not None:
+                # still ours: hand it to the autopilot with the fault's action
+                return self.hand_back(
+                    self._fault_action(vehicle_fault.fault),
+                    vehicle_fault.reason,
+                    FAULT_OUTCOMES[vehicle_fault.fault],
+                )
         fence = profile.geofence
         if fence.enabled:
             if snap.distance_from_start_m > fence.max_radius_m:
@@ -389,6 +439,18 @@ class FlightSupervisor:
             return Decision(Do.DISARM)
         return Decision(Do.LANDED)
 
+    def _fault_action(self, fault: VehicleFault) -> str:
+        failsafe = self.profile.failsafe
+        return {
+            VehicleFault.NAVIGATION: failsafe.on_vehicle_navigation,
+            VehicleFault.BATTERY_LOW: failsafe.on_battery_low,
+            VehicleFault.BATTERY_CRITICAL: failsafe.on_battery_critical,
+            VehicleFault.RC_LOST: failsafe.on_rc_lost,
+            VehicleFault.FENCE: failsafe.on_autopilot_fence,
+            VehicleFault.MOTOR: failsafe.on_motor_failure,
+            VehicleFault.FAILSAFE: failsafe.on_motor_failure,
+        }[fault]
+
     def _envelope(self, snap: Snapshot) -> str | None:
         """The flight-envelope limit the vehicle has been beyond for its time, if any.
 
@@ -461,6 +523,7 @@ class FlightSupervisor:
 __all__ = [
     "DISARM_CONFIRM_TIMEOUT_S",
     "DISARM_DELAY_S",
+    "FAULT_OUTCOMES",
     "Decision",
     "Do",
     "EngageStatus",

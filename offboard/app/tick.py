@@ -270,8 +270,10 @@ class FlightTick:
         tilt = math.acos(min(1.0, max(-1.0, body_z_up(q))))
         attitude_error = None
         if self._q_sent is not None and not self.position_targets:
-            dot = abs(float(np.dot(self._q_sent, q)))
-            attitude_error = 2.0 * math.acos(min(1.0, dot))
+            # between the thrust axes (the tilt the setpoint asked for and the one flown):
+            # the yaw is the autopilot's to settle and no danger
+            asked, flown = _thrust_axis(self._q_sent), _thrust_axis(q)
+            attitude_error = math.acos(min(1.0, max(-1.0, float(np.dot(asked, flown)))))
         tracking_error = None
         if self._ref_position is not None:
             tracking_error = float(np.linalg.norm(state.position_enu_m - self._ref_position))
@@ -401,6 +403,12 @@ class FlightTick:
             inp.period_s,
             inp.snapshot.state_age_s,
         )
+
+
+def _thrust_axis(q: np.ndarray) -> np.ndarray:
+    """The body z axis in the world (ENU), unit."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
 
 
 def tick_row(

@@ -10,6 +10,7 @@ counted and dropped, never stored.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,7 +24,7 @@ from offboard.frames import (
     quat_ned_frd_to_enu_flu,
 )
 from offboard.mavlink import mavlink_dialect as _mav
-from offboard.state import VehicleState
+from offboard.state import StatusText, VehicleHealth, VehicleState
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = _mav.MAV_AUTOPILOT_ARDUPILOTMEGA
 MAV_AUTOPILOT_PX4 = _mav.MAV_AUTOPILOT_PX4
@@ -33,6 +34,10 @@ MAV_FUEL_TYPE_UNKNOWN = _mav.MAV_FUEL_TYPE_UNKNOWN
 MAV_FUEL_TYPE_LIQUID = _mav.MAV_FUEL_TYPE_LIQUID
 MAV_SYS_STATUS_PREARM_CHECK = _mav.MAV_SYS_STATUS_PREARM_CHECK
 MAV_LANDED_STATE_ON_GROUND = _mav.MAV_LANDED_STATE_ON_GROUND
+# BATTERY_STATUS id of the pack that flies the vehicle
+PROPULSION_BATTERY_ID = 0
+# the latest STATUSTEXTs kept for the vehicle-fault monitor
+STATUSTEXTS_KEPT = 16
 
 
 @dataclass
@@ -95,6 +100,13 @@ class TelemetryDecoder:
     # ATTITUDE_TARGET: the collective thrust the autopilot is flying now (0..1)
     thrust_target: float = math.nan
     thrust_target_stamp: Stamped = field(default_factory=Stamped)
+    # what the autopilot reports about itself (offboard.app.vehicle_faults reads it)
+    sensors_present: int | None = None  # SYS_STATUS
+    sensors_health: int | None = None
+    battery_remaining_pct: int | None = None
+    battery_charge_state: int | None = None  # BATTERY_STATUS id 0 (the propulsion pack)
+    estimator_flags: int | None = None  # ESTIMATOR_STATUS
+    statustexts: deque[StatusText] = field(default_factory=lambda: deque(maxlen=STATUSTEXTS_KEPT))
 
     def _reject(self, what: str) -> None:
         self.rejected[what] = self.rejected.get(what, 0) + 1
@@ -125,10 +137,25 @@ class TelemetryDecoder:
         if kind == "HEARTBEAT":
             return self._heartbeat(msg, received_s)
         if kind == "SYS_STATUS":
-            if int(msg.onboard_control_sensors_present) & MAV_SYS_STATUS_PREARM_CHECK:
-                health = int(msg.onboard_control_sensors_health)
+            present = int(msg.onboard_control_sensors_present)
+            health = int(msg.onboard_control_sensors_health)
+            if present & MAV_SYS_STATUS_PREARM_CHECK:
                 self.prearm_ok = bool(health & MAV_SYS_STATUS_PREARM_CHECK)
+            self.sensors_present, self.sensors_health = present, health
+            self.battery_remaining_pct = int(msg.battery_remaining)
             return "sys_status"
+        if kind == "ESTIMATOR_STATUS":
+            self.estimator_flags = int(msg.flags)
+            return "estimator_status"
+        if kind == "STATUSTEXT":
+            text = (
+                bytes(msg.text).decode("utf-8", "replace")
+                if isinstance(msg.text, bytes | bytearray)
+                else str(msg.text)
+            )
+            text = "".join(c for c in text.split("\x00", 1)[0] if c.isprintable())[:50]
+            self.statustexts.append(StatusText(received_s, int(msg.severity), text))
+            return "statustext"
         if kind == "HOME_POSITION":
             home_ned = np.array([msg.x, msg.y, msg.z], dtype=float)
             if not np.all(np.isfinite(home_ned)):
@@ -223,6 +250,10 @@ class TelemetryDecoder:
         return "tank"
 
     def _battery_status(self, msg: Any, received_s: float) -> str | None:
+        if int(msg.id) == PROPULSION_BATTERY_ID and self.battery_id != PROPULSION_BATTERY_ID:
+            state = getattr(msg, "charge_state", 0)  # MAVLink 2 extension
+            self.battery_charge_state = int(state) if state else None
+            return None  # no tank reading; the health is read by the tick
         if int(msg.id) != self.battery_id:
             return None
         consumed_ml = float(msg.current_consumed)
@@ -254,6 +285,18 @@ class TelemetryDecoder:
         stamp.vehicle_time_s = vehicle_time_s
         stamp.received_s = received_s
         stamp.count += 1
+
+    def health(self) -> VehicleHealth:
+        """What the autopilot reports about itself, for the vehicle-fault monitor."""
+        return VehicleHealth(
+            sensors_present=self.sensors_present,
+            sensors_health=self.sensors_health,
+            battery_charge_state=self.battery_charge_state,
+            battery_remaining_pct=self.battery_remaining_pct,
+            estimator_flags=self.estimator_flags,
+            system_status=None if self.heartbeat is None else self.heartbeat.system_status,
+            texts=tuple(self.statustexts),
+        )
 
     @property
     def has_state(self) -> bool:
