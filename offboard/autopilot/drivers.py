@@ -73,7 +73,10 @@ class AutopilotDriver:
             (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
             (mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, rate),
             (mav.MAVLINK_MSG_ID_ATTITUDE, 10.0),
-            (mav.MAVLINK_MSG_ID_SYS_STATUS, 2.0),
+            # the vehicle's health (offboard/app/vehicle_faults.py): seen within 0.5 s
+            (mav.MAVLINK_MSG_ID_SYS_STATUS, 5.0),
+            (mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 5.0),  # PX4
+            (mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT, 5.0),  # ArduPilot
             # the take-off ground, the land detector, the thrust the autopilot flies
             (mav.MAVLINK_MSG_ID_HOME_POSITION, 1.0),
             (mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
@@ -81,8 +84,8 @@ class AutopilotDriver:
         ]
         if tank_source == "fuel_status":
             streams.append((MAVLINK_MSG_ID_FUEL_STATUS, 2.0))
-        if tank_source == "battery":
-            streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0))
+        # the propulsion pack's charge state (and, with tank.source = "battery", the tank)
+        streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0))
         for message_id, hz in streams:
             result = await self.link.set_message_interval(message_id, hz)
             if not result.ok:

@@ -144,7 +144,8 @@ class TelemetryDecoder:
             self.sensors_present, self.sensors_health = present, health
             self.battery_remaining_pct = int(msg.battery_remaining)
             return "sys_status"
-        if kind == "ESTIMATOR_STATUS":
+        if kind in ("ESTIMATOR_STATUS", "EKF_STATUS_REPORT"):
+            # PX4's and ArduPilot's: the same flag bits (attitude, velocity, position)
             self.estimator_flags = int(msg.flags)
             return "estimator_status"
         if kind == "STATUSTEXT":

@@ -57,7 +57,14 @@ def build_autopilot(
         return Px4Autopilot(plant, params, profile, rng)
     if kind == "ardupilot":
         specs = ardupilot_param_specs(
-            hover_fraction, tank_l * 1000.0, pump_max, battery.capacity_mah, sysid
+            hover_fraction,
+            tank_l * 1000.0,
+            pump_max,
+            battery.capacity_mah,
+            sysid,
+            battery.cells,
+            battery.cell_full_v,
+            battery.cell_empty_v,
         )
         params = ParameterStore(specs, ParamEncoding.C_CAST, params_path, profile.ardupilot.params)
         return ArduPilotAutopilot(plant, params, profile, rng)

@@ -13,6 +13,7 @@ from offboard.mavlink import mavlink_dialect as mavlink
 from offboard.mavlink.modes import ArduCopterMode, ardupilot_mode_name
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.cascade import CascadeGains
+from vehicle_mock.autopilot.faults import Fault
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import (
     INT8,
@@ -84,6 +85,14 @@ ARDUPILOT_STREAM_GROUPS = {
         mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
     ),
 }
+# the modes whose flight needs a position estimate (Mode::requires_GPS)
+NEEDS_GPS = frozenset({GUIDED, LOITER, RTL, POSHOLD, BRAKE, AUTO})
+# failsafe action parameters -> what follows (SmartRTL and DO_LAND_START as RTL)
+BATT_FS_ACTIONS = {1: "land", 2: "rtl", 3: "rtl", 4: "rtl"}
+THR_FS_ACTIONS = {1: "rtl", 2: "rtl", 3: "land", 4: "rtl", 5: "rtl", 6: "rtl", 7: "brake"}
+FENCE_ACTIONS = {1: "rtl", 2: "land", 3: "rtl", 4: "brake", 5: "rtl"}
+# RC_FS_TIMEOUT: how long without pulses before the radio failsafe
+RC_FS_TIMEOUT_S = 1.0
 # BATT2_MONITOR values that make the second monitor a fuel level (the tank)
 FUEL_LEVEL_MONITORS = (11, 12, 24)
 
@@ -114,7 +123,13 @@ def ardupilot_param_specs(
     pump_max_lpm: float,
     battery_capacity_mah: float,
     sysid: int,
+    cells: int = 12,
+    cell_full_v: float = 4.2,
+    cell_empty_v: float = 3.5,
 ) -> list[ParamSpec]:
+    def pack_v(fraction: float) -> float:
+        return round(cells * (cell_empty_v + (cell_full_v - cell_empty_v) * fraction), 2)
+
     return [
         ParamSpec("GUID_OPTIONS", INT32, 0, 0, 2**16, "bit 3 (8): thrust instead of climb rate"),
         ParamSpec("GUID_TIMEOUT", REAL32, 3.0, 0.1, 5.0, "s"),
@@ -163,6 +178,24 @@ def ardupilot_param_specs(
         ParamSpec("BATT2_CAPACITY", INT32, round(tank_capacity_ml), 0, 10**7, "ml"),
         ParamSpec("SIM_PUMP_MAX", REAL32, pump_max_lpm, 0.0, 100.0, "L/min at 100 %"),
         ParamSpec("SYSID_THISMAV", INT16, sysid, 1, 255),
+        # the vehicle's own failsafes (4.7 defaults; the battery levels for the mock's pack)
+        ParamSpec("FS_EKF_ACTION", INT8, 1, 1, 3, "1 land, 2 alt-hold, 3 land even stabilize"),
+        ParamSpec("FS_THR_ENABLE", INT8, 1, 0, 7, "RC failsafe: 1 RTL, 3 land, 7 brake"),
+        ParamSpec("BATT_LOW_VOLT", REAL32, pack_v(0.15), 0.0, 120.0, "V"),
+        ParamSpec("BATT_CRT_VOLT", REAL32, pack_v(0.07), 0.0, 120.0, "V"),
+        ParamSpec("BATT_LOW_TIMER", INT8, 10, 0, 120, "s below the level"),
+        ParamSpec("BATT_FS_LOW_ACT", INT8, 0, 0, 5, "0 none, 1 land, 2 RTL, 4 RTL or land"),
+        ParamSpec("BATT_FS_CRT_ACT", INT8, 0, 0, 5),
+        ParamSpec("FENCE_ENABLE", INT8, 0, 0, 1),
+        ParamSpec("FENCE_TYPE", INT8, 7, 0, 15, "1 alt max, 2 circle, 4 polygon, 8 alt min"),
+        ParamSpec("FENCE_RADIUS", REAL32, 300.0, 30.0, 10000.0, "m"),
+        ParamSpec("FENCE_ACTION", INT8, 1, 0, 5, "0 report, 1 RTL or land, 2 land, 4 brake"),
+        # SITL's fault injection (SIM_*): act before the physics, as the real SITL does
+        ParamSpec("SIM_GPS1_ENABLE", INT8, 1, 0, 1),
+        ParamSpec("SIM_BATT_VOLTAGE", REAL32, pack_v(1.0), 0.0, 120.0, "V"),
+        ParamSpec("SIM_ENGINE_FAIL", INT32, 0, 0, 255, "motor bitmask"),
+        ParamSpec("SIM_ENGINE_MUL", REAL32, 1.0, 0.0, 1.0, "their thrust scale"),
+        ParamSpec("SIM_RC_FAIL", INT8, 0, 0, 2, "1 no pulses, 2 neutral"),
     ]
 
 
@@ -204,6 +237,11 @@ class ArduPilotAutopilot(Autopilot):
         self.gcs_last_seen_t_s: float | None = None  # never heard: no GCS failsafe
         self.failsafe_gcs = False
         self._next_gcs_check_t_s = 0.0
+        self._battery_failsafe = 0  # 0 none, 1 low, 2 critical
+        self._battery_below_since: dict[int, float] = {}
+        self._ekf_failsafe = False
+        self._rc_failsafe = False
+        self._fence_breached = False
         super().__init__(plant, params, profile, rng)
 
     # --- hooks ------------------------------------------------------------------------
@@ -290,6 +328,125 @@ class ArduPilotAutopilot(Autopilot):
             self.navigator.hold_position_enu_m[:2] = self.estimate.position_enu_m[:2] + ahead
         return changed
 
+    # --- the vehicle's own faults ----------------------------------------------------
+
+    def _on_param_changed(self, name: str, value: float) -> None:
+        super()._on_param_changed(name, value)
+        if name == "SIM_GPS1_ENABLE":
+            self.inject(Fault.GPS, int(value) == 0)
+        elif name == "SIM_RC_FAIL":
+            self.inject(Fault.RC, int(value) != 0)
+        elif name in ("SIM_ENGINE_FAIL", "SIM_ENGINE_MUL"):
+            self._engine_fail()
+
+    def _engine_fail(self) -> None:
+        mask = self.params.int("SIM_ENGINE_FAIL")
+        failed = [i for i in range(4) if mask & (1 << i)]
+        if failed and self.params["SIM_ENGINE_MUL"] < 1.0:
+            self.faults.failed_rotor = failed[0]
+            self.inject(Fault.MOTOR, True)
+        else:
+            self.inject(Fault.MOTOR, False)
+
+    def has_rc(self) -> bool:
+        return True  # SITL simulates an RC input
+
+    def battery_voltage_v(self) -> float:
+        """What the monitor reads: the pack, or SIM_BATT_VOLTAGE once lowered below it."""
+        return min(self.battery.voltage_v, self.params["SIM_BATT_VOLTAGE"])
+
+    def battery_thresholds(self) -> tuple[float, float, float]:
+        s = self.profile.battery
+
+        def fraction(volts: float) -> float:
+            return (volts / s.cells - s.cell_empty_v) / (s.cell_full_v - s.cell_empty_v)
+
+        low = fraction(self.params["BATT_LOW_VOLT"])
+        critical = fraction(self.params["BATT_CRT_VOLT"])
+        return low, critical, critical * 0.7
+
+    def battery_charge_state(self) -> int:
+        # BATTERY_STATUS.charge_state follows the monitor's failsafe, not the voltage
+        return int(mavlink.MAV_BATTERY_CHARGE_STATE_OK) + self._battery_failsafe
+
+    def fence_enabled(self) -> bool:
+        return bool(self.params.int("FENCE_ENABLE")) or super().fence_enabled()
+
+    def fence_breached(self) -> bool:
+        if self.params.int("FENCE_ENABLE") and self.params.int("FENCE_TYPE") & 2 and self.armed:
+            offset = self.estimate.position_enu_m[:2] - self.home_enu_m[:2]
+            if float(np.hypot(*offset)) > self.params["FENCE_RADIUS"]:
+                return True
+        return super().fence_breached()
+
+    def on_fault(self, fault: Fault, on: bool) -> None:
+        if fault is Fault.GPS and not on:
+            self._ekf_failsafe = False
+        if fault is Fault.RC and not on and self._rc_failsafe:
+            self._rc_failsafe = False
+            self.say(mavlink.MAV_SEVERITY_WARNING, "Radio Failsafe Cleared")
+        if fault in (Fault.BATTERY_LOW, Fault.BATTERY_CRITICAL) and on:
+            # a sagging pack reads below the level at once
+            self.params.set("SIM_BATT_VOLTAGE", self.battery.voltage_v, persist=False)
+
+    def _failsafe_action(self, action: str, why: str) -> None:
+        """Copter's do_failsafe_action: RTL needs a position estimate, else it lands."""
+        positioned = self.ekf_uses_gps() and self.gps_ok()
+        mode = {"rtl": RTL if positioned else LAND, "land": LAND, "brake": BRAKE}[action]
+        if mode == BRAKE and not positioned:
+            mode = LAND
+        self.failsafe_active = True
+        if self.custom_mode != mode:
+            self.set_mode(mode)
+            self.say(mavlink.MAV_SEVERITY_WARNING, f"{why}: changed to {self.mode.name} Mode")
+        self.heartbeat_due = True
+
+    def _check_vehicle_faults(self) -> None:
+        flying = self.armed and not self.landed
+        # EKF: without GPS the variances grow past FS_EKF_THRESH within about a second
+        if self.faults.age_s(Fault.GPS, self.t_s) >= 1.0 and not self._ekf_failsafe:
+            self._ekf_failsafe = True
+            self.say(mavlink.MAV_SEVERITY_CRITICAL, "EKF variance")
+            ekf_action = self.params.int("FS_EKF_ACTION")
+            if flying and (self.custom_mode in NEEDS_GPS or ekf_action == 3):
+                self._failsafe_action("land", "EKF Failsafe")
+        # battery: below the level for BATT_LOW_TIMER
+        voltage = self.battery_voltage_v()
+        for level, name, act in (
+            (1, "BATT_LOW_VOLT", "BATT_FS_LOW_ACT"),
+            (2, "BATT_CRT_VOLT", "BATT_FS_CRT_ACT"),
+        ):
+            threshold = self.params[name]
+            if threshold <= 0.0 or voltage >= threshold:
+                self._battery_below_since.pop(level, None)
+                continue
+            since = self._battery_below_since.setdefault(level, self.t_s)
+            if self._battery_failsafe >= level or self.t_s - since < self.params["BATT_LOW_TIMER"]:
+                continue
+            self._battery_failsafe = level
+            kind = "low" if level == 1 else "critical"
+            severity = mavlink.MAV_SEVERITY_WARNING if level == 1 else mavlink.MAV_SEVERITY_CRITICAL
+            used = self.battery.consumed_mah
+            self.say(severity, f"Battery 1 is {kind} {voltage:.2f}V used {used:.0f} mAh")
+            action = BATT_FS_ACTIONS.get(self.params.int(act))
+            if flying and action is not None:
+                self._failsafe_action(action, "Battery failsafe")
+        # RC: no pulses (or the failsafe throttle) -> FS_THR_ENABLE
+        if self.faults.age_s(Fault.RC, self.t_s) >= RC_FS_TIMEOUT_S and not self._rc_failsafe:
+            self._rc_failsafe = True
+            self.say(mavlink.MAV_SEVERITY_WARNING, "Radio Failsafe")
+            action = THR_FS_ACTIONS.get(self.params.int("FS_THR_ENABLE"))
+            if flying and action is not None:
+                self._failsafe_action(action, "Radio Failsafe")
+        # the fence
+        breached = self.fence_breached()
+        if breached and not self._fence_breached and self.armed:
+            self.say(mavlink.MAV_SEVERITY_CRITICAL, "Geofence Breach")
+            action = FENCE_ACTIONS.get(self.params.int("FENCE_ACTION"))
+            if flying and action is not None:
+                self._failsafe_action(action, "Fence")
+        self._fence_breached = breached
+
     # --- the GCS failsafe -----------------------------------------------------------------
 
     def on_peer_heartbeat(self, system_id: int, component_id: int) -> None:
@@ -297,6 +454,7 @@ class ArduPilotAutopilot(Autopilot):
             self.gcs_last_seen_t_s = self.t_s
 
     def check_failsafes(self) -> None:
+        self._check_vehicle_faults()
         if self.t_s < self._next_gcs_check_t_s:
             return
         self._next_gcs_check_t_s = self.t_s + GCS_FAILSAFE_CHECK_PERIOD_S

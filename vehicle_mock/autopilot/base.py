@@ -16,6 +16,8 @@ All state here is world ENU / body FLU. The MAVLink services
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from offboard.control import TiltThrustLimits
@@ -29,6 +31,7 @@ from vehicle_mock.autopilot.cascade import (
     RateControl,
 )
 from vehicle_mock.autopilot.estimator import NoisyEstimator
+from vehicle_mock.autopilot.faults import Fault, InjectedFaults
 from vehicle_mock.autopilot.landed import LandedDetector
 from vehicle_mock.autopilot.navigator import Navigator, OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import ParameterStore
@@ -109,6 +112,7 @@ class Autopilot:
         self._build_controllers()
         self.params.add_listener(self._on_param_changed)
         self.estimator = NoisyEstimator(profile.sensors, self.rng)
+        self.faults = InjectedFaults()
         self.estimate = self._make_estimate()
 
     # --- personality hooks ----------------------------------------------------------
@@ -128,6 +132,17 @@ class Autopilot:
 
     def check_failsafes(self) -> None:
         """Called every rate-loop tick."""
+
+    def on_fault(self, fault: Fault, on: bool) -> None:
+        """A fault was switched (:meth:`inject`); the personality says what it sees."""
+
+    def battery_thresholds(self) -> tuple[float, float, float]:
+        """Remaining fractions of the low / critical / emergency levels."""
+        return 0.15, 0.07, 0.05
+
+    def fence_breached(self) -> bool:
+        """The stack's own fence: breached now (an injected breach, or its geometry)."""
+        return self.faults.on(Fault.FENCE)
 
     def on_peer_heartbeat(self, system_id: int, component_id: int) -> None:
         """A HEARTBEAT from a ground station or a companion (not another autopilot)."""
@@ -239,6 +254,60 @@ class Autopilot:
             return int(mavlink.MAV_LANDED_STATE_LANDING)
         return int(mavlink.MAV_LANDED_STATE_IN_AIR)
 
+    # --- the vehicle's own faults -----------------------------------------------------
+
+    def inject(self, fault: Fault | str, on: bool = True) -> None:
+        """Switch a fault of the vehicle on (or off): the plant or what the autopilot
+        believes changes, and the personality answers as its stack does."""
+        fault = Fault(fault)
+        if not self.faults.set(fault, on, self.t_s):
+            return
+        if fault in (Fault.BATTERY_LOW, Fault.BATTERY_CRITICAL) and on:
+            # the pack sags to just below the level
+            low, critical, _ = self.battery_thresholds()
+            level = low if fault is Fault.BATTERY_LOW else critical
+            self.battery.force_remaining(level - 0.01)
+        self.on_fault(fault, on)
+        self.heartbeat_due = True
+
+    def gps_ok(self) -> bool:
+        return not self.faults.on(Fault.GPS)
+
+    def battery_charge_state(self) -> int:
+        """MAV_BATTERY_CHARGE_STATE of the propulsion pack."""
+        low, critical, emergency = self.battery_thresholds()
+        remaining = self.battery.remaining_fraction
+        if remaining < emergency:
+            return int(mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY)
+        if remaining < critical:
+            return int(mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL)
+        if remaining < low:
+            return int(mavlink.MAV_BATTERY_CHARGE_STATE_LOW)
+        return int(mavlink.MAV_BATTERY_CHARGE_STATE_OK)
+
+    def sensor_faults(self) -> tuple[int, int]:
+        """SYS_STATUS bits: (present besides the standard set, not healthy)."""
+        present = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER if self.has_rc() else 0
+        unhealthy = 0
+        if not self.gps_ok():
+            unhealthy |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
+        if self.faults.on(Fault.RC):
+            unhealthy |= mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+        if self.fence_enabled():
+            present |= mavlink.MAV_SYS_STATUS_GEOFENCE
+            if self.fence_breached():
+                unhealthy |= mavlink.MAV_SYS_STATUS_GEOFENCE
+        if self.battery_charge_state() >= mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL:
+            unhealthy |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        return int(present), int(unhealthy)
+
+    def has_rc(self) -> bool:
+        """An RC receiver is part of the vehicle (SITL: whether it simulates one)."""
+        return False
+
+    def fence_enabled(self) -> bool:
+        return self.faults.on(Fault.FENCE)
+
     def say(self, severity: int, text: str) -> None:
         self.statustexts.append(StatusText(severity, text[:50]))
 
@@ -344,6 +413,8 @@ class Autopilot:
         self.check_failsafes()
         self._select_behaviour()
         rotor_cmd, thrust_n = self._control(dt_s)
+        if self.faults.on(Fault.MOTOR):
+            rotor_cmd = rotor_cmd * self.faults.rotor_scale()  # the rotor is cut
         self.last_thrust_n = thrust_n
         self._update_pump()
         self.plant.step(dt_s, rotor_cmd)
@@ -352,7 +423,12 @@ class Autopilot:
         self.estimate = self._make_estimate()
 
     def _make_estimate(self) -> Estimate:
-        return self.estimator.estimate(self.plant.state, self.t_s)
+        estimate = self.estimator.estimate(self.plant.state, self.t_s)
+        if self.faults.on(Fault.GPS):
+            # dead reckoning: the horizontal position drifts off the truth
+            drifted = estimate.position_enu_m + self.faults.position_drift_m(self.t_s)
+            estimate = dataclasses.replace(estimate, position_enu_m=drifted)
+        return estimate
 
     def _update_landed(self, dt_s: float) -> None:
         """Landed detector, then auto-disarm on the ground."""

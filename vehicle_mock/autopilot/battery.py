@@ -36,6 +36,11 @@ class Battery:
             self.current_a = 0.3
         self.consumed_mah += self.current_a * dt_s / 3.6
 
+    def force_remaining(self, fraction: float) -> None:
+        """The pack at ``fraction`` of its capacity from now on (a sagging pack)."""
+        fraction = min(max(fraction, 0.0), 1.0)
+        self.consumed_mah = (1.0 - fraction) * self.settings.capacity_mah
+
     @property
     def remaining_fraction(self) -> float:
         return max(0.0, 1.0 - self.consumed_mah / self.settings.capacity_mah)

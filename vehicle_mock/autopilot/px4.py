@@ -17,6 +17,7 @@ from offboard.mavlink.modes import (
 )
 from vehicle_mock.autopilot.base import Autopilot
 from vehicle_mock.autopilot.cascade import CascadeGains
+from vehicle_mock.autopilot.faults import Fault
 from vehicle_mock.autopilot.navigator import OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import INT32, REAL32, ParameterStore, ParamSpec
 from vehicle_mock.autopilot.types import (
@@ -86,6 +87,14 @@ OBL_ACTIONS = {
     5: HOLD,
 }
 OBL_TERMINATE, OBL_DISARM = 6, 7
+# GF_ACTION: the mode a geofence breach switches to (1 warns, 4 terminates)
+GF_ACTIONS = {2: HOLD, 3: RTL, 5: LAND}
+# battery warning level -> what commander says (v1.16's events)
+BATTERY_WARNINGS = {
+    1: (mavlink.MAV_SEVERITY_WARNING, "Low battery level, return advised"),
+    2: (mavlink.MAV_SEVERITY_CRITICAL, "Critical battery level, land now"),
+    3: (mavlink.MAV_SEVERITY_EMERGENCY, "Emergency battery level, land immediately"),
+}
 
 FORCE_MAGIC = 21196
 
@@ -179,6 +188,16 @@ def px4_param_specs(
         ParamSpec("SIM_PUMP_ACT", INT32, 1, 1, 6, "DO_SET_ACTUATOR index of the pump"),
         ParamSpec("SIM_PUMP_MAX", REAL32, pump_max_lpm, 0.0, 100.0, "L/min at actuator 1"),
         ParamSpec("SIM_TANK_CAP", REAL32, tank_capacity_l, 0.0, 1000.0, "L"),
+        # the vehicle's own faults and failsafes (v1.16 defaults; rcS sets SYS_FAILURE_EN
+        # 1 in SITL)
+        ParamSpec("SYS_FAILURE_EN", INT32, 1, 0, 1, "MAV_CMD_INJECT_FAILURE accepted"),
+        ParamSpec("COM_LOW_BAT_ACT", INT32, 0, 0, 3, "0 warn, 2 land, 3 return/land"),
+        ParamSpec("BAT_LOW_THR", REAL32, 0.15, 0.12, 0.5),
+        ParamSpec("BAT_CRIT_THR", REAL32, 0.07, 0.05, 0.5),
+        ParamSpec("BAT_EMERGEN_THR", REAL32, 0.05, 0.03, 0.5),
+        ParamSpec("EKF2_NOAID_TOUT", INT32, 5_000_000, 500_000, 10_000_000, "us"),
+        ParamSpec("GF_ACTION", INT32, 2, 0, 5, "0 none, 1 warn, 2 hold, 3 return, 4 term, 5 land"),
+        ParamSpec("GF_MAX_HOR_DIST", REAL32, 0.0, 0.0, 10000.0, "m from home, 0: off"),
     ]
 
 
@@ -201,6 +220,9 @@ class Px4Autopilot(Autopilot):
         self.stream_started_t_s = -math.inf
         self.last_proof_of_life_t_s = -math.inf
         self.no_rc_descend = False
+        self._battery_level = 0  # 0 none, 1 low, 2 critical, 3 emergency (warned)
+        self._navigation_failsafe = False
+        self._fence_breached = False
         super().__init__(plant, params, profile, rng)
 
     # --- hooks ------------------------------------------------------------------------
@@ -290,7 +312,109 @@ class Px4Autopilot(Autopilot):
         long_enough = self.t_s - self.stream_started_t_s >= self.profile.px4.offboard_stream_min_s
         return recent and long_enough
 
+    # --- the vehicle's own faults ----------------------------------------------------
+
+    def battery_thresholds(self) -> tuple[float, float, float]:
+        p = self.params
+        return p["BAT_LOW_THR"], p["BAT_CRIT_THR"], p["BAT_EMERGEN_THR"]
+
+    def fence_enabled(self) -> bool:
+        return self.params["GF_MAX_HOR_DIST"] > 0.0 or super().fence_enabled()
+
+    def fence_breached(self) -> bool:
+        limit = self.params["GF_MAX_HOR_DIST"]
+        if limit > 0.0 and self.armed:
+            offset = self.estimate.position_enu_m[:2] - self.home_enu_m[:2]
+            if float(np.hypot(*offset)) > limit:
+                return True
+        return super().fence_breached()
+
+    def on_fault(self, fault: Fault, on: bool) -> None:
+        if fault is Fault.GPS:
+            # ekf2 stops fusing GNSS at once; the position is dead-reckoned until
+            # EKF2_NOAID_TOUT, then invalid
+            self.say(
+                mavlink.MAV_SEVERITY_WARNING,
+                "GNSS data fusion stopped" if on else "GNSS data fusion started",
+            )
+            self._navigation_failsafe = False
+
+    def _failsafe_to(self, custom_mode: int, why: str) -> None:
+        """Commander's failsafe: the mode, and the message it sends."""
+        self.failsafe_active = True
+        self.say(
+            mavlink.MAV_SEVERITY_CRITICAL,
+            f"Failsafe activated: {why}, switching to {px4_mode_name(custom_mode)}",
+        )
+        self.set_mode(custom_mode)
+        self.heartbeat_due = True
+
+    def _check_vehicle_faults(self) -> None:
+        # battery: the warning level rises only (a pack does not recover in flight)
+        charge = self.battery_charge_state()
+        level = max(0, charge - int(mavlink.MAV_BATTERY_CHARGE_STATE_OK))
+        if level > self._battery_level:
+            self._battery_level = level
+            severity, text = BATTERY_WARNINGS[level]
+            self.say(severity, text)
+            action = self.params.int("COM_LOW_BAT_ACT")
+            if self.armed and not self.landed and level >= 2 and action in (2, 3):
+                # 2: land at critical; 3: return at critical, land at emergency
+                target = RTL if action == 3 and level == 2 else LAND
+                if self.custom_mode != target:
+                    self._failsafe_to(target, "low battery")
+        # GPS: once the dead reckoning has timed out a mode that needs a position lands
+        # (COM_POSCTL_NAVL); OFFBOARD with attitude setpoints needs none
+        timeout_s = self.params["EKF2_NOAID_TOUT"] * 1e-6
+        if (
+            self.faults.age_s(Fault.GPS, self.t_s) >= timeout_s
+            and not self._navigation_failsafe
+            and self.armed
+            and self.mode.kind in (ModeKind.HOLD, ModeKind.POSITION, ModeKind.RTL)
+        ):
+            self._navigation_failsafe = True
+            self._failsafe_to(LAND, "no valid position estimate")
+        # the geofence (GF_ACTION)
+        breached = self.fence_breached()
+        if breached and not self._fence_breached and self.armed:
+            self.say(
+                mavlink.MAV_SEVERITY_CRITICAL,
+                "Geofence violation: exceeding maximum distance to Home",
+            )
+            fence_mode = GF_ACTIONS.get(self.params.int("GF_ACTION"))
+            if fence_mode is not None and self.custom_mode != fence_mode:
+                self._failsafe_to(fence_mode, "geofence breached")
+            elif self.params.int("GF_ACTION") == 4:
+                self.terminate()
+        self._fence_breached = breached
+
+    def _inject_failure(self, p: tuple[float, ...]) -> int:
+        """MAV_CMD_INJECT_FAILURE (420): what v1.16's simulator side honours."""
+        R = mavlink
+        if self.params.int("SYS_FAILURE_EN") != 1:
+            self.say(R.MAV_SEVERITY_WARNING, "Failure injection disabled")
+            return MavResult.DENIED
+        unit = int(p[0]) if math.isfinite(p[0]) else -1
+        kind = int(p[1]) if math.isfinite(p[1]) else -1
+        if kind not in (R.FAILURE_TYPE_OK, R.FAILURE_TYPE_OFF):
+            return MavResult.UNSUPPORTED
+        off = kind == R.FAILURE_TYPE_OFF
+        if unit == R.FAILURE_UNIT_SENSOR_GPS:
+            self.inject(Fault.GPS, off)
+            return MavResult.ACCEPTED
+        if unit == R.FAILURE_UNIT_SYSTEM_BATTERY:
+            # battery_simulator: "off" forces the empty-cell voltage
+            if off:
+                self.battery.force_remaining(0.0)
+            return MavResult.ACCEPTED
+        if unit == R.FAILURE_UNIT_SYSTEM_MOTOR:
+            # v1.16 only edits the esc_status the failure detector reads: the output is
+            # not cut (cut a rotor in the plant instead: Autopilot.inject("motor"))
+            return MavResult.ACCEPTED
+        return MavResult.UNSUPPORTED
+
     def check_failsafes(self) -> None:
+        self._check_vehicle_faults()
         if self.custom_mode != OFFBOARD or not self.armed:
             return
         if self.t_s - self.last_proof_of_life_t_s > self.params["COM_OF_LOSS_T"]:
@@ -457,6 +581,8 @@ class Px4Autopilot(Autopilot):
         if command == R.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
             # 0: nothing for the autopilot; a simulated reboot is not offered
             return MavResult.ACCEPTED if int(p[0]) == 0 else MavResult.DENIED
+        if command == R.MAV_CMD_INJECT_FAILURE:
+            return self._inject_failure(p)
         if command == R.MAV_CMD_DO_SET_ACTUATOR:
             index = self.params.int("SIM_PUMP_ACT") - 1
             value = p[index]

@@ -177,7 +177,9 @@ class TelemetryEncoder:
             | MSG.MAV_SYS_STATUS_SENSOR_BATTERY
             | MSG.MAV_SYS_STATUS_PREARM_CHECK
         )
-        health = sensors & ~MSG.MAV_SYS_STATUS_PREARM_CHECK
+        present, unhealthy = ap.sensor_faults()
+        sensors |= present
+        health = sensors & ~MSG.MAV_SYS_STATUS_PREARM_CHECK & ~unhealthy
         if ap.prearm_ok():
             health |= MSG.MAV_SYS_STATUS_PREARM_CHECK
         battery = ap.battery.state()
@@ -213,6 +215,8 @@ class TelemetryEncoder:
                 int(battery.consumed_mah),
                 -1,
                 round(battery.remaining_fraction * 100),
+                0,
+                ap.battery_charge_state(),
             )
         ]
         if ap.tank_battery_monitor():
