@@ -373,12 +373,18 @@ class FailsafeConfig(StrictModel):
     on_rc_lost: HandBackAction = "return"
     on_autopilot_fence: HandBackAction = "return"
     on_motor_failure: HandBackAction = "land"  # and a failsafe of no stated reason
+    # an estimator reset mid-flight (EKF reset, GPS switch): the local position steps by
+    # more than position_jump_m beyond what the velocity explains between two samples.
+    # reanchor: the flight goes on in the frame it had (the step is taken out of the
+    # position, the reference stays where it was over the ground); hold / land: hand back
+    on_position_reset: Literal["reanchor", "hold", "land"] = "reanchor"
+    position_jump_m: float = Field(1.0, gt=0.0, le=100.0)
     # the flight envelope, judged on the vehicle's measured state (not our setpoint,
     # which the setpoint guard already bounds): beyond any limit for its time, the
     # flight is handed back with on_control_fault and ends "control_fault".
     # The vehicle's tilt from level; None: limits.max_tilt_deg + 15 degrees
     max_vehicle_tilt_deg: float | None = Field(None, gt=0.0, le=90.0)
-    vehicle_tilt_s: float = Field(0.2, ge=0.0, le=5.0)
+    vehicle_tilt_s: float = Field(0.05, ge=0.0, le=5.0)
     # the measured thrust axis against the one of the attitude setpoint we sent (the
     # autopilot lags it by ~0.2 s; a sustained error means it does not follow)
     max_attitude_error_deg: float = Field(30.0, gt=0.0, le=180.0)

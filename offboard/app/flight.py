@@ -57,7 +57,7 @@ from offboard.profile import Profile
 logger = logging.getLogger(__name__)
 
 # events the operator must see in the log as well as in the record
-WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe"})
+WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe", "position_reset"})
 
 
 class Flight:

@@ -188,7 +188,8 @@ class _Memory:
     stream_t0: float | None = None
     t0: float | None = None
     armed_once: bool = False
-    not_engaged_since: float | None = None
+    not_engaged_since: float | None = None  # wall
+    not_engaged_since_now: float = 0.0  # the loop clock, at the same moment
     touchdown_since: float | None = None
     contact_at: float | None = None
     landed_at: float | None = None
@@ -338,15 +339,22 @@ class FlightSupervisor:
         if not snap.engaged or snap.armed is False:
             if m.not_engaged_since is None:
                 m.not_engaged_since = snap.wall_s
+                m.not_engaged_since_now = snap.now
+            # a failsafe the heartbeat announces gives its reason a moment to arrive
+            # (the mode change comes at once, SYS_STATUS and STATUSTEXT just after)
+            unexplained = vehicle_fault is not None and vehicle_fault.fault is VehicleFault.FAILSAFE
+            waited_s = max(snap.now - m.not_engaged_since_now, snap.wall_s - m.not_engaged_since)
+            if unexplained and waited_s <= TAKEOVER_GRACE_S:
+                vehicle_fault = None  # within the grace: flying on, as for a blip
+            if vehicle_fault is not None and m.landed_at is None:
+                # the autopilot took over for its own reason (no blip to forgive): it has
+                # the vehicle, nothing is sent to it (no mode command, no re-engage)
+                return self.hand_back(
+                    None,
+                    f"autopilot took over (mode {snap.mode_name}): {vehicle_fault.reason}",
+                    FAULT_OUTCOMES[vehicle_fault.fault],
+                )
             if snap.wall_s - m.not_engaged_since > TAKEOVER_GRACE_S and m.landed_at is None:
-                if vehicle_fault is not None:
-                    # the autopilot took over for its own reason: it has the vehicle,
-                    # nothing is sent to it (no mode command, no re-engage)
-                    return self.hand_back(
-                        None,
-                        f"autopilot took over (mode {snap.mode_name}): {vehicle_fault.reason}",
-                        FAULT_OUTCOMES[vehicle_fault.fault],
-                    )
                 return self.hand_back(
                     None,
                     f"pilot or autopilot took over (mode {snap.mode_name})",

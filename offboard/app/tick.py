@@ -145,6 +145,11 @@ class FlightTick:
         # reference position flown (None: none yet)
         self._q_sent: np.ndarray | None = None
         self._ref_position: np.ndarray | None = None
+        # estimator resets taken out of the position (None: none yet), and the last
+        # fresh sample the next one is judged against
+        self.position_shift_enu_m: np.ndarray | None = None
+        self._last_sample: VehicleState | None = None
+        self._pending_events: list[tuple[str, str]] = []
 
     def _profile_pump_flow(self, on: bool, ground_speed_mps: float) -> float:
         return self.profile.tank.pump_flow_lpm if on else 0.0
@@ -152,8 +157,24 @@ class FlightTick:
     # --- the tick -------------------------------------------------------------------------
 
     def update(self, inp: TickInput) -> TickOutput:
+        reset = self._reanchor(inp) if inp.snapshot.telemetry_fresh else None
+        if self.position_shift_enu_m is not None:
+            shifted = inp.state.position_enu_m - self.position_shift_enu_m
+            inp = dataclasses.replace(
+                inp, state=dataclasses.replace(inp.state, position_enu_m=shifted)
+            )
         snap, state = inp.snapshot, inp.state
         supervisor = self.supervisor
+        if reset is not None:
+            action = self.profile.failsafe.on_position_reset
+            if action == "reanchor":
+                self._pending_events.append(("position_reset", f"{reset}: re-anchored"))
+            else:
+                self._pending_events.append(("position_reset", reset))
+                reason = f"estimator reset: {reset}"
+                out = self._hand_back(action, reason, outcome=Outcome.VEHICLE_NAVIGATION)
+                self._events(out, self._take_pending())
+                return out
         if snap.telemetry_fresh:
             self._advance_clock(snap.now)
         self.flight_time_s = supervisor.flight_time_s(snap.now)
@@ -170,6 +191,7 @@ class FlightTick:
             snap = self._with_plan(snap, state, plan, mass)
         decision = supervisor.step(snap)
         out = TickOutput(decision, self.flight_time_s, supervisor.phase.value, mass)
+        self._events(out, self._take_pending())
         self._events(out, decision.events)
         do = decision.do
         if do in (Do.SKIP, Do.HAND_BACK):
@@ -229,6 +251,35 @@ class FlightTick:
         self.flight_time_s = 0.0
 
     # --- pieces -----------------------------------------------------------------------
+
+    def _reanchor(self, inp: TickInput) -> str | None:
+        """An estimator reset: the position (as reported) stepped by more than
+        ``failsafe.position_jump_m`` beyond what the velocity explains since the last
+        sample. The step goes into :attr:`position_shift_enu_m` (the flight goes on in
+        the frame it had: the reference stays where it was over the ground, no lunge);
+        returns what happened, for the record."""
+        state, last = inp.state, self._last_sample
+        if last is not None and state.vehicle_time_s == last.vehicle_time_s:
+            return None  # the same sample again
+        self._last_sample = state
+        if last is None or not self.supervisor.flying:
+            return None
+        dt = state.vehicle_time_s - last.vehicle_time_s
+        if not (math.isfinite(dt) and 0.0 < dt < 1.0):
+            return None  # a gap the telemetry timeout judges
+        mean_velocity = 0.5 * (state.velocity_enu_mps + last.velocity_enu_mps)
+        step = state.position_enu_m - last.position_enu_m - mean_velocity * dt
+        jump = float(np.linalg.norm(step))
+        if not (math.isfinite(jump) and jump > self.profile.failsafe.position_jump_m):
+            return None
+        shift = np.zeros(3) if self.position_shift_enu_m is None else self.position_shift_enu_m
+        self.position_shift_enu_m = shift + step
+        e, n, u = (float(v) for v in step)
+        return f"position stepped {jump:.2f} m (E {e:+.2f}, N {n:+.2f}, U {u:+.2f})"
+
+    def _take_pending(self) -> list[tuple[str, str]]:
+        events, self._pending_events = self._pending_events, []
+        return events
 
     def _advance_clock(self, now: float) -> None:
         """The one dt of this tick, from the loop clock, bounded around the period."""
@@ -369,9 +420,13 @@ class FlightTick:
         return out
 
     def _hand_back(
-        self, action: str | None, reason: str, out: TickOutput | None = None
+        self,
+        action: str | None,
+        reason: str,
+        out: TickOutput | None = None,
+        outcome: Outcome = Outcome.HANDED_BACK,
     ) -> TickOutput:
-        decision = self.supervisor.hand_back(action, reason)
+        decision = self.supervisor.hand_back(action, reason, outcome)
         self.pump_on = False  # the edge switches it off with the hand-back, whatever it believes
         if out is None:
             return TickOutput(decision, self.flight_time_s, self.supervisor.phase.value)

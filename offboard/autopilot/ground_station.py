@@ -40,6 +40,7 @@ EVENT_SEVERITY = {
     "refused": mav.MAV_SEVERITY_CRITICAL,  # the flight will not start
     "watchdog": mav.MAV_SEVERITY_CRITICAL,
     "tank_fault": mav.MAV_SEVERITY_WARNING,
+    "position_reset": mav.MAV_SEVERITY_WARNING,  # an estimator reset, re-anchored
     "completed": mav.MAV_SEVERITY_NOTICE,
     "touchdown": mav.MAV_SEVERITY_INFO,
     "disarmed": mav.MAV_SEVERITY_INFO,

@@ -286,6 +286,7 @@ class VehicleLink:
             text = StatusText(int(msg.severity), str(msg.text).rstrip("\x00"), now)
             self.status_texts.append(text)
             logger.info("autopilot: %s", text.text)
+            self.decoder.handle(msg, now)  # the vehicle-fault monitor reads them too
             self._notify("statustext", msg)
             return
         part = self.decoder.handle(msg, now)

@@ -69,7 +69,7 @@ def test_a_vehicle_rolled_past_the_tilt_limit_is_handed_back_with_its_own_outcom
     assert out.decision.outcome.exit_code == 7  # its own code
     assert out.decision.action == "hold"  # make_profile: failsafe.on_control_fault
     assert "tilt" in out.decision.reason
-    # within the profile's time beyond the limit (0.2 s) and a tick or two
+    # within the profile's time beyond the limit (0.05 s) and a tick or two
     assert t - t_roll <= tick.profile.failsafe.vehicle_tilt_s + 3 * PERIOD_S
     assert out.target is None and out.command is None  # nothing more is sent
     assert tick.pump_on is False
@@ -86,7 +86,7 @@ def test_a_tilt_within_the_limit_flies_on():
 def test_a_short_tilt_spike_is_not_a_fault():
     tick = make_tick()
     _, t0 = take_off(tick)
-    spike = (t0 + 0.3, t0 + 0.3 + 0.1)  # 0.1 s, below failsafe.vehicle_tilt_s
+    spike = (t0 + 0.3, t0 + 0.3 + 0.03)  # 0.03 s, below failsafe.vehicle_tilt_s
     out, _ = fly_until_hand_back(
         tick, t0, lambda t: rolled(math.radians(70.0) if spike[0] <= t < spike[1] else 0.0, t), 1.0
     )
@@ -94,7 +94,8 @@ def test_a_short_tilt_spike_is_not_a_fault():
 
 
 def test_a_position_far_off_the_reference_is_handed_back():
-    tick = make_tick()
+    # a step this size is an estimator reset to the jump detector: judged here alone
+    tick = make_tick(make_profile("failsafe.position_jump_m=100"))
     _, t0 = take_off(tick)
     # 40 m off the hover reference (the campaign's cross-track error), level
     out, t = fly_until_hand_back(tick, t0, lambda t: rolled(0.0, t, x=40.0 if t > t0 + 0.2 else 0))

@@ -161,10 +161,11 @@ def test_the_autopilot_taking_over_for_its_reason_gets_nothing_sent():
     sup = in_flight()
     low = CASES["battery_low"][0]
     taken = {**FLYING, "engaged": False, "mode_name": "AUTO.RTL"}
-    # the mode change and the reason arrive together; the grace is wall time
+    # the mode change first, then the reason: a blip is forgiven for the grace (wall
+    # time), a reason ends the flight at once
     first = sup.step(snap(11.0, **taken, health=HEALTHY))
-    assert first.do is Do.FLY  # within the grace: a mode blip is forgiven
-    decision = sup.step(snap(11.2, **taken, health=low))
+    assert first.do is Do.FLY
+    decision = sup.step(snap(11.01, **taken, health=low))
     assert decision.do is Do.HAND_BACK
     assert decision.action is None
     assert decision.outcome is Outcome.VEHICLE_BATTERY_LOW
@@ -199,3 +200,24 @@ def test_the_decoder_reads_what_the_autopilot_reports():
     assert health.estimator_flags == mav.ESTIMATOR_ATTITUDE
     assert health.battery_charge_state == 3
     assert health.texts == (StatusText(1.5, mav.MAV_SEVERITY_CRITICAL, "GPS lost"),)
+
+
+def test_a_failsafe_the_heartbeat_announces_waits_a_moment_for_its_reason():
+    """The mode change and MAV_STATE_CRITICAL come in the immediate HEARTBEAT, the
+    reason (SYS_STATUS, STATUSTEXT) just after: the outcome names the reason."""
+    sup = in_flight()
+    taken = {**FLYING, "engaged": False, "mode_name": "AUTO.LOITER"}
+    critical = dataclasses.replace(HEALTHY, system_status=mav.MAV_STATE_CRITICAL)
+    assert sup.step(snap(11.0, **taken, health=critical)).do is Do.FLY
+    fence = dataclasses.replace(CASES["fence"][0], system_status=mav.MAV_STATE_CRITICAL)
+    decision = sup.step(snap(11.05, **taken, health=fence))
+    assert decision.outcome is Outcome.VEHICLE_FENCE and decision.action is None
+
+
+def test_a_failsafe_that_never_says_why_ends_after_the_grace():
+    sup = in_flight()
+    taken = {**FLYING, "engaged": False, "mode_name": "AUTO.LOITER"}
+    critical = dataclasses.replace(HEALTHY, system_status=mav.MAV_STATE_CRITICAL)
+    assert sup.step(snap(11.0, **taken, health=critical)).do is Do.FLY
+    decision = sup.step(snap(11.2, **taken, health=critical))
+    assert decision.outcome is Outcome.AUTOPILOT_FAILSAFE and decision.action is None
