@@ -175,7 +175,14 @@ class Flight:
         result: FlightResult
         try:
             compile_s = self.compile_kernels()
-            recorder.summary["compile_s"] = round(compile_s, 3)
+            # what a checkpoint summary (a companion killed in flight) says of the flight
+            recorder.summary.update(
+                profile=profile.name,
+                connect=self.url,
+                controller=self.controller_kind,
+                clock=self.clock_mode,
+                compile_s=round(compile_s, 3),
+            )
             recorder.event(0.0, "compile", f"control kernels ready in {compile_s:.2f} s")
             logger.info("control kernels ready in %.2f s", compile_s)
             tlog = recorder.tlog_path if profile.record.tlog else None
@@ -421,6 +428,7 @@ class Flight:
         values["round_trip_ms"] = self._link_monitor.round_trip_s * 1e3
         if self.recorder is not None:
             self.recorder.row(**values)
+            self.recorder.checkpoint(time.monotonic())
         self.stats.record(period_s, age_s, compute_s)
 
     # --- side tasks -------------------------------------------------------------------

@@ -23,6 +23,7 @@ import io
 import json
 import logging
 import math
+import os
 import queue
 import threading
 import time
@@ -46,6 +47,10 @@ ROW_QUEUE_SIZE = 4096
 # the writer thread gathers this long's rows into one write (not woken per row)
 BATCH_S = 0.1
 FileOpener = Callable[[Path, str], IO[Any]]
+# the summary is written as the flight goes, this often (wall seconds)
+CHECKPOINT_S = 1.0
+# the outcome a checkpoint summary carries (the flight was still going)
+IN_FLIGHT = "in_flight"
 
 
 def open_file(path: Path, mode: str) -> IO[Any]:
@@ -66,7 +71,9 @@ class RecordWriter:
         self.rows_written = 0
         self.rows_dropped = 0
         self.stopped_reason: str | None = None
-        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue(queue_size)
+        self._queue: queue.Queue[tuple[Any, ...] | Callable[[], None] | None] = queue.Queue(
+            queue_size
+        )
         self._handle: IO[Any] | None = None
         try:
             self._handle = opener(path, "w")
@@ -100,13 +107,24 @@ class RecordWriter:
                 self._handle.close()
             self._handle = None
 
+    def put_task(self, task: Callable[[], None]) -> None:
+        """Run ``task`` on the writer thread after the rows queued before it (dropped,
+        not waited for, when the queue is full: the next one comes)."""
+        if self.stopped_reason is None:
+            with contextlib.suppress(queue.Full):
+                self._queue.put_nowait(task)
+
     def _run(self) -> None:
         while True:
             row = self._queue.get()
             if row is None:
                 break
+            if callable(row):
+                row()
+                continue
             batch = [row]
             time.sleep(BATCH_S)  # let the batch gather
+            task = None
             while len(batch) < 1024:
                 try:
                     more = self._queue.get_nowait()
@@ -115,8 +133,13 @@ class RecordWriter:
                 if more is None:
                     self._write(batch)
                     return
+                if callable(more):
+                    task = more
+                    break
                 batch.append(more)
             self._write(batch)
+            if task is not None:
+                task()
 
     def _write(self, batch: list[tuple[Any, ...]]) -> None:
         if self._handle is None:
@@ -200,6 +223,46 @@ class FlightRecorder:
         self.summary: dict[str, Any] = {}
         self.writer = RecordWriter(folder / "flight.csv", COLUMNS, opener)
         self.problems: list[str] = []  # what of the record could not be written
+        self._checkpoint_s = -math.inf
+        self._checkpoint_problem: str | None = None
+
+    def checkpoint(self, now_s: float) -> None:
+        """The summary as the flight goes (every :data:`CHECKPOINT_S`), so a companion
+        that dies (power cut, SIGKILL) leaves one that reads back: outcome "in_flight",
+        the events so far. Formed here, written by the writer thread (atomically)."""
+        if now_s - self._checkpoint_s < CHECKPOINT_S:
+            return
+        self._checkpoint_s = now_s
+        summary = {
+            **self.summary,
+            "outcome": IN_FLIGHT,
+            "reason": "the companion stopped before it finished the record (power cut, kill)",
+            "events": list(self.events),
+            "record": {"rows_written": self.writer.rows_written, "checkpoint": True},
+        }
+        text = json.dumps(_jsonable(summary), indent=2)
+
+        def write() -> None:
+            self._write_summary(text)
+
+        self.writer.put_task(write)
+
+    def _write_summary(self, text: str) -> str | None:
+        """``summary.json`` replaced whole (a kill mid-write leaves the previous one);
+        the problem, if it could not be written."""
+        final = self.folder / "summary.json"
+        part = final.with_name("summary.json.part")
+        try:
+            with self.opener(part, "w") as handle:
+                handle.write(text)
+                handle.flush()
+            os.replace(part, final)
+        except (OSError, ValueError) as exc:
+            if self._checkpoint_problem is None:
+                self._checkpoint_problem = f"summary.json: {exc}"
+                logger.error("summary checkpoint: %s", exc)
+            return f"summary.json: {exc}"
+        return None
 
     def check_writable(self) -> str | None:
         """Before arming: None if the record is being written, else why not."""
@@ -214,17 +277,23 @@ class FlightRecorder:
         """A written record folder read back (``summary.json``, ``flight.csv``)."""
         recorder = cls.__new__(cls)
         recorder.folder = Path(folder)
-        recorder.summary = json.loads((recorder.folder / "summary.json").read_text())
+        summary_path = recorder.folder / "summary.json"
+        if summary_path.is_file():
+            recorder.summary = json.loads(summary_path.read_text())
+        elif (recorder.folder / "flight.csv").is_file():
+            # the companion died before its first checkpoint: the rows still read back
+            recorder.summary = {"outcome": "unknown", "reason": "no summary.json"}
+        else:
+            raise FileNotFoundError(f"{recorder.folder}: neither summary.json nor flight.csv")
         recorder.events = list(recorder.summary.get("events", []))
         recorder.rows = []
         csv_path = recorder.folder / "flight.csv"
         if csv_path.is_file():
-            with csv_path.open(newline="") as handle:
-                reader = csv.DictReader(handle)
-                for line in reader:
-                    recorder.rows.append(
-                        tuple(_parse(name, line.get(name, "")) for name in COLUMNS)
-                    )
+            text = csv_path.read_text()
+            if text and not text.endswith("\n"):
+                text = text[: text.rfind("\n") + 1]  # a row cut short by a kill mid-write
+            for line in csv.DictReader(io.StringIO(text, newline="")):
+                recorder.rows.append(tuple(_parse(name, line.get(name, "")) for name in COLUMNS))
         return recorder
 
     def redraw(self, path: Path | None = None) -> Path | None:
@@ -340,11 +409,9 @@ class FlightRecorder:
             "rows_dropped": self.writer.rows_dropped,
             "problems": list(self.problems),
         }
-        try:
-            with self.opener(self.folder / "summary.json", "w") as handle:
-                handle.write(json.dumps(_jsonable(self.summary), indent=2))
-        except (OSError, ValueError) as exc:
-            self.problems.append(f"summary.json: {exc}")
+        problem = self._write_summary(json.dumps(_jsonable(self.summary), indent=2))
+        if problem is not None:
+            self.problems.append(problem)
         return self.folder
 
     def tracking_errors(self, phases: tuple[str, ...] = ("mission",)) -> dict[str, float]:

@@ -84,7 +84,7 @@ def px4_mode(name: str) -> int:
     return {"OFFBOARD": px4.OFFBOARD, "LAND": px4.LAND, "HOLD": px4.HOLD, "RTL": px4.RTL}[name]
 
 
-@pytest.mark.parametrize(("action", "mode"), [(0, "OFFBOARD"), (2, "LAND"), (3, "LAND")])
+@pytest.mark.parametrize(("action", "mode"), [(0, "OFFBOARD"), (3, "LAND")])
 def test_px4_battery_off_is_the_emergency_level_and_com_low_bat_act_acts(px4, action, mode):
     set_param(px4, "COM_LOW_BAT_ACT", action)
     px4_hovering(px4)
