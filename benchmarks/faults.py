@@ -4,7 +4,11 @@ handed back (or the flight completed) and the record intact?
 Each probe flies (or exercises) the offboard process in-process against the mock
 (``configs/mock/fast-test``, lockstep) with one fault: spoofers and floods on other
 ports, a lossy and slow link (a UDP relay), lost COMMAND_ACKs at hand-back, a disk
-that fills up, SIGHUP and a double Ctrl-C, hostile MQTT payloads, broken profiles.
+that fills up, SIGHUP and a double Ctrl-C, hostile MQTT payloads, broken profiles;
+and the vehicle failing under the flight (GPS loss, battery low / critical, RC loss,
+the autopilot's fence, a motor cut in the plant), injected mid-pass the way each
+stack takes it (tests/offboard/faults/vehicle.py): the last setpoint and the pump
+off within 0.5 s of the injection, never re-engaged, the class's outcome.
 
     python benchmarks/faults.py [--json OUT.json] [--only NAME ...]
 
@@ -38,6 +42,16 @@ from offboard.tank.mqtt import MqttTankSource  # noqa: E402
 from tests.offboard.faults.disk import FullDisk  # noqa: E402
 from tests.offboard.faults.relay import UdpRelay  # noqa: E402
 from tests.offboard.faults.test_inputs import BROKEN, _sim_dict, _with  # noqa: E402
+from tests.offboard.faults.vehicle import (  # noqa: E402
+    ardupilot_battery_low,
+    fence_breach,
+    motor_cut,
+    px4_battery_off,
+    px4_gps_loss,
+    sag_to,
+    set_param,
+    vehicle_fault_flight,
+)
 from tests.offboard.faulty_endpoint import FaultInjector  # noqa: E402
 from tests.offboard.mock_harness import (  # noqa: E402
     SHORT_PASS,
@@ -363,6 +377,106 @@ async def broken_profiles(tmp: Path) -> tuple[bool, str]:
     return not wrong, f"{len(BROKEN) - len(wrong)}/{len(BROKEN)} one-line errors" + (
         f"; wrong: {wrong[:3]}" if wrong else ""
     )
+
+
+# --- the vehicle itself fails (issue 24): the autopilot's own failsafes ----------------
+
+
+def _vehicle_probe(
+    personality: str,
+    inject: Callable[[object], None],
+    outcomes: set[Outcome],
+    params: dict[str, float] | None = None,
+    from_declaration: bool = False,
+) -> Probe:
+    async def probe_fn(tmp: Path) -> tuple[bool, str]:
+        run = await vehicle_fault_flight(
+            tmp, personality, inject, params=params, from_declaration=from_declaration
+        )
+        return run.judge(outcomes)
+
+    return probe_fn
+
+
+def _ardupilot_motor_cut(vehicle) -> None:
+    vehicle.ap.params.set("SIM_ENGINE_MUL", 0.0, persist=False)
+    vehicle.ap.params.set("SIM_ENGINE_FAIL", 1, persist=False)
+
+
+ENVELOPE = {Outcome.CONTROL_FAULT, Outcome.VEHICLE_MOTOR}
+VEHICLE_PROBES: dict[str, Probe] = {
+    # PX4: MAV_CMD_INJECT_FAILURE for GPS and battery (SYS_FAILURE_EN 1, as in SITL)
+    "px4_gps_loss": _vehicle_probe("px4", px4_gps_loss, {Outcome.VEHICLE_NAVIGATION}),
+    "px4_battery_off_lands": _vehicle_probe(
+        "px4", px4_battery_off, {Outcome.VEHICLE_BATTERY_CRITICAL}, {"COM_LOW_BAT_ACT": 3}
+    ),
+    "px4_battery_low_warns": _vehicle_probe(
+        "px4", sag_to("battery_low"), {Outcome.VEHICLE_BATTERY_LOW}
+    ),
+    "px4_fence_holds": _vehicle_probe("px4", fence_breach, {Outcome.VEHICLE_FENCE}),
+    "px4_motor_cut_in_the_plant": _vehicle_probe("px4", motor_cut, ENVELOPE),
+    # ArduCopter SITL's SIM_* injections
+    "ardupilot_gps_loss": _vehicle_probe(
+        "ardupilot", set_param("SIM_GPS1_ENABLE", 0), {Outcome.VEHICLE_NAVIGATION}
+    ),
+    "ardupilot_battery_low_rtl": _vehicle_probe(
+        "ardupilot",
+        ardupilot_battery_low,
+        {Outcome.VEHICLE_BATTERY_LOW},
+        {"BATT_LOW_TIMER": 1, "BATT_FS_LOW_ACT": 2},
+        from_declaration=True,  # "Battery 1 is low" after BATT_LOW_TIMER
+    ),
+    "ardupilot_rc_loss": _vehicle_probe(
+        "ardupilot", set_param("SIM_RC_FAIL", 1), {Outcome.VEHICLE_RC_LOST}
+    ),
+    "ardupilot_fence": _vehicle_probe("ardupilot", fence_breach, {Outcome.VEHICLE_FENCE}),
+    "ardupilot_motor_cut": _vehicle_probe("ardupilot", _ardupilot_motor_cut, ENVELOPE),
+}
+PROBES.update(VEHICLE_PROBES)
+
+
+@probe
+async def estimator_reset_mid_line(tmp: Path) -> tuple[bool, str]:
+    """The EKF's local position steps 4 m (a GPS switch) mid-line: re-anchored, no lunge
+    (the vehicle's true track stays on the line)."""
+    step = (3.0, -2.5, 0.0)
+    profile = _pass_profile()
+    async with running_mock("px4", tmp) as (vehicle, _runner, url):
+        flight = Flight(profile, _options(tmp, url))
+        task = asyncio.create_task(flight.run())
+        await wait_for(lambda: flight.flight_time_s > 6.0, timeout_s=120.0)
+        vehicle.ap.reset_position_estimate(step)
+        worst = 0.0
+        t_reset = flight.flight_time_s
+        while not task.done() and flight.flight_time_s < t_reset + 3.0:
+            await asyncio.sleep(0.01)
+            tick = flight.tick
+            if tick is not None and tick.plan is not None:
+                ref = tick.plan.sample(flight.flight_time_s).position_enu_m
+                worst = max(worst, float(math.dist(vehicle.plant.state.position_enu_m, ref)))
+        result = await task
+    resets = [e for e in result.summary.get("events", []) if e["kind"] == "position_reset"]
+    held = result.outcome is Outcome.COMPLETED and len(resets) == 1 and worst < 0.5
+    seen = resets[0]["text"] if resets else "no reset seen"
+    return held, (
+        f"{result.outcome.value}: {result.reason}; {seen}; the true track within "
+        f"{worst:.2f} m of the reference for 3 s after it"
+    )
+
+
+@probe
+async def power_cut_sigkill_mid_pass(tmp: Path) -> tuple[bool, str]:
+    """offboard (a process of its own) killed by SIGKILL mid-pass: the record reads back
+    (the same check as tests/offboard/faults/test_power_cut.py)."""
+    from tests.offboard.faults.test_power_cut import (
+        test_sigkill_mid_flight_leaves_a_record_that_reads_back as power_cut,
+    )
+
+    try:
+        await asyncio.to_thread(power_cut, tmp)
+    except AssertionError as exc:
+        return False, f"record incomplete: {exc}"
+    return True, "CSV whole to its last row, tlog parseable, in-flight summary, report drawn"
 
 
 async def run(names: list[str]) -> dict:

@@ -21,6 +21,7 @@ PURE_CORES = ("offboard/control", "offboard/estimation", "offboard/missions", "v
 # the flight's decisions and its control tick, kept apart from the asyncio glue around them
 PURE_APP_MODULES = (
     "offboard/app/supervisor.py",
+    "offboard/app/vehicle_faults.py",
     "offboard/app/step.py",
     "offboard/app/plan.py",
     "offboard/app/tick.py",
@@ -36,6 +37,7 @@ PURE_IMPORTS = (
     "offboard.wire",
     "offboard.app.tick",
     "offboard.app.supervisor",
+    "offboard.app.vehicle_faults",
     "offboard.app.step",
     "offboard.app.plan",
     "offboard.control",

@@ -270,6 +270,17 @@ class Autopilot:
         self.on_fault(fault, on)
         self.heartbeat_due = True
 
+    def reset_position_estimate(self, step_enu_m: np.ndarray) -> None:
+        """An estimator reset: the local position steps by ``step_enu_m`` from now on
+        (the vehicle does not move; what the autopilot reports of it does)."""
+        self.faults.position_reset_enu_m = self.faults.position_reset_enu_m + np.asarray(
+            step_enu_m, dtype=float
+        )
+        self.navigator.hold_position_enu_m = self.navigator.hold_position_enu_m + np.asarray(
+            step_enu_m, dtype=float
+        )
+        self.estimate = self._make_estimate()
+
     def gps_ok(self) -> bool:
         return not self.faults.on(Fault.GPS)
 
@@ -424,10 +435,14 @@ class Autopilot:
 
     def _make_estimate(self) -> Estimate:
         estimate = self.estimator.estimate(self.plant.state, self.t_s)
+        offset = self.faults.position_reset_enu_m
         if self.faults.on(Fault.GPS):
             # dead reckoning: the horizontal position drifts off the truth
-            drifted = estimate.position_enu_m + self.faults.position_drift_m(self.t_s)
-            estimate = dataclasses.replace(estimate, position_enu_m=drifted)
+            offset = offset + self.faults.position_drift_m(self.t_s)
+        if np.any(offset):
+            estimate = dataclasses.replace(
+                estimate, position_enu_m=estimate.position_enu_m + offset
+            )
         return estimate
 
     def _update_landed(self, dt_s: float) -> None:

@@ -39,6 +39,9 @@ class InjectedFaults:
 
     since_s: dict[Fault, float] = field(default_factory=dict)
     failed_rotor: int = 0  # MOTOR: which rotor (0-based, PX4 order)
+    # the estimator's resets so far (an EKF reset, a GPS switch): its local position
+    # stepped by this, for good
+    position_reset_enu_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     _drift_direction: np.ndarray = field(default_factory=lambda: np.array([0.6, 0.8, 0.0]))
 
     def on(self, fault: Fault) -> bool:
