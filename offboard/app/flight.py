@@ -48,6 +48,7 @@ from offboard.app.tick import EMPTY_TANK_L, FlightTick, TickInput, TickOutput
 from offboard.app.timing import LoopClock, LoopStats, set_realtime_priority
 from offboard.autopilot import AutopilotDriver, PreflightRefused, VehicleLink
 from offboard.autopilot.link import LinkMonitor
+from offboard.autopilot.telemetry import TelemetryDecoder
 from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import TankMassEstimator
@@ -56,6 +57,8 @@ from offboard.profile import Profile
 
 logger = logging.getLogger(__name__)
 
+# the autopilot's ATTITUDE_TARGET counts this long (wall) for the flight envelope
+ATTITUDE_TARGET_FRESH_S = 0.5
 # events the operator must see in the log as well as in the record
 WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe", "position_reset"})
 
@@ -335,6 +338,7 @@ class Flight:
                     self._link_quality(link, wall),
                     period_s,
                     link.quality.last_round_trip_s,
+                    self._autopilot_attitude_target(decoder, wall),
                 )
             )
             for t_s, kind, text in out.events:
@@ -411,6 +415,14 @@ class Flight:
             self.recorder.event(t_s, kind, text)
         if self.session is not None:
             self.session.ground_station.event(kind, text)
+
+    @staticmethod
+    def _autopilot_attitude_target(decoder: TelemetryDecoder, wall: float) -> Any:
+        """The attitude the autopilot reports flying, if reported in the last 0.5 s."""
+        q = decoder.attitude_target_q_enu
+        if q is None or wall - decoder.thrust_target_stamp.received_s > ATTITUDE_TARGET_FRESH_S:
+            return None
+        return q
 
     def _link_quality(self, link: VehicleLink, wall: float) -> str | None:
         """The reason the link is too poor to fly on, if it is (sampled each tick)."""

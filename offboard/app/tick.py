@@ -47,6 +47,8 @@ EMPTY_TANK_L = 0.05
 # above this height over the take-off ground the vehicle counts as airborne (the pump
 # may run, the thrust map may learn)
 AIRBORNE_HEIGHT_M = 0.3
+# a round trip below this: the last setpoint sent is the one the autopilot flies
+QUICK_LINK_S = 0.1
 # the tick's dt stays within these multiples of the nominal period (a late or early
 # tick must not make a derivative or an integrator jump)
 DT_BOUNDS = (0.2, 5.0)
@@ -76,6 +78,9 @@ class TickInput:
     period_s: float | None = None
     # the link's last measured round trip (control.link_delay_s = "measured" uses it)
     round_trip_s: float = math.nan
+    # the attitude the autopilot reports it is flying (ATTITUDE_TARGET, ENU/FLU), if
+    # fresh: what the envelope judges the attitude against (None: not reported)
+    autopilot_attitude_target: np.ndarray | None = None
 
 
 @dataclass
@@ -188,7 +193,7 @@ class FlightTick:
         if plan is not None and snap.telemetry_fresh:
             # in flight the supervisor judges the tank on this tick's estimate
             mass = self._update_mass(inp)
-            snap = self._with_plan(snap, state, plan, mass)
+            snap = self._with_plan(snap, inp, plan, mass)
         decision = supervisor.step(snap)
         out = TickOutput(decision, self.flight_time_s, supervisor.phase.value, mass)
         self._events(out, self._take_pending())
@@ -292,9 +297,10 @@ class FlightTick:
         self._last_now = now
 
     def _with_plan(
-        self, snap: Snapshot, state: VehicleState, plan: FlightPlan, mass: MassEstimate
+        self, snap: Snapshot, inp: TickInput, plan: FlightPlan, mass: MassEstimate
     ) -> Snapshot:
         """The snapshot with where the vehicle stands against the plan and the tank."""
+        state = inp.state
         offset = state.position_enu_m - plan.start_enu_m
         tank_fault = None
         if (
@@ -311,19 +317,28 @@ class FlightTick:
             distance_from_start_m=math.hypot(float(offset[0]), float(offset[1])),
             height_above_start_m=float(offset[2]),
             tank_fault=tank_fault,
-            **self._envelope(state),
+            **self._envelope(inp),
         )
 
-    def _envelope(self, state: VehicleState) -> dict[str, Any]:
+    def _envelope(self, inp: TickInput) -> dict[str, Any]:
         """What the supervisor judges the flight envelope on: the measured tilt, the
-        attitude against the last setpoint sent, the position against the last reference."""
+        attitude against the setpoint, the position against the last reference.
+
+        The setpoint is the one the autopilot reports flying (ATTITUDE_TARGET); without
+        that, the last one sent, but only over a quick link (a setpoint a second late on
+        the wire is not one the vehicle could be following yet)."""
+        state = inp.state
         q = state.q_body_to_enu
         tilt = math.acos(min(1.0, max(-1.0, body_z_up(q))))
+        asked_q = inp.autopilot_attitude_target
+        quick = math.isfinite(inp.round_trip_s) and inp.round_trip_s < QUICK_LINK_S
+        if asked_q is None and quick:
+            asked_q = self._q_sent
         attitude_error = None
-        if self._q_sent is not None and not self.position_targets:
+        if asked_q is not None and not self.position_targets:
             # between the thrust axes (the tilt the setpoint asked for and the one flown):
             # the yaw is the autopilot's to settle and no danger
-            asked, flown = _thrust_axis(self._q_sent), _thrust_axis(q)
+            asked, flown = _thrust_axis(asked_q), _thrust_axis(q)
             attitude_error = math.acos(min(1.0, max(-1.0, float(np.dot(asked, flown)))))
         tracking_error = None
         if self._ref_position is not None:

@@ -34,6 +34,8 @@ MAV_FUEL_TYPE_UNKNOWN = _mav.MAV_FUEL_TYPE_UNKNOWN
 MAV_FUEL_TYPE_LIQUID = _mav.MAV_FUEL_TYPE_LIQUID
 MAV_SYS_STATUS_PREARM_CHECK = _mav.MAV_SYS_STATUS_PREARM_CHECK
 MAV_LANDED_STATE_ON_GROUND = _mav.MAV_LANDED_STATE_ON_GROUND
+# ATTITUDE_TARGET type_mask bit: the attitude field is not set
+ATTITUDE_TARGET_IGNORE_ATTITUDE = 128
 # BATTERY_STATUS id of the pack that flies the vehicle
 PROPULSION_BATTERY_ID = 0
 # the latest STATUSTEXTs kept for the vehicle-fault monitor
@@ -100,6 +102,8 @@ class TelemetryDecoder:
     # ATTITUDE_TARGET: the collective thrust the autopilot is flying now (0..1)
     thrust_target: float = math.nan
     thrust_target_stamp: Stamped = field(default_factory=Stamped)
+    # ... and the attitude it is flying (ENU/FLU; None: not reported), same stamp
+    attitude_target_q_enu: np.ndarray | None = None
     # what the autopilot reports about itself (offboard.app.vehicle_faults reads it)
     sensors_present: int | None = None  # SYS_STATUS
     sensors_health: int | None = None
@@ -174,6 +178,10 @@ class TelemetryDecoder:
                 return None
             self.thrust_target = thrust
             self._stamp(self.thrust_target_stamp, self._vehicle_time(msg), received_s)
+            q = np.asarray(msg.q, dtype=float)
+            norm = float(np.linalg.norm(q))
+            if not int(msg.type_mask) & ATTITUDE_TARGET_IGNORE_ATTITUDE and abs(norm - 1.0) < 0.01:
+                self.attitude_target_q_enu = quat_ned_frd_to_enu_flu(q / norm)
             return "thrust_target"
         if hasattr(msg, "time_boot_ms"):
             self._vehicle_time(msg)

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from offboard.app.supervisor import Do, Outcome
+from offboard.app.supervisor import Do, Outcome, Snapshot
+from offboard.app.tick import TickInput
 from offboard.frames import quat_from_euler
 from offboard.profile import Profile
 from offboard.state import VehicleState
@@ -155,3 +156,38 @@ def test_the_tilt_limit_defaults_above_the_setpoint_limit():
     assert profile.max_vehicle_tilt_rad == pytest.approx(
         math.radians(profile.limits.max_tilt_deg + 15.0)
     )
+
+
+def _tick_with(tick, t, state, **inputs):
+    snapshot = Snapshot(now=t, wall_s=t, **IN_FLIGHT)  # type: ignore[arg-type]
+    return tick.update(TickInput(snapshot, state, **inputs))
+
+
+def test_the_attitude_is_judged_against_what_the_autopilot_reports_flying():
+    """ATTITUDE_TARGET says level, the vehicle hangs at 40 degrees (inside the tilt
+    limit): it does not follow, and the flight is handed back after attitude_error_s."""
+    tick = make_tick()
+    _, t0 = take_off(tick)
+    level = quat_from_euler(0.0, 0.0, 0.0)
+    t, out = t0, None
+    while t < t0 + 2.0:
+        t += PERIOD_S
+        out = _tick_with(tick, t, rolled(math.radians(40.0), t), autopilot_attitude_target=level)
+        if out.do is Do.HAND_BACK:
+            break
+    assert out is not None and out.do is Do.HAND_BACK
+    assert "attitude not following" in out.decision.reason
+    assert t - t0 == pytest.approx(tick.profile.failsafe.attitude_error_s, abs=3 * PERIOD_S)
+
+
+def test_over_a_slow_link_our_own_setpoint_is_not_the_yardstick():
+    """A round trip of a second: the setpoint last sent has not reached the vehicle yet,
+    so without the autopilot's report there is no attitude judgement (the tilt and the
+    tracking limits still hold)."""
+    tick = make_tick()
+    _, t0 = take_off(tick)
+    t = t0
+    while t < t0 + 2.0:
+        t += PERIOD_S
+        out = _tick_with(tick, t, rolled(math.radians(40.0), t), round_trip_s=1.0)
+        assert out.do is Do.FLY

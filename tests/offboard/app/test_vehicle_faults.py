@@ -221,3 +221,16 @@ def test_a_failsafe_that_never_says_why_ends_after_the_grace():
     assert sup.step(snap(11.0, **taken, health=critical)).do is Do.FLY
     decision = sup.step(snap(11.2, **taken, health=critical))
     assert decision.outcome is Outcome.AUTOPILOT_FAILSAFE and decision.action is None
+
+
+def test_the_decoder_keeps_the_attitude_the_autopilot_flies():
+    dec = TelemetryDecoder()
+    q_ned = [0.9238795, 0.3826834, 0.0, 0.0]  # 45 degrees of roll, FRD in NED
+    dec.handle(mav.MAVLink_attitude_target_message(0, 0, q_ned, 0, 0, 0, 0.5), 1.0)
+    q = dec.attitude_target_q_enu
+    assert q is not None
+    # the same body z axis tilt in ENU/FLU: 45 degrees from up
+    assert 1 - 2 * (q[1] ** 2 + q[2] ** 2) == pytest.approx(0.5**0.5, abs=1e-6)
+    ignored = mav.MAVLink_attitude_target_message(0, 128, [1, 0, 0, 0], 0, 0, 0, 0.5)
+    dec.handle(ignored, 2.0)
+    assert dec.attitude_target_q_enu is q  # an attitude-ignored target does not replace it
