@@ -57,6 +57,7 @@ from offboard.app.timing import LoopClock, LoopStats, set_realtime_priority
 from offboard.autopilot import AutopilotDriver, PreflightRefused, PrepareReport, VehicleLink
 from offboard.autopilot.fence_upload import FenceUploadError, upload_fence
 from offboard.autopilot.link import LinkMonitor
+from offboard.autopilot.telemetry import TelemetryDecoder
 from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import TankMassEstimator
@@ -70,8 +71,10 @@ logger = logging.getLogger(__name__)
 # GF_ACTION is 0; ArduCopter needs FENCE_ENABLE and the polygon bit of FENCE_TYPE)
 FENCE_PARAMS = {"px4": "GF_ACTION", "ardupilot": "FENCE_ENABLE, FENCE_TYPE bit 4, FENCE_ACTION"}
 
+# the autopilot's ATTITUDE_TARGET counts this long (wall) for the flight envelope
+ATTITUDE_TARGET_FRESH_S = 0.5
 # events the operator must see in the log as well as in the record
-WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe"})
+WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe", "position_reset"})
 
 
 class Flight:
@@ -191,7 +194,14 @@ class Flight:
         result: FlightResult
         try:
             compile_s = self.compile_kernels()
-            recorder.summary["compile_s"] = round(compile_s, 3)
+            # what a checkpoint summary (a companion killed in flight) says of the flight
+            recorder.summary.update(
+                profile=profile.name,
+                connect=self.url,
+                controller=self.controller_kind,
+                clock=self.clock_mode,
+                compile_s=round(compile_s, 3),
+            )
             recorder.event(0.0, "compile", f"control kernels ready in {compile_s:.2f} s")
             logger.info("control kernels ready in %.2f s", compile_s)
             tlog = recorder.tlog_path if profile.record.tlog else None
@@ -408,6 +418,7 @@ class Flight:
                     self._link_quality(link, wall),
                     period_s,
                     link.quality.last_round_trip_s,
+                    self._autopilot_attitude_target(decoder, wall),
                 )
             )
             for t_s, kind, text in out.events:
@@ -487,6 +498,14 @@ class Flight:
         if self.session is not None:
             self.session.ground_station.event(kind, text)
 
+    @staticmethod
+    def _autopilot_attitude_target(decoder: TelemetryDecoder, wall: float) -> Any:
+        """The attitude the autopilot reports flying, if reported in the last 0.5 s."""
+        q = decoder.attitude_target_q_enu
+        if q is None or wall - decoder.thrust_target_stamp.received_s > ATTITUDE_TARGET_FRESH_S:
+            return None
+        return q
+
     def _link_quality(self, link: VehicleLink, wall: float) -> str | None:
         """The reason the link is too poor to fly on, if it is (sampled each tick)."""
         problem = self._link_monitor.sample(link, wall)
@@ -503,6 +522,7 @@ class Flight:
         values["round_trip_ms"] = self._link_monitor.round_trip_s * 1e3
         if self.recorder is not None:
             self.recorder.row(**values)
+            self.recorder.checkpoint(time.monotonic())
         self.stats.record(period_s, age_s, compute_s)
 
     # --- side tasks -------------------------------------------------------------------

@@ -32,10 +32,13 @@ back with the profile's failsafe action.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
+from offboard.app.vehicle_faults import VehicleFault, VehicleFaultMonitor
 from offboard.estimation import TankFault
 from offboard.profile import Profile
+from offboard.state import VehicleHealth
 
 # a heartbeat that says "not ours" for this long (wall) is a takeover, not a glitch
 TAKEOVER_GRACE_S = 0.1
@@ -58,6 +61,18 @@ class Outcome(enum.Enum):
     HANDED_BACK = "handed_back"  # a failsafe handed the vehicle to the autopilot
     PILOT_TOOK_OVER = "pilot_took_over"
     ABORTED = "aborted"  # stopped before take-off (Ctrl-C while waiting ...)
+    # the vehicle left the flight envelope under our control: tilt, attitude not
+    # following the setpoint, tracking error (handed back with on_control_fault)
+    CONTROL_FAULT = "control_fault"
+    # the vehicle itself failed (the autopilot's own failsafes, read from telemetry):
+    # one outcome per reason class, each with its own exit code
+    VEHICLE_NAVIGATION = "vehicle_navigation"  # GPS lost, EKF / position invalid
+    VEHICLE_BATTERY_LOW = "vehicle_battery_low"
+    VEHICLE_BATTERY_CRITICAL = "vehicle_battery_critical"
+    VEHICLE_RC_LOST = "vehicle_rc_lost"
+    VEHICLE_FENCE = "vehicle_fence"  # the autopilot's own geofence
+    VEHICLE_MOTOR = "vehicle_motor"
+    AUTOPILOT_FAILSAFE = "autopilot_failsafe"  # a failsafe whose reason it did not say
 
     @property
     def exit_code(self) -> int:
@@ -68,7 +83,27 @@ class Outcome(enum.Enum):
             Outcome.HANDED_BACK: 4,
             Outcome.PILOT_TOOK_OVER: 4,
             Outcome.ABORTED: 5,
+            Outcome.CONTROL_FAULT: 7,
+            Outcome.VEHICLE_NAVIGATION: 10,
+            Outcome.VEHICLE_BATTERY_LOW: 11,
+            Outcome.VEHICLE_BATTERY_CRITICAL: 12,
+            Outcome.VEHICLE_RC_LOST: 13,
+            Outcome.VEHICLE_FENCE: 14,
+            Outcome.VEHICLE_MOTOR: 15,
+            Outcome.AUTOPILOT_FAILSAFE: 16,
         }[self]
+
+
+# each vehicle fault's outcome
+FAULT_OUTCOMES = {
+    VehicleFault.NAVIGATION: Outcome.VEHICLE_NAVIGATION,
+    VehicleFault.BATTERY_LOW: Outcome.VEHICLE_BATTERY_LOW,
+    VehicleFault.BATTERY_CRITICAL: Outcome.VEHICLE_BATTERY_CRITICAL,
+    VehicleFault.RC_LOST: Outcome.VEHICLE_RC_LOST,
+    VehicleFault.FENCE: Outcome.VEHICLE_FENCE,
+    VehicleFault.MOTOR: Outcome.VEHICLE_MOTOR,
+    VehicleFault.FAILSAFE: Outcome.AUTOPILOT_FAILSAFE,
+}
 
 
 class Phase(enum.Enum):
@@ -132,6 +167,14 @@ class Snapshot:
     fence_name: str = ""
     on_ground: bool | None = None  # the autopilot's land detector (None: not reported)
     tank_fault: TankFault | None = None  # a tank-sensor fault the mass estimate reports
+    # the flight envelope (flying only): the vehicle's measured tilt from level, the
+    # angle between its attitude and the last attitude setpoint sent (None: we send
+    # none), its distance from the reference position (None: no reference yet)
+    tilt_rad: float = 0.0
+    attitude_error_rad: float | None = None
+    tracking_error_m: float | None = None
+    # what the autopilot reports about itself (None: the study, no telemetry)
+    health: VehicleHealth | None = None
 
 
 @dataclass(frozen=True)
@@ -149,12 +192,15 @@ class _Memory:
     stream_t0: float | None = None
     t0: float | None = None
     armed_once: bool = False
-    not_engaged_since: float | None = None
+    not_engaged_since: float | None = None  # wall
+    not_engaged_since_now: float = 0.0  # the loop clock, at the same moment
     touchdown_since: float | None = None
     contact_at: float | None = None
     landed_at: float | None = None
     disarm_requested: bool = False
     tank_fault_reported: TankFault | None = None
+    # since when (loop clock) each envelope limit has been exceeded
+    over_limit_since: dict[str, float] = field(default_factory=dict)
     events: list[tuple[str, str]] = field(default_factory=list)
 
 
@@ -168,6 +214,7 @@ class FlightSupervisor:
         self.vehicle_clock = vehicle_clock
         self.vehicle_clock_wall_timeout_s = vehicle_clock_wall_timeout_s
         self._m = _Memory()
+        self.vehicle_faults = VehicleFaultMonitor()
 
     # --- what the flight reads ----------------------------------------------------------
 
@@ -275,6 +322,7 @@ class FlightSupervisor:
                 m.phase = Phase.FLYING
                 m.armed_once = True
                 m.t0 = snap.now
+                self.vehicle_faults.take_off(snap.health, snap.wall_s)
                 return Decision(Do.TAKE_OFF)
             return Decision(Do.PRESTREAM)
         return self._in_flight(snap)
@@ -291,9 +339,25 @@ class FlightSupervisor:
                 outcome=Outcome.COMPLETED,
                 events=(("disarmed", "the autopilot disarmed on the ground"),),
             )
+        vehicle_fault = self.vehicle_faults.check(snap.health) if m.landed_at is None else None
         if not snap.engaged or snap.armed is False:
             if m.not_engaged_since is None:
                 m.not_engaged_since = snap.wall_s
+                m.not_engaged_since_now = snap.now
+            # a failsafe the heartbeat announces gives its reason a moment to arrive
+            # (the mode change comes at once, SYS_STATUS and STATUSTEXT just after)
+            unexplained = vehicle_fault is not None and vehicle_fault.fault is VehicleFault.FAILSAFE
+            waited_s = max(snap.now - m.not_engaged_since_now, snap.wall_s - m.not_engaged_since)
+            if unexplained and waited_s <= TAKEOVER_GRACE_S:
+                vehicle_fault = None  # within the grace: flying on, as for a blip
+            if vehicle_fault is not None and m.landed_at is None:
+                # the autopilot took over for its own reason (no blip to forgive): it has
+                # the vehicle, nothing is sent to it (no mode command, no re-engage)
+                return self.hand_back(
+                    None,
+                    f"autopilot took over (mode {snap.mode_name}): {vehicle_fault.reason}",
+                    FAULT_OUTCOMES[vehicle_fault.fault],
+                )
             if snap.wall_s - m.not_engaged_since > TAKEOVER_GRACE_S and m.landed_at is None:
                 return self.hand_back(
                     None,
@@ -302,6 +366,13 @@ class FlightSupervisor:
                 )
         else:
             m.not_engaged_since = None
+            if vehicle_fault is not None:
+                # still ours: hand it to the autopilot with the fault's action
+                return self.hand_back(
+                    self._fault_action(vehicle_fault.fault),
+                    vehicle_fault.reason,
+                    FAULT_OUTCOMES[vehicle_fault.fault],
+                )
         fence = profile.geofence
         if fence.enabled:
             if snap.fence_outside_m is not None:
@@ -324,6 +395,8 @@ class FlightSupervisor:
                 return self.hand_back(
                     profile.failsafe.on_geofence, f"geofence: height {height:.1f} m"
                 )
+        if m.phase is Phase.FLYING and (fault := self._envelope(snap)) is not None:
+            return self.hand_back(profile.failsafe.on_control_fault, fault, Outcome.CONTROL_FAULT)
         if snap.plan_phase == "hold" and profile.flight.landing != "offboard":
             return self.hand_back(profile.flight.landing, "mission complete", Outcome.COMPLETED)
         if snap.tank_fault is not None:
@@ -384,6 +457,62 @@ class FlightSupervisor:
             return Decision(Do.DISARM)
         return Decision(Do.LANDED)
 
+    def _fault_action(self, fault: VehicleFault) -> str:
+        failsafe = self.profile.failsafe
+        return {
+            VehicleFault.NAVIGATION: failsafe.on_vehicle_navigation,
+            VehicleFault.BATTERY_LOW: failsafe.on_battery_low,
+            VehicleFault.BATTERY_CRITICAL: failsafe.on_battery_critical,
+            VehicleFault.RC_LOST: failsafe.on_rc_lost,
+            VehicleFault.FENCE: failsafe.on_autopilot_fence,
+            VehicleFault.MOTOR: failsafe.on_motor_failure,
+            VehicleFault.FAILSAFE: failsafe.on_motor_failure,
+        }[fault]
+
+    def _envelope(self, snap: Snapshot) -> str | None:
+        """The flight-envelope limit the vehicle has been beyond for its time, if any.
+
+        The setpoint guard bounds what we ask for; this judges what the vehicle does: a
+        vehicle rolled past the tilt limit, an attitude that does not follow the setpoint,
+        or a position far off the reference is out of our control, whatever we send."""
+        failsafe = self.profile.failsafe
+        checks = (
+            (
+                "tilt",
+                snap.tilt_rad,
+                self.profile.max_vehicle_tilt_rad,
+                failsafe.vehicle_tilt_s,
+                "vehicle tilt {:.0f} deg beyond {:.0f} deg",
+                math.degrees,
+            ),
+            (
+                "attitude",
+                snap.attitude_error_rad,
+                math.radians(failsafe.max_attitude_error_deg),
+                failsafe.attitude_error_s,
+                "attitude not following the setpoint: {:.0f} deg off (limit {:.0f} deg)",
+                math.degrees,
+            ),
+            (
+                "tracking",
+                snap.tracking_error_m,
+                failsafe.max_tracking_error_m,
+                failsafe.tracking_error_s,
+                "tracking error {:.1f} m beyond {:.1f} m",
+                float,
+            ),
+        )
+        since = self._m.over_limit_since
+        for name, value, limit, hold_s, text, unit in checks:
+            # a non-finite measure counts as beyond the limit
+            if value is None or (math.isfinite(value) and value <= limit):
+                since.pop(name, None)
+                continue
+            start = since.setdefault(name, snap.now)
+            if snap.now - start >= hold_s:
+                return "control fault: " + text.format(unit(value), unit(limit))
+        return None
+
     # --- transitions ----------------------------------------------------------------------
 
     def _ground_stall(self, stalled_s: float, why: str) -> Decision:
@@ -412,6 +541,7 @@ class FlightSupervisor:
 __all__ = [
     "DISARM_CONFIRM_TIMEOUT_S",
     "DISARM_DELAY_S",
+    "FAULT_OUTCOMES",
     "Decision",
     "Do",
     "EngageStatus",

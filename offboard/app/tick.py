@@ -36,7 +36,7 @@ from offboard.app.plan import FlightPlan, finite
 from offboard.app.step import Command, ControlFault, ControlStep
 from offboard.app.supervisor import Decision, Do, FlightSupervisor, Outcome, Snapshot
 from offboard.estimation import MassEstimate, TankFault, TankMassEstimator
-from offboard.frames import euler_from_quat, quat_from_euler
+from offboard.frames import body_z_up, euler_from_quat, quat_from_euler
 from offboard.missions import ReferenceSample
 from offboard.profile import Profile
 from offboard.state import VehicleState
@@ -47,6 +47,8 @@ EMPTY_TANK_L = 0.05
 # above this height over the take-off ground the vehicle counts as airborne (the pump
 # may run, the thrust map may learn)
 AIRBORNE_HEIGHT_M = 0.3
+# a round trip below this: the last setpoint sent is the one the autopilot flies
+QUICK_LINK_S = 0.1
 # the tick's dt stays within these multiples of the nominal period (a late or early
 # tick must not make a derivative or an integrator jump)
 DT_BOUNDS = (0.2, 5.0)
@@ -76,6 +78,9 @@ class TickInput:
     period_s: float | None = None
     # the link's last measured round trip (control.link_delay_s = "measured" uses it)
     round_trip_s: float = math.nan
+    # the attitude the autopilot reports it is flying (ATTITUDE_TARGET, ENU/FLU), if
+    # fresh: what the envelope judges the attitude against (None: not reported)
+    autopilot_attitude_target: np.ndarray | None = None
 
 
 @dataclass
@@ -143,6 +148,15 @@ class FlightTick:
         self._q_idle: np.ndarray | None = None
         self._stalled = False
         self._tank_ran_dry = False
+        # the envelope's references: the last attitude setpoint sent and the last
+        # reference position flown (None: none yet)
+        self._q_sent: np.ndarray | None = None
+        self._ref_position: np.ndarray | None = None
+        # estimator resets taken out of the position (None: none yet), and the last
+        # fresh sample the next one is judged against
+        self.position_shift_enu_m: np.ndarray | None = None
+        self._last_sample: VehicleState | None = None
+        self._pending_events: list[tuple[str, str]] = []
 
     def _profile_pump_flow(self, on: bool, ground_speed_mps: float) -> float:
         return self.profile.tank.pump_flow_lpm if on else 0.0
@@ -150,8 +164,24 @@ class FlightTick:
     # --- the tick -------------------------------------------------------------------------
 
     def update(self, inp: TickInput) -> TickOutput:
+        reset = self._reanchor(inp) if inp.snapshot.telemetry_fresh else None
+        if self.position_shift_enu_m is not None:
+            shifted = inp.state.position_enu_m - self.position_shift_enu_m
+            inp = dataclasses.replace(
+                inp, state=dataclasses.replace(inp.state, position_enu_m=shifted)
+            )
         snap, state = inp.snapshot, inp.state
         supervisor = self.supervisor
+        if reset is not None:
+            action = self.profile.failsafe.on_position_reset
+            if action == "reanchor":
+                self._pending_events.append(("position_reset", f"{reset}: re-anchored"))
+            else:
+                self._pending_events.append(("position_reset", reset))
+                reason = f"estimator reset: {reset}"
+                out = self._hand_back(action, reason, outcome=Outcome.VEHICLE_NAVIGATION)
+                self._events(out, self._take_pending())
+                return out
         if snap.telemetry_fresh:
             self._advance_clock(snap.now)
         self.flight_time_s = supervisor.flight_time_s(snap.now)
@@ -165,9 +195,10 @@ class FlightTick:
         if plan is not None and snap.telemetry_fresh:
             # in flight the supervisor judges the tank on this tick's estimate
             mass = self._update_mass(inp)
-            snap = self._with_plan(snap, state, plan, mass)
+            snap = self._with_plan(snap, inp, plan, mass)
         decision = supervisor.step(snap)
         out = TickOutput(decision, self.flight_time_s, supervisor.phase.value, mass)
+        self._events(out, self._take_pending())
         self._events(out, decision.events)
         do = decision.do
         if do in (Do.SKIP, Do.HAND_BACK):
@@ -193,6 +224,7 @@ class FlightTick:
         flight_t = self.flight_time_s
         out.phase = plan.phase(flight_t)
         ref = out.reference = plan.sample(flight_t)
+        self._ref_position = ref.position_enu_m
         airborne = float(state.position_enu_m[2]) - plan.ground_z_m > AIRBORNE_HEIGHT_M
         was_dry = self._tank_ran_dry
         self._pump_policy(out, ref, mass, airborne)
@@ -231,6 +263,35 @@ class FlightTick:
 
     # --- pieces -----------------------------------------------------------------------
 
+    def _reanchor(self, inp: TickInput) -> str | None:
+        """An estimator reset: the position (as reported) stepped by more than
+        ``failsafe.position_jump_m`` beyond what the velocity explains since the last
+        sample. The step goes into :attr:`position_shift_enu_m` (the flight goes on in
+        the frame it had: the reference stays where it was over the ground, no lunge);
+        returns what happened, for the record."""
+        state, last = inp.state, self._last_sample
+        if last is not None and state.vehicle_time_s == last.vehicle_time_s:
+            return None  # the same sample again
+        self._last_sample = state
+        if last is None or not self.supervisor.flying:
+            return None
+        dt = state.vehicle_time_s - last.vehicle_time_s
+        if not (math.isfinite(dt) and 0.0 < dt < 1.0):
+            return None  # a gap the telemetry timeout judges
+        mean_velocity = 0.5 * (state.velocity_enu_mps + last.velocity_enu_mps)
+        step = state.position_enu_m - last.position_enu_m - mean_velocity * dt
+        jump = float(np.linalg.norm(step))
+        if not (math.isfinite(jump) and jump > self.profile.failsafe.position_jump_m):
+            return None
+        shift = np.zeros(3) if self.position_shift_enu_m is None else self.position_shift_enu_m
+        self.position_shift_enu_m = shift + step
+        e, n, u = (float(v) for v in step)
+        return f"position stepped {jump:.2f} m (E {e:+.2f}, N {n:+.2f}, U {u:+.2f})"
+
+    def _take_pending(self) -> list[tuple[str, str]]:
+        events, self._pending_events = self._pending_events, []
+        return events
+
     def _advance_clock(self, now: float) -> None:
         """The one dt of this tick, from the loop clock, bounded around the period."""
         if self._last_now is None:
@@ -242,9 +303,10 @@ class FlightTick:
         self._last_now = now
 
     def _with_plan(
-        self, snap: Snapshot, state: VehicleState, plan: FlightPlan, mass: MassEstimate
+        self, snap: Snapshot, inp: TickInput, plan: FlightPlan, mass: MassEstimate
     ) -> Snapshot:
         """The snapshot with where the vehicle stands against the plan and the tank."""
+        state = inp.state
         offset = state.position_enu_m - plan.start_enu_m
         tank_fault = None
         if (
@@ -267,7 +329,37 @@ class FlightTick:
             distance_from_start_m=math.hypot(float(offset[0]), float(offset[1])),
             height_above_start_m=float(offset[2]),
             tank_fault=tank_fault,
+            **self._envelope(inp),
         )
+
+    def _envelope(self, inp: TickInput) -> dict[str, Any]:
+        """What the supervisor judges the flight envelope on: the measured tilt, the
+        attitude against the setpoint, the position against the last reference.
+
+        The setpoint is the one the autopilot reports flying (ATTITUDE_TARGET); without
+        that, the last one sent, but only over a quick link (a setpoint a second late on
+        the wire is not one the vehicle could be following yet)."""
+        state = inp.state
+        q = state.q_body_to_enu
+        tilt = math.acos(min(1.0, max(-1.0, body_z_up(q))))
+        asked_q = inp.autopilot_attitude_target
+        quick = math.isfinite(inp.round_trip_s) and inp.round_trip_s < QUICK_LINK_S
+        if asked_q is None and quick:
+            asked_q = self._q_sent
+        attitude_error = None
+        if asked_q is not None and not self.position_targets:
+            # between the thrust axes (the tilt the setpoint asked for and the one flown):
+            # the yaw is the autopilot's to settle and no danger
+            asked, flown = _thrust_axis(asked_q), _thrust_axis(q)
+            attitude_error = math.acos(min(1.0, max(-1.0, float(np.dot(asked, flown)))))
+        tracking_error = None
+        if self._ref_position is not None:
+            tracking_error = float(np.linalg.norm(state.position_enu_m - self._ref_position))
+        return {
+            "tilt_rad": tilt if math.isfinite(tilt) else math.pi,
+            "attitude_error_rad": attitude_error,
+            "tracking_error_m": tracking_error,
+        }
 
     def _update_mass(self, inp: TickInput) -> MassEstimate:
         est = self.tank_estimator
@@ -367,14 +459,19 @@ class FlightTick:
             )
         out.command = command
         out.target = target
+        self._q_sent = command.q_body_to_enu
         if row:
             out.row = self._row(out, inp, row_time_s)
         return out
 
     def _hand_back(
-        self, action: str | None, reason: str, out: TickOutput | None = None
+        self,
+        action: str | None,
+        reason: str,
+        out: TickOutput | None = None,
+        outcome: Outcome = Outcome.HANDED_BACK,
     ) -> TickOutput:
-        decision = self.supervisor.hand_back(action, reason)
+        decision = self.supervisor.hand_back(action, reason, outcome)
         self.pump_on = False  # the edge switches it off with the hand-back, whatever it believes
         if out is None:
             return TickOutput(decision, self.flight_time_s, self.supervisor.phase.value)
@@ -406,6 +503,12 @@ class FlightTick:
             inp.period_s,
             inp.snapshot.state_age_s,
         )
+
+
+def _thrust_axis(q: np.ndarray) -> np.ndarray:
+    """The body z axis in the world (ENU), unit."""
+    w, x, y, z = (float(v) for v in q)
+    return np.array([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
 
 
 def tick_row(
