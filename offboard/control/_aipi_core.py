@@ -16,9 +16,11 @@ Layout (n = 2p state rows, p channels, h hidden units):
 ``v_in``   : (h, n) on the paper's state xi, or (h, 3p + 2) on the normalised inputs
              [z_pos / scale, z_rate / scale, rate / scale, 2 fill - 1, 1], each clipped
              to [-1, 1]
-``vstate`` : (9, n) rows zeta, s_int, z0, z_int, d_zeta_rest, d_s_int, z_prev,
+``vstate`` : (10, n) rows zeta, s_int, z0, z_int, d_zeta_rest, d_s_int, z_prev,
               saturated (first p entries, 1.0 where the output was clamped or the
-              applied input fell short of it), filtered switching term (first p)
+              applied input fell short of it), filtered switching term (first p),
+              Theta held (first p entries, 1.0 where the applied input of the last
+              interval missed the command: no Theta growth from this step's error)
 ``w``      : (2, h, p) W_hat and its derivative
 ``theta``  : (2, p, p) Theta_hat and its derivative
 ``rhat``   : (2, p) R_hat (entry 0 only when not per channel) and its derivative
@@ -174,6 +176,7 @@ def aipi_smc_step(
     z_prev = vstate[6]
     saturated = vstate[7]
     switching_filtered = vstate[8]
+    theta_held = vstate[9]
 
     any_saturated = False
     for i in range(p):
@@ -375,9 +378,12 @@ def aipi_smc_step(
             rhat[1, i] = alpha_o * (abs(s_proj[i]) - lambda_b * rhat[0, i])
         else:
             rhat[1, i] = alpha_o * (s_abs_sum - lambda_b * rhat[0, 0]) if i == 0 else 0.0
-        # no gain growth on a clamped channel (it cannot use more gain)
-        growth = 0.0 if saturated[i] > 0.5 else s0 * e_scaled_sq
-        if adaptation_per_channel and saturated[i] < 0.5:
+        # no gain growth on a clamped channel (it cannot use more gain), nor from an
+        # error the applied input did not produce (the attitude loop behind the command)
+        stopped = saturated[i] > 0.5 or theta_held[i] > 0.5
+        theta_held[i] = 0.0
+        growth = 0.0 if stopped else s0 * e_scaled_sq
+        if adaptation_per_channel and not stopped:
             e_scaled = e_z[i] / pvec[7, i]
             growth = s0 * e_scaled * e_scaled
         for k in range(p):

@@ -170,6 +170,16 @@ class AipiSmcGains(StrictModel):
     # axis, force magnitude) counts as saturated: int z, R_hat, W_hat growth held
     # (0 = off: only the output limits of the constructor mark a channel)
     saturation_tolerance: float = Field(default=0.0, ge=0.0)
+    # Theta does not grow on a channel whose applied input (applied_input_prev) missed
+    # the command by more than this fraction of |u| (the force as a vector: attitude lag
+    # counts, unlike saturation_tolerance), so that the adaptive PI does not raise its
+    # gain on the error of a loop it cannot speed up; the leakage still acts (0 = off)
+    pi_adaptation_hold_tolerance: float = Field(default=0.0, ge=0.0)
+    # clamp the output to attitude_limits (tilt, thrust; vertical first) when the
+    # constructor is given no limits, with the anti-windup of constructor limits (int z,
+    # R_hat, W_hat, Theta held while clamped). False: only a clamp after the law (the
+    # control step's), which the law's integrators and Theta do not see (as before)
+    clamp_to_envelope: bool = False
     gravity_mps2: float = Field(default=GRAVITY_MPS2, gt=0.0)
     inertia_diag_kgm2: tuple[Positive, Positive, Positive] | None = None
     # Channels.ALL with roll/pitch references left NaN: limits of the internal
@@ -326,6 +336,8 @@ class AipiSmc:
         record["adaptive_pi"] = g.adaptive_pi
         # What the vehicle can produce. The output is clamped to it and the observer,
         # the surface integral, int z and Theta see the clamped value (anti-windup).
+        if limits is None and g.clamp_to_envelope:
+            limits = g.attitude_limits
         if limits is not None:
             record["force_limited"] = True
             record["thrust_min_n"] = limits.thrust_min_n
@@ -381,7 +393,7 @@ class AipiSmc:
 
     def reset(self) -> None:
         p, n, h = self.channels.count, self.channels.state_size, self.gains.hidden_units
-        self._vstate = np.zeros((9, n))
+        self._vstate = np.zeros((10, n))
         self._w = np.zeros((2, h, p))
         self._w[0] = self._w0
         self._theta = np.zeros((2, p, p))
@@ -525,6 +537,15 @@ class AipiSmc:
         self._vstate[5, 1 : 2 * count : 2] += correction  # surface integral
         # the vehicle could not deliver the command: conditional integration (the
         # kernel holds int z, R_hat and W_hat growth of these channels this interval)
+        hold = self.gains.pi_adaptation_hold_tolerance
+        if hold > 0.0:
+            # the force as a vector: a lagging attitude loop turns it away from the command
+            scale = hold * max(norm(self._u[:3]), 1e-9)
+            held = self._vstate[9]
+            for i in range(count):
+                bound = scale if i < 3 else hold * max(abs(self._u[i]), 1e-9)
+                if abs(applied[i] - self._u[i]) > bound:
+                    held[i] = 1.0
         tolerance = self.gains.saturation_tolerance
         if tolerance <= 0.0:
             return

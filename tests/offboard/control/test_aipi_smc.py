@@ -303,8 +303,14 @@ def test_configs_load_and_default_config_is_the_default():
         "nn_input_weight_range",
         "nn_learning_rate",
         "boundary_layer",
+        # through a lagging attitude loop: Theta held, the law's own clamp (docs/control.md,
+        # "The limit cycle on ArduCopter"); off in AipiSmcGains() and the paper set
+        "pi_adaptation_hold_tolerance",
+        "clamp_to_envelope",
+        "attitude_limits",
     }
     assert loaded.model_dump(exclude=field) == AipiSmcGains().model_dump(exclude=field)
+    assert loaded.pi_adaptation_hold_tolerance > 0.0 and loaded.clamp_to_envelope
     assert loaded.nn_inputs == "normalised" and loaded.adaptation_units == "physical"
     assert AipiSmcGains().nn_inputs == "paper_state" and AipiSmcGains().adaptation_units == "paper"
 
