@@ -255,4 +255,7 @@ def test_the_firmware_profiles_fly_the_gains_measured_on_the_firmware(profile):
     gains = load_profile(REPO / "configs" / profile).control.gains
     for kind in ("aipi_smc", "pid", "pid_dob"):
         flown = Path(getattr(gains, kind)).resolve()
-        assert flown == (ft.TUNED_GAINS_DIR / f"{kind}-default.toml").resolve(), kind
+        # AIPI-SMC on ArduCopter: the hand defaults less what the firmware measured to
+        # cost there (docs/control.md, "The limit cycle on ArduCopter")
+        name = "ardupilot" if kind == "aipi_smc" and "ardupilot" in profile else "default"
+        assert flown == (ft.TUNED_GAINS_DIR / f"{kind}-{name}.toml").resolve(), kind
