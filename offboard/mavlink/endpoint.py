@@ -296,6 +296,7 @@ class MavlinkEndpoint:
                 continue
             if msg_id == mavlink_dialect.MAVLINK_MSG_ID_UNKNOWN:
                 self.stats.unknown_id += 1
+                self._count_unknown_sequence(peer, message)
                 continue
             got_valid = True
             peer.last_heard_s = time.monotonic()
@@ -316,6 +317,21 @@ class MavlinkEndpoint:
     def _count_sequence(self, peer: Peer, message: Any) -> None:
         if self._pinned is not None:
             self.stats.sequence_lost += peer.frames_lost_before(message)
+
+    def _count_unknown_sequence(self, peer: Peer, message: Any) -> None:
+        """A frame of a message id our dialect lacks (PX4 streams ESC_INFO / ESC_STATUS
+        and others) still took its sequence number: note it, or each one reads as a
+        lost frame (9 % of PX4's onboard stream)."""
+        if self._pinned is None or peer is not self._pinned:
+            return
+        frame = bytes(getattr(message, "data", b""))
+        if len(frame) >= 10 and frame[0] == 0xFD:
+            seq, source = frame[4], (frame[5], frame[6])
+        elif len(frame) >= 6 and frame[0] == 0xFE:
+            seq, source = frame[2], (frame[3], frame[4])
+        else:
+            return
+        self.stats.sequence_lost += peer.frames_lost_before_seq(source, seq)
 
     def _dispatch_foreign(self, message: Any) -> None:
         self.stats.foreign += 1

@@ -25,7 +25,11 @@ class Peer:
     def frames_lost_before(self, message: Any) -> int:
         """Frames missing from this sender's sequence numbers just before ``message``."""
         source = (message.get_srcSystem(), message.get_srcComponent())
-        seq = int(message.get_seq())
+        return self.frames_lost_before_seq(source, int(message.get_seq()))
+
+    def frames_lost_before_seq(self, source: tuple[int, int], seq: int) -> int:
+        """The same for a frame known only by its header (source system and component,
+        sequence number)."""
         last = self.last_seq.get(source)
         self.last_seq[source] = seq
         if last is None:

@@ -176,6 +176,39 @@ async def test_malformed_input_is_counted_and_link_survives():
         await server.close()
 
 
+async def test_frames_of_unknown_ids_are_not_counted_as_lost():
+    """PX4 streams ids our dialect lacks (ESC_INFO, ESC_STATUS, ...): they took sequence
+    numbers but are not lost; a frame really missing still is."""
+    server = await MavlinkEndpoint.open("udpin:127.0.0.1:0", source_system=1, source_component=1)
+    port = server.local_address[1]
+    vehicle = new_mavlink(9, 1)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.bind(("127.0.0.1", 0))
+    try:
+
+        def frame(seq_skip: int = 0, unknown: bool = False) -> bytes:
+            vehicle.seq = (vehicle.seq + 1 + seq_skip) % 256  # pack() leaves seq alone
+            data = bytearray(mav.MAVLink_system_time_message(1, 2).pack(vehicle))
+            if unknown:
+                data[7] = data[8] = 0xEE
+            return bytes(data)
+
+        raw.sendto(_heartbeat().pack(vehicle), ("127.0.0.1", port))
+        await server.recv_match("HEARTBEAT", timeout_s=2)
+        assert server.pin_peer(raw.getsockname())
+        queue = server.subscribe("SYSTEM_TIME", maxsize=8)
+        for datagram in [frame(), frame(unknown=True), frame(unknown=True), frame()]:
+            raw.sendto(datagram, ("127.0.0.1", port))
+        raw.sendto(frame(seq_skip=1), ("127.0.0.1", port))  # one frame really lost
+        for _ in range(3):
+            await asyncio.wait_for(queue.get(), 2)
+        assert server.stats.unknown_id == 2
+        assert server.stats.sequence_lost == 1
+    finally:
+        raw.close()
+        await server.close()
+
+
 async def test_queue_subscription_and_async_iterator():
     server, client = await _pair()
     try:
