@@ -52,7 +52,9 @@ class SetpointStream:
                 return
             a, v = ref.acceleration_enu_mps2, ref.velocity_enu_mps
             self.send(
-                position_target_message(ref.position_enu_m, v, a, ref.yaw_rad, system, component)
+                position_target_message(
+                    ref.position_enu_m, v, a, ref.yaw_rad, system, component, vehicle_time_s
+                )
             )
 
     async def watch(

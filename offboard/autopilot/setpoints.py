@@ -58,8 +58,12 @@ def position_target_message(
     yaw_enu_rad: float,
     target_system: int,
     target_component: int,
+    vehicle_time_s: float = 0.0,
 ) -> Any:
-    """SET_POSITION_TARGET_LOCAL_NED for an ENU reference (``ValueError`` if not finite)."""
+    """SET_POSITION_TARGET_LOCAL_NED for an ENU reference (``ValueError`` if not finite).
+
+    ``time_boot_ms`` is the vehicle time of the state it was formed from, as in the
+    attitude target: the autopilots stamp a setpoint on receipt and ignore it."""
     values = [
         *enu_to_ned(position_enu_m),
         *enu_to_ned(velocity_enu_mps),
@@ -69,7 +73,7 @@ def position_target_message(
     if not all(math.isfinite(x) for x in [*values, yaw_ned]):
         raise ValueError("non-finite position setpoint")
     return mav.MAVLink_set_position_target_local_ned_message(
-        0,
+        int(max(vehicle_time_s, 0.0) * 1000) & 0xFFFFFFFF if math.isfinite(vehicle_time_s) else 0,
         target_system,
         target_component,
         mav.MAV_FRAME_LOCAL_NED,

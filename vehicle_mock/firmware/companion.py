@@ -9,7 +9,15 @@ companion sends and each position report (LOCAL_POSITION_NED) it is sent.
 ``CompanionGate.wait`` holds the plant once the companion has been sent
 ``max_unanswered`` position reports without answering any (and the plant is
 at least ``min_lead_s`` past its last setpoint), as the mock's lockstep
-advances one period per setpoint, whatever the firmware's stream rates. A companion
+advances one period per setpoint, whatever the firmware's stream rates. A setpoint
+answers the reports up to the one it was computed from: the companion echoes that
+report's ``time_boot_ms`` in its own (both firmwares stamp a setpoint on receipt and
+ignore the field), so a companion that has fallen behind, answering reports that
+waited in its socket, still owes the newer ones and the plant waits for it to catch
+up. Counting answers alone let such a backlog stand (offboard flew on state up to
+0.6 s old and its socket overflowed, which read as a slow, lossy link). A setpoint
+without a recognisable echo (zero, or no report of that time) answers every report
+sent so far. A companion
 that stops sending for ``release_wall_s`` of wall time has gone (killed, or
 done): the gate opens and the firmware's own failsafes play out. A companion that
 sends the firmware a take-off command (MAV_CMD_NAV_TAKEOFF: ArduCopter's GUIDED
@@ -25,6 +33,7 @@ has sent it, so the delay is exact in lockstep whatever the machine's load.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import heapq
 import itertools
@@ -59,6 +68,22 @@ def mavlink_frames(datagram: bytes) -> Iterator[tuple[int, bytes]]:
             return
 
 
+def time_boot_ms(payload: bytes) -> int:
+    """The leading uint32 ``time_boot_ms`` of LOCAL_POSITION_NED, SET_ATTITUDE_TARGET
+    and SET_POSITION_TARGET_LOCAL_NED (MAVLink 2 may cut trailing zeros)."""
+    return int.from_bytes(payload[:4].ljust(4, b"\0"), "little")
+
+
+def report_stamps(datagram: bytes) -> list[int]:
+    """``time_boot_ms`` of each position report (LOCAL_POSITION_NED) in a datagram."""
+    return [time_boot_ms(p) for msgid, p in mavlink_frames(datagram) if msgid in POSITION_IDS]
+
+
+def setpoint_stamps(datagram: bytes) -> list[int]:
+    """``time_boot_ms`` of each setpoint in a datagram (0: none given)."""
+    return [time_boot_ms(p) for msgid, p in mavlink_frames(datagram) if msgid in SETPOINT_IDS]
+
+
 def mavlink_message_ids(datagram: bytes) -> list[int]:
     """Message ids of the frames in a datagram."""
     return [msgid for msgid, _ in mavlink_frames(datagram)]
@@ -90,7 +115,11 @@ class CompanionGate:
         self._last_setpoint_sim: float | None = None
         self._last_setpoint_wall = 0.0
         self.setpoints = 0
+        self.echoed = 0  # setpoints that named the report they answer
         self.waits = 0
+        # stamps of the reports sent and not yet answered, and of the latest ones sent
+        self._pending: collections.deque[int] = collections.deque(maxlen=4096)
+        self._recent: collections.deque[int] = collections.deque(maxlen=512)
         # the earliest due time (plant s) of a datagram a delaying relay holds
         self._held_due: float | None = None
         self.on_due: Callable[[], None] | None = None  # wakes the relay
@@ -106,13 +135,30 @@ class CompanionGate:
             self._held_due = due_s
             self._cond.notify_all()
 
-    def setpoint_seen(self) -> None:
+    def setpoint_seen(self, echo_ms: int | None = None) -> None:
+        """A setpoint from the companion, computed from the report stamped ``echo_ms``
+        (None or unrecognised: from the latest report sent)."""
         with self._cond:
-            self._last_setpoint_sim = self._sim_now
             self._last_setpoint_wall = time.monotonic()
-            self._unanswered = 0
+            pending = self._pending
+            if echo_ms is not None and echo_ms > 0 and self._echo_known(echo_ms):
+                # the echo may be a millisecond short (float seconds back to ms)
+                while pending and pending[0] <= echo_ms + 1:
+                    pending.popleft()
+                self._unanswered = len(pending)
+                self.echoed += 1
+            else:
+                pending.clear()
+                self._unanswered = 0
+            # the plant's lead over the companion counts from an answer that caught up
+            # (a stale one proves the companion alive, not that it has seen the plant)
+            if self._last_setpoint_sim is None or self._unanswered < self.max_unanswered:
+                self._last_setpoint_sim = self._sim_now
             self.setpoints += 1
             self._cond.notify_all()
+
+    def _echo_known(self, echo_ms: int) -> bool:
+        return any(abs(echo_ms - stamp) <= 1 for stamp in self._recent)
 
     def suspend(self) -> None:
         """The companion has handed the vehicle to the firmware's own take-off: it sends
@@ -121,10 +167,15 @@ class CompanionGate:
         with self._cond:
             self._last_setpoint_sim = None
             self._unanswered = 0
+            self._pending.clear()
             self._cond.notify_all()
 
-    def position_sent(self) -> None:
+    def position_sent(self, stamp_ms: int | None = None) -> None:
+        """A position report has gone to the companion (``stamp_ms``: its time_boot_ms)."""
         with self._cond:
+            if stamp_ms is not None:
+                self._pending.append(stamp_ms)
+                self._recent.append(stamp_ms)
             self._unanswered += 1
 
     def active(self) -> bool:
@@ -226,8 +277,8 @@ class MavlinkRelay:
     def _forward(self, to_companion: bool, data: bytes) -> None:
         if to_companion:
             # counted as sent when it leaves: a held report is owed no answer yet
-            if not POSITION_IDS.isdisjoint(mavlink_message_ids(data)):
-                self.gate.position_sent()
+            for stamp in report_stamps(data):
+                self.gate.position_sent(stamp)
             with contextlib.suppress(OSError):
                 self._companion_sock.sendto(data, self.companion_addr)
                 self.to_companion += 1
@@ -272,7 +323,7 @@ class MavlinkRelay:
                     ids = mavlink_message_ids(data)
                     if not SETPOINT_IDS.isdisjoint(ids):
                         # the companion has answered (its setpoint travels on, delayed)
-                        self.gate.setpoint_seen()
+                        self.gate.setpoint_seen(max(setpoint_stamps(data)))
                     if COMMAND_LONG_ID in ids and MAV_CMD_NAV_TAKEOFF in mavlink_commands(data):
                         self.gate.suspend()
                 if self.latency_s <= 0.0:

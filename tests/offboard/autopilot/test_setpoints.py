@@ -73,7 +73,9 @@ def test_position_target_is_ned_with_yaw_from_north():
         0.0,  # facing east
         1,
         1,
+        12.345,  # the state's vehicle time: the lockstep relay reads it as the echo
     )
+    assert msg.time_boot_ms == 12345
     assert (msg.x, msg.y, msg.z) == pytest.approx((2.0, 1.0, -3.0))
     assert (msg.vx, msg.vy, msg.vz) == pytest.approx((0.0, 0.5, 0.2))
     assert msg.yaw == pytest.approx(math.pi / 2)

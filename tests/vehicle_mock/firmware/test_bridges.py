@@ -21,7 +21,12 @@ from vehicle_mock.firmware.ardupilot_bridge import (
     parse_servo_frame,
     pump_fraction_from_pwm,
 )
-from vehicle_mock.firmware.companion import CompanionGate, mavlink_message_ids
+from vehicle_mock.firmware.companion import (
+    CompanionGate,
+    mavlink_message_ids,
+    report_stamps,
+    setpoint_stamps,
+)
 from vehicle_mock.firmware.launch import read_params
 from vehicle_mock.plant import load_vehicle
 
@@ -113,6 +118,72 @@ def test_the_gate_holds_the_plant_until_the_companion_answers():
     gate.wait(1.1)
     assert time.monotonic() - started >= 0.15
     assert gate.waits == 1
+
+
+def _held_for(gate: CompanionGate, sim_t_s: float, answer, after_s: float = 0.2) -> float:
+    """Wall seconds ``gate.wait`` blocks when ``answer`` comes ``after_s`` later."""
+    timer = threading.Timer(after_s, answer)
+    timer.start()
+    started = time.monotonic()
+    gate.wait(sim_t_s)
+    timer.cancel()
+    return time.monotonic() - started
+
+
+def test_a_companion_answering_old_reports_still_owes_the_new_ones():
+    """A backlog in the companion's socket: its setpoints echo reports it was sent long
+    ago. Counting setpoints alone would let the plant run on; the echo keeps it held
+    until the companion has answered the latest reports."""
+    gate = CompanionGate(max_unanswered=2, min_lead_s=0.0, release_wall_s=5.0)
+    gate.setpoint_seen(1000)
+    for stamp in range(1004, 1044, 4):  # ten reports, 4 ms apart
+        gate.position_sent(stamp)
+    gate.setpoint_seen(1008)  # behind: answers the second of them
+    assert gate.echoed == 1
+    # an answer to an older report at 0.2 s does not release it (stopped at 0.6 s)
+    stop = threading.Event()
+    stale = threading.Timer(0.2, lambda: gate.setpoint_seen(1016))
+    ender = threading.Timer(0.6, stop.set)
+    stale.start()
+    ender.start()
+    started = time.monotonic()
+    gate.wait(1.0, stop)
+    assert time.monotonic() - started >= 0.55
+    # the echo of the latest report releases it at once
+    held = _held_for(gate, 1.0, lambda: gate.setpoint_seen(1040))
+    assert 0.15 <= held < 1.0
+    assert gate.waits >= 1
+
+
+def test_a_setpoint_without_an_echo_answers_every_report():
+    gate = CompanionGate(max_unanswered=2, min_lead_s=0.0, release_wall_s=5.0)
+    gate.setpoint_seen(0)
+    for stamp in (1004, 1008, 1012):
+        gate.position_sent(stamp)
+    gate.setpoint_seen(0)  # no stamp given
+    started = time.monotonic()
+    gate.wait(1.0)
+    assert time.monotonic() - started < 0.1
+    for stamp in (1016, 1020):
+        gate.position_sent(stamp)
+    gate.setpoint_seen(123_456_789)  # another clock's stamp: not an echo
+    started = time.monotonic()
+    gate.wait(1.1)
+    assert time.monotonic() - started < 0.1
+    assert gate.echoed == 0
+
+
+def test_the_relay_reads_report_and_setpoint_stamps():
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    report = mavlink.MAVLink_local_position_ned_message(28776, 1, 2, 3, 0, 0, 0)
+    assert report_stamps(report.pack(mav)) == [28776]
+    attitude = mavlink.MAVLink_set_attitude_target_message(
+        28776, 1, 1, 7, [1, 0, 0, 0], 0, 0, 0, 0.5
+    )
+    target = mavlink.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 0, *[0.0] * 11)
+    datagram = attitude.pack(mav) + target.pack(mav)
+    assert setpoint_stamps(datagram) == [28776, 0]  # all-zero payload cut to one byte
+    assert report_stamps(datagram) == []
 
 
 def test_a_companion_that_went_silent_releases_the_gate():
