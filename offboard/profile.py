@@ -84,6 +84,10 @@ class AutopilotConfig(StrictModel):
     # ArduPilot: thrust is a climb rate unless GUID_OPTIONS bit 3 is set
     guid_options_policy: Literal["refuse", "set_bit3"] = "refuse"
     telemetry_rate_hz: float = Field(100.0, gt=0.0, le=500.0)  # requested position/attitude rate
+    # ask the autopilot to stop the high-rate streams this process never reads
+    # (offboard.autopilot.drivers.UNUSED_STREAMS): PX4's onboard link sends about 460
+    # frames per second, of which the flight reads about 190, and each costs a parse
+    stop_unused_streams: bool = False
     # read the autopilot's own loss-of-offboard parameters and refuse if they are unsafe
     check_failsafe_params: bool = True
     # waiting for heartbeat, the estimator's local position, GPS, pre-arm and the tank before

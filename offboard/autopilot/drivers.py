@@ -49,6 +49,12 @@ ARDUPILOT_HAND_BACK_MODES = {
 GUID_OPTIONS_THRUST_BIT = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
 
 
+# Streams PX4's onboard link sends at 10-50 Hz that no part of the flight reads:
+# HIGHRES_IMU, GLOBAL_POSITION_INT, ODOMETRY, ESC_INFO, ESC_STATUS, GPS_RAW_INT,
+# ALTITUDE, SERVO_OUTPUT_RAW, VFR_HUD, POSITION_TARGET_LOCAL_NED
+UNUSED_STREAMS = (105, 33, 331, 290, 291, 24, 141, 36, 74, 85)
+
+
 class AutopilotDriver:
     name = "generic"
     autopilot_id = -1
@@ -67,7 +73,9 @@ class AutopilotDriver:
         # True: the autopilot's own position controller flies our position targets
         self.position_targets = False
 
-    async def request_streams(self, tank_source: str) -> None:
+    async def request_streams(self, tank_source: str, stop_unused: bool = False) -> None:
+        """The streams the flight reads, at its rates; with ``stop_unused`` the
+        high-rate ones it never reads are stopped (interval -1)."""
         rate = self.telemetry_rate_hz
         streams = [
             (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
@@ -83,6 +91,8 @@ class AutopilotDriver:
             streams.append((MAVLINK_MSG_ID_FUEL_STATUS, 2.0))
         if tank_source == "battery":
             streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0))
+        if stop_unused:
+            streams += [(message_id, 0.0) for message_id in UNUSED_STREAMS]
         for message_id, hz in streams:
             result = await self.link.set_message_interval(message_id, hz)
             if not result.ok:

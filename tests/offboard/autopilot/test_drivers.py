@@ -45,6 +45,30 @@ async def test_px4_pump_actuator_ranges():
     assert math.isnan(p1[0]) and all(math.isnan(v) for v in p1[2:6])  # others unchanged
 
 
+class IntervalLink(FakeLink):
+    def __init__(self) -> None:
+        super().__init__()
+        self.intervals: dict[int, float] = {}
+
+    async def set_message_interval(self, message_id, rate_hz):
+        self.intervals[message_id] = rate_hz
+        return CommandResult.ACCEPTED
+
+
+@pytest.mark.parametrize("stop_unused", [False, True])
+async def test_streams_the_flight_never_reads_are_stopped_only_when_asked(stop_unused):
+    link = IntervalLink()
+    await Px4Driver(link, 100.0).request_streams("none", stop_unused)
+    assert link.intervals[mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == 100.0
+    assert link.intervals[mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION] == 100.0
+    stopped = {k for k, hz in link.intervals.items() if hz == 0.0}  # interval -1 on the wire
+    expected = {mav.MAVLINK_MSG_ID_HIGHRES_IMU, mav.MAVLINK_MSG_ID_ODOMETRY, 290, 291}
+    assert expected <= stopped if stop_unused else not stopped
+    # nothing the flight reads is ever among them
+    read = {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION}
+    assert not read & stopped
+
+
 async def test_hand_back_modes():
     px4, ardupilot = FakeLink(), FakeLink()
     for action in ("hold", "land", "return"):
