@@ -91,7 +91,7 @@ class ReadinessMonitor:
 
     def _run(self) -> None:
         report = self.report
-        while not self._stop:
+        while not self._stop and not self._ready.is_set():
             msg = self._conn.recv_match(blocking=True, timeout=0.2)
             if not report.local_position or report.home_alt_m is None:
                 self._request_streams()
@@ -109,8 +109,6 @@ class ReadinessMonitor:
                 report.prearm_ok = bool(msg.onboard_control_sensors_health & PREARM_BIT)
             elif kind == "STATUSTEXT":
                 report.texts.append(msg.text)
-            if self._ready.is_set():
-                continue
             candidate = report.prearm_ok and report.local_position and report.home_alt_m is not None
             if not candidate:
                 self._ready_candidate_t = None
@@ -120,3 +118,7 @@ class ReadinessMonitor:
                 self._ready_candidate_t = now
             elif now - self._ready_candidate_t >= self.settle_s:
                 self._ready.set()
+        # ready: nothing more is read. Parsing the firmware's ground-station stream
+        # (hundreds of frames a second) for the rest of the run cost the bridge's
+        # process a share of its CPU; unread datagrams are dropped by the kernel
+        # once the socket's buffer is full, and the firmware does not notice.
