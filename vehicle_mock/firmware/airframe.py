@@ -12,6 +12,7 @@ configs/firmware/). The firmwares and the plant share one motor order
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -60,6 +61,8 @@ class FirmwareAirframe:
         self.armed = False
         self.events = events
         self.event_log: list[tuple[float, str]] = []
+        # after each step: (plant time, liquid volume L), e.g. the tank level sensor
+        self.on_step: Callable[[float, float], None] | None = None
 
     @property
     def hover_output(self) -> float:
@@ -99,6 +102,9 @@ class FirmwareAirframe:
                     self.event_log.append((t, "gust"))
                 loads = ExternalLoads(force_world_n=np.array(force))
         self.plant.step(duration_s, self._rotor_cmd, loads)
+        if self.on_step is not None:
+            state = self.plant.state
+            self.on_step(float(state.t_s), float(state.liquid_volume_l))
 
     TRUTH_COLUMNS = (
         "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",

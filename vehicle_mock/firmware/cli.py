@@ -35,6 +35,7 @@ def run_firmware(
     field_events: tuple[float, float, float, float, tuple[float, float, float]] | None = None,
     latency_s: float = 0.0,
     params: dict[str, str] | None = None,
+    tank_mqtt_url: str | None = None,
 ) -> int:
     """Run until interrupted (or ``duration_s`` of sim time); returns the exit code."""
     try:
@@ -42,7 +43,11 @@ def run_firmware(
         require_isolated_network()
         settings = settings_from_mock_profile(profile, seed)
         settings = dataclasses.replace(
-            settings, fill=fill, field_events=field_events, latency_s=latency_s
+            settings,
+            fill=fill,
+            field_events=field_events,
+            latency_s=latency_s,
+            tank_mqtt_url=tank_mqtt_url,
         )
         if wind_enu_mps is not None or gust_std_mps is not None:
             settings = dataclasses.replace(
@@ -144,6 +149,12 @@ def main(argv: list[str] | None = None) -> None:
         metavar="NAME=VALUE",
         help="a firmware parameter set at boot (repeatable)",
     )
+    parser.add_argument(
+        "--tank-mqtt",
+        default=None,
+        metavar="URL",
+        help="the tank level sensor publishes to this broker (mqtt://127.0.0.1:PORT)",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     if not 0 <= args.instance <= 50:
@@ -187,6 +198,7 @@ def main(argv: list[str] | None = None) -> None:
         field_events=events,
         latency_s=args.latency,
         params=params,
+        tank_mqtt_url=args.tank_mqtt,
     )
     sys.exit(code)
 

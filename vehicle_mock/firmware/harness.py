@@ -17,9 +17,12 @@ import subprocess
 import sys
 import threading
 import time
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from .broker import Broker
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 _READY = re.compile(r"firmware ready .*offboard --connect (\S+)")
@@ -74,8 +77,66 @@ def fly_once(
     vehicle_args: list[str] | None = None,
     offboard_args: list[str] | None = None,
     truth: bool = False,
+    tank_mqtt: bool | None = None,
 ) -> FlightRun:
+    """``tank_mqtt``: a mosquitto broker for the flight and the plant's tank level
+    sensor publishing to it, offboard subscribed (None: when the profile's
+    ``tank.source`` is "mqtt")."""
     work_dir.mkdir(parents=True, exist_ok=True)
+    if tank_mqtt is None:
+        tank_mqtt = profile_tank_source(offboard_profile) == "mqtt"
+    broker: Broker | None = None
+    vehicle_args = list(vehicle_args or [])
+    offboard_args = list(offboard_args or [])
+    if tank_mqtt:
+        broker = Broker(work_dir / f"broker-{autopilot}-{controller}")
+        url = broker.start()
+        vehicle_args += ["--tank-mqtt", url]
+        offboard_args += ["--set", f"tank.mqtt.broker_url={url}"]
+    try:
+        return _fly_once(
+            autopilot,
+            offboard_profile,
+            work_dir,
+            controller,
+            instance,
+            speedup,
+            firmware,
+            ready_timeout_s,
+            flight_timeout_s,
+            vehicle_args,
+            offboard_args,
+            truth,
+        )
+    finally:
+        if broker is not None:
+            broker.stop()
+
+
+def profile_tank_source(profile: str | Path) -> str | None:
+    """The ``tank.source`` an offboard profile file names (None: unreadable)."""
+    try:
+        data = tomllib.loads(Path(profile).read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return None
+    source = data.get("tank", {}).get("source", "fuel_status")
+    return str(source)
+
+
+def _fly_once(
+    autopilot: str,
+    offboard_profile: str | Path,
+    work_dir: Path,
+    controller: str,
+    instance: int,
+    speedup: float,
+    firmware: str | None,
+    ready_timeout_s: float,
+    flight_timeout_s: float,
+    vehicle_args: list[str],
+    offboard_args: list[str],
+    truth: bool,
+) -> FlightRun:
     stats_path = work_dir / f"{autopilot}-{controller}-vehicle.json"
     truth_path = work_dir / f"{autopilot}-{controller}-truth.csv" if truth else None
     argv = [
@@ -92,7 +153,7 @@ def fly_once(
         str(stats_path),
         *(["--firmware", firmware] if firmware else []),
         *(["--truth-csv", str(truth_path)] if truth_path else []),
-        *(vehicle_args or []),
+        *vehicle_args,
     ]
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
@@ -145,7 +206,7 @@ def fly_once(
                 "--record-dir",
                 str(records),
                 "--quiet",
-                *(offboard_args or []),
+                *offboard_args,
             ]
             try:
                 done = subprocess.run(

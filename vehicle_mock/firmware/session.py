@@ -29,6 +29,7 @@ from .sensors import Home
 
 if TYPE_CHECKING:
     from .ardupilot_bridge import ArduPilotJsonBridge
+    from .level_sensor import TankLevelSensor
     from .px4_bridge import Px4HilBridge
 
 logger = logging.getLogger(__name__)
@@ -48,6 +49,8 @@ class VehicleSettings:
     # (dump after s, dump fraction, gust after s, gust hold s, gust force world N xyz)
     field_events: tuple[float, float, float, float, tuple[float, float, float]] | None = None
     latency_s: float = 0.0  # companion link delay each way, vehicle time
+    # the tank level sensor publishes to this broker (mqtt://host:port; None: no sensor)
+    tank_mqtt_url: str | None = None
 
 
 def settings_from_mock_profile(profile: str | Path, seed: int | None = None) -> VehicleSettings:
@@ -140,6 +143,15 @@ class FirmwareVehicle:
         self.on_ready = on_ready
         self.airframe = make_airframe(settings)
         self.latency_s = settings.latency_s
+        self.tank_sensor: TankLevelSensor | None = None
+        if settings.tank_mqtt_url is not None:
+            from .level_sensor import LevelSensorModel, MqttLevelPublisher, TankLevelSensor
+
+            self.tank_sensor = TankLevelSensor(
+                LevelSensorModel(seed=settings.seed + 7),
+                MqttLevelPublisher(settings.tank_mqtt_url),
+            )
+            self.airframe.on_step = self.tank_sensor.on_step
         self.process: FirmwareProcess | None = None
         self.monitor: ReadinessMonitor | None = None
         self.bridge: Px4HilBridge | ArduPilotJsonBridge | None = None
@@ -275,6 +287,8 @@ class FirmwareVehicle:
             self.bridge.stop()
 
     def close(self) -> None:
+        if self.tank_sensor is not None:
+            self.tank_sensor.close()
         if self.relay is not None:
             self.relay.stop()
         if self.monitor is not None:
@@ -307,6 +321,8 @@ class FirmwareVehicle:
             "latency_s": self.latency_s,
             "extra_params": dict(self.extra_params),
             "companion_waits": self.gate.waits,
+            "companion_echoes": self.gate.echoed,
+            "tank_sensor": None if self.tank_sensor is None else self.tank_sensor.stats(),
         }
 
 
