@@ -253,6 +253,22 @@ def test_record_metrics_measure_the_offset_and_the_events() -> None:
     assert lost["diverged"] is True and math.isnan(lost["xte_p95_m"])
 
 
+def test_the_dump_is_timed_until_the_estimate_shows_half_of_it() -> None:
+    rows = _record()
+    dump_s = line_events(
+        [float(r["t_s"]) for r in rows], [r["pump_ref"] == "1" for r in rows]
+    ).mass_s
+    assert dump_s is not None
+    for row in rows:  # 10 kg, 40 % dumped, the estimate taking 1.2 s to drop all of it
+        t = float(row["t_s"])
+        seen = min(max((t - dump_s) / 1.2, 0.0), 1.0)
+        row["liquid_mass_est_kg"] = f"{10.0 - 4.0 * seen:.4f}"
+    assert fc.mass_dump_seen_s(rows) == pytest.approx(0.6, abs=0.02)
+    for row in rows:  # an estimate that never hears of it
+        row["liquid_mass_est_kg"] = "10.0"
+    assert fc.mass_dump_seen_s(rows) is None
+
+
 def test_row_has_the_in_process_columns_first() -> None:
     from vehicle_mock.study.campaign.run import RunConfig, run_row
 

@@ -47,6 +47,8 @@ def test_one_run_campaign_gives_a_complete_row(tmp_path: Path, autopilot: str) -
     # the plant played the dump and the gust on the lines (line starts, not a clock)
     assert math.isfinite(float(row["plant_dump_s"])) and math.isfinite(float(row["plant_gust_s"]))
     assert row["plant_gust_s"] > row["plant_dump_s"]
+    # the tank level came over MQTT: the estimate saw the dump within 2 s
+    assert 0.0 < float(row["mass_dump_seen_s"]) <= 2.0, row
     # half a tank less the 40 % dump, less what the pump sprayed
     assert float(row["liquid_left_l"]) < 0.6 * 8.0
     # wide margins: the loop is closed through the firmware, not tuned

@@ -66,7 +66,7 @@ BASE_PROFILES = {
 }
 PARAM_FILES = {"px4": PX4_PARAMS, "ardupilot": ARDUPILOT_PARAMS}
 # bump when the mission, the realisation of a cell or the metrics change: rows are redone
-CODE_VERSION = "firmware-campaign/1"
+CODE_VERSION = "firmware-campaign/2"  # 2: the tank level over MQTT; mass_dump_seen_s
 
 FILLS = (1.0, 0.5, 0.1)
 WINDS_MPS = (0.0, 3.0, 6.0)
@@ -346,6 +346,7 @@ FIRMWARE_COLUMNS = (
     "liquid_left_l",
     "plant_dump_s",
     "plant_gust_s",
+    "mass_dump_seen_s",
 )
 
 
@@ -464,10 +465,40 @@ def build_row(
     outcome = flight.get("outcome")
     row["outcome"] = "none" if outcome is None else str(outcome)
     row["reason"] = _csv_text(flight.get("reason"))
-    for name in ("real_time_factor", "liquid_left_l", "plant_dump_s", "plant_gust_s"):
+    for name in (
+        "real_time_factor",
+        "liquid_left_l",
+        "plant_dump_s",
+        "plant_gust_s",
+        "mass_dump_seen_s",
+    ):
         value = flight.get(name)
         row[name] = float("nan") if value is None else round(float(value), 3)
     return row
+
+
+def mass_dump_seen_s(
+    rows: Sequence[Mapping[str, str]], fraction: float = DUMP_FRACTION
+) -> float | None:
+    """Seconds from the dump (on the record's timeline, :func:`line_events`) until the
+    flight's liquid estimate has dropped by half the liquid dumped; None: no dump in
+    the record, or the estimate never saw it."""
+    t = _floats(rows, "t_s")
+    estimate = _floats(rows, "liquid_mass_est_kg")
+    pump = np.nan_to_num(_floats(rows, "pump_ref"), nan=0.0) > 0.0
+    keep = np.isfinite(t) & np.isfinite(estimate)
+    if keep.sum() < 2:
+        return None
+    t, estimate, pump = t[keep], estimate[keep], pump[keep]
+    dump_s = line_events(t, pump).mass_s
+    if dump_s is None:
+        return None
+    before = estimate[(t <= dump_s) & (t > dump_s - 0.5)]
+    if before.size == 0:
+        return None
+    target = float(np.median(before)) * (1.0 - 0.5 * fraction)
+    seen = t[(t > dump_s) & (estimate <= target)]
+    return None if seen.size == 0 else round(float(seen[0] - dump_s), 3)
 
 
 def _csv_text(value: Any) -> str:

@@ -34,6 +34,7 @@ from vehicle_mock.study.campaign.firmware import (
     FirmwareRunConfig,
     build_row,
     firmware_params,
+    mass_dump_seen_s,
     offboard_profile,
     profile_text,
     record_metrics,
@@ -184,6 +185,7 @@ def fly_spec(payload: dict[str, Any], work: Path) -> dict[str, Any]:
         "liquid_left_l": stats.get("liquid_volume_l"),
         "plant_dump_s": dump,
         "plant_gust_s": gust,
+        "mass_dump_seen_s": mass_dump_seen_s(rows),
         "metrics": record_metrics(rows, completed=completed),
     }
     if not completed:
