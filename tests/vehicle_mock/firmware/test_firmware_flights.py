@@ -41,24 +41,18 @@ def _flight_rows(run) -> list[dict]:
 
 
 def _fly(autopilot: str, tmp_path):
-    """One flight, and a second if the first did not complete: PX4 SITL in lockstep
-    with the Python plant on a loaded 2-core machine has diverged once in about six
-    runs (an open problem, docs/firmware.md); two failures in a row are a failure."""
-    run = None
-    for attempt in (1, 2):
-        run = fly_once(
-            autopilot,
-            PROFILES[autopilot],
-            tmp_path / f"attempt-{attempt}",
-            controller=CONTROLLERS[autopilot],
-            instance=INSTANCES[autopilot],
-            speedup=SPEEDUP,
-        )
-        if run.offboard_exit == 0:
-            break
-        print(f"attempt {attempt} did not complete:\n{run.describe()}")
-    assert run is not None
-    return run
+    """One flight. (It used to fly a second time when the first did not complete: PX4
+    over the plant diverged once in about six runs, when the lockstep relay let
+    offboard fly on state that had waited up to 0.6 s in its socket; the relay now
+    holds the plant until the latest report is answered, docs/firmware.md.)"""
+    return fly_once(
+        autopilot,
+        PROFILES[autopilot],
+        tmp_path,
+        controller=CONTROLLERS[autopilot],
+        instance=INSTANCES[autopilot],
+        speedup=SPEEDUP,
+    )
 
 
 def _assert_boot_references_agree(run) -> None:
@@ -90,6 +84,13 @@ def _assert_spray_pass(run, engage_mode: str) -> None:
     assert stats["liquid_volume_l"] < FULL_TANK_L - 0.1, detail
     # the plant, not just the estimate, ended on the ground
     assert stats["position_enu_m"][2] < 0.3, detail
+    # the tank level sensor's readings came over MQTT and the estimate followed the plant
+    assert stats["tank_sensor"]["published"] > 100, detail
+    flight_rows = _flight_rows(run)
+    reported = np.array([float(r["tank_reported_l"] or "nan") for r in flight_rows])
+    assert np.isfinite(reported).sum() > 100, detail
+    final_estimate_l = float(flight_rows[-1]["tank_est_l"])
+    assert abs(final_estimate_l - stats["liquid_volume_l"]) < 0.5, detail
     # no geofence margin was used up: the estimate's height never sank a
     # decimetre-scale below the start point the fence is taken from
     rows = [r for r in _flight_rows(run) if r["phase"] != "prestream"]
