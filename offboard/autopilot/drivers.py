@@ -53,6 +53,9 @@ GUID_OPTIONS_THRUST_BIT = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not 
 # HIGHRES_IMU, GLOBAL_POSITION_INT, ODOMETRY, ESC_INFO, ESC_STATUS, GPS_RAW_INT,
 # ALTITUDE, SERVO_OUTPUT_RAW, VFR_HUD, POSITION_TARGET_LOCAL_NED
 UNUSED_STREAMS = (105, 33, 331, 290, 291, 24, 141, 36, 74, 85)
+# the tank level's stream (FUEL_STATUS or the tank battery): the estimate believes a
+# sudden change (a dump, a leak) after ten readings that agree, one second at 10 Hz
+TANK_STREAM_HZ = 10.0
 
 
 class AutopilotDriver:
@@ -88,9 +91,9 @@ class AutopilotDriver:
             (mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0),
         ]
         if tank_source == "fuel_status":
-            streams.append((MAVLINK_MSG_ID_FUEL_STATUS, 2.0))
+            streams.append((MAVLINK_MSG_ID_FUEL_STATUS, TANK_STREAM_HZ))
         if tank_source == "battery":
-            streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0))
+            streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, TANK_STREAM_HZ))
         if stop_unused:
             streams += [(message_id, 0.0) for message_id in UNUSED_STREAMS]
         for message_id, hz in streams:
