@@ -36,6 +36,7 @@ def run_firmware(
     latency_s: float = 0.0,
     params: dict[str, str] | None = None,
     tank_mqtt_url: str | None = None,
+    tank_battery: bool = False,
 ) -> int:
     """Run until interrupted (or ``duration_s`` of sim time); returns the exit code."""
     try:
@@ -48,6 +49,7 @@ def run_firmware(
             field_events=field_events,
             latency_s=latency_s,
             tank_mqtt_url=tank_mqtt_url,
+            tank_battery=tank_battery,
         )
         if wind_enu_mps is not None or gust_std_mps is not None:
             settings = dataclasses.replace(
@@ -155,6 +157,11 @@ def main(argv: list[str] | None = None) -> None:
         metavar="URL",
         help="the tank level sensor publishes to this broker (mqtt://127.0.0.1:PORT)",
     )
+    parser.add_argument(
+        "--tank-battery",
+        action="store_true",
+        help="ArduCopter: the level sensor feeds a Lua tank battery monitor (BATTERY_STATUS id 1)",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
     if not 0 <= args.instance <= 50:
@@ -199,6 +206,7 @@ def main(argv: list[str] | None = None) -> None:
         latency_s=args.latency,
         params=params,
         tank_mqtt_url=args.tank_mqtt,
+        tank_battery=args.tank_battery,
     )
     sys.exit(code)
 

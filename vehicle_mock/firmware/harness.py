@@ -81,10 +81,12 @@ def fly_once(
 ) -> FlightRun:
     """``tank_mqtt``: a mosquitto broker for the flight and the plant's tank level
     sensor publishing to it, offboard subscribed (None: when the profile's
-    ``tank.source`` is "mqtt")."""
+    ``tank.source`` is "mqtt"). A profile reading the tank battery on ArduCopter
+    gets the sensor feeding the firmware's Lua tank monitor."""
     work_dir.mkdir(parents=True, exist_ok=True)
+    source = profile_tank_source(offboard_profile)
     if tank_mqtt is None:
-        tank_mqtt = profile_tank_source(offboard_profile) == "mqtt"
+        tank_mqtt = source == "mqtt"
     broker: Broker | None = None
     vehicle_args = list(vehicle_args or [])
     offboard_args = list(offboard_args or [])
@@ -93,6 +95,8 @@ def fly_once(
         url = broker.start()
         vehicle_args += ["--tank-mqtt", url]
         offboard_args += ["--set", f"tank.mqtt.broker_url={url}"]
+    if source == "battery" and autopilot == "ardupilot":
+        vehicle_args.append("--tank-battery")  # the Lua tank monitor, BATTERY_STATUS id 1
     try:
         return _fly_once(
             autopilot,

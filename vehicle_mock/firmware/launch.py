@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import tempfile
@@ -164,6 +165,7 @@ def start_arducopter(
     workdir: Path | None = None,
     extra_params_path: Path | None = None,
     model: str = "JSON:127.0.0.1",
+    scripts: list[Path] | None = None,
 ) -> FirmwareProcess:
     """ArduCopter SITL on the JSON physics backend (frames to UDP 9002 + 10 * instance),
     or on one of its own models (``model="quad"``: 3 kg, hover throttle 0.39).
@@ -177,6 +179,11 @@ def start_arducopter(
             read_params(path)  # a bad line is one clear error, before the firmware starts
             defaults.append(str(path))
     work = _workdir(f"arducopter-{instance}-", workdir)
+    if scripts:  # Lua scripts: SITL runs ./scripts/*.lua of its working directory
+        folder = work / "scripts"
+        folder.mkdir(parents=True, exist_ok=True)
+        for script in scripts:
+            shutil.copy(script, folder / script.name)
     argv = [
         str(firmware.binary),
         "--model",

@@ -70,6 +70,18 @@ class ReadinessMonitor:
         with contextlib.suppress(OSError):
             self._conn.close()
 
+    def set_param(self, name: str, value: float) -> None:
+        """PARAM_SET on the monitor's link (once ready: its thread no longer uses it)."""
+        conn = self._conn
+        if conn.target_system:
+            conn.mav.param_set_send(
+                conn.target_system,
+                1,
+                name.encode(),
+                float(value),
+                9,  # MAV_PARAM_TYPE_REAL32
+            )
+
     def wait_ready(self, timeout_s: float) -> bool:
         return self._ready.wait(timeout_s)
 

@@ -29,10 +29,12 @@ from .sensors import Home
 
 if TYPE_CHECKING:
     from .ardupilot_bridge import ArduPilotJsonBridge
-    from .level_sensor import TankLevelSensor
+    from .level_sensor import LevelSensorModel, TankLevelSensor
     from .px4_bridge import Px4HilBridge
 
 logger = logging.getLogger(__name__)
+
+TANK_BATTERY_SCRIPT = REPO_ROOT / "configs/firmware/ardupilot-tank-battery.lua"
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,9 @@ class VehicleSettings:
     latency_s: float = 0.0  # companion link delay each way, vehicle time
     # the tank level sensor publishes to this broker (mqtt://host:port; None: no sensor)
     tank_mqtt_url: str | None = None
+    # ArduCopter: the level sensor feeds a Lua tank battery monitor (BATT2, BATTERY_STATUS
+    # id 1) through SCR_USER1 (configs/firmware/ardupilot-tank-battery.lua)
+    tank_battery: bool = False
 
 
 def settings_from_mock_profile(profile: str | Path, seed: int | None = None) -> VehicleSettings:
@@ -151,7 +156,31 @@ class FirmwareVehicle:
                 LevelSensorModel(seed=settings.seed + 7),
                 MqttLevelPublisher(settings.tank_mqtt_url),
             )
-            self.airframe.on_step = self.tank_sensor.on_step
+        self.tank_battery: LevelSensorModel | None = None
+        if settings.tank_battery:
+            if autopilot != "ardupilot":
+                raise ConfigError("--tank-battery: only ArduCopter has a scripting monitor")
+            from .level_sensor import LevelSensorModel
+
+            self.tank_battery = LevelSensorModel(seed=settings.seed + 11)
+            capacity_l = self.airframe.params.tank.capacity_l
+            self.extra_params = {
+                "SCR_ENABLE": "1",
+                "BATT2_MONITOR": "29",  # Scripting
+                "BATT2_CAPACITY": f"{capacity_l * 1000:g}",  # "mAh": ml
+                "SCR_USER1": f"{self.airframe.plant.state.liquid_volume_l:g}",
+                "SCR_USER2": f"{capacity_l:g}",
+                # a tank at 1.0 V is no low battery: no voltage limits, no failsafe
+                "BATT2_ARM_VOLT": "0",
+                "BATT2_LOW_VOLT": "0",
+                "BATT2_CRT_VOLT": "0",
+                "BATT2_FS_LOW_ACT": "0",
+                "BATT2_FS_CRT_ACT": "0",
+                **self.extra_params,
+            }
+        self.tank_battery_sets = 0
+        if self.tank_sensor is not None or self.tank_battery is not None:
+            self.airframe.on_step = self._on_step
         self.process: FirmwareProcess | None = None
         self.monitor: ReadinessMonitor | None = None
         self.bridge: Px4HilBridge | ArduPilotJsonBridge | None = None
@@ -225,12 +254,25 @@ class FirmwareVehicle:
                 speedup=100.0,
                 workdir=self.workdir,
                 extra_params_path=extra_path,
+                scripts=[TANK_BATTERY_SCRIPT] if self.tank_battery is not None else None,
             )
         bridge.gate = self.gate
         self.relay.start()
         self.monitor.start()
         self._ready_thread = threading.Thread(target=self._announce, daemon=True)
         self._ready_thread.start()
+
+    def _on_step(self, t_s: float, volume_l: float) -> None:
+        """After each plant step: the tank level sensors sample the liquid."""
+        if self.tank_sensor is not None:
+            self.tank_sensor.on_step(t_s, volume_l)
+        if self.tank_battery is not None:
+            reading = self.tank_battery.sample(t_s, volume_l)
+            monitor = self.monitor
+            # the monitor's link is SERIAL1; once it is ready its thread reads no more
+            if reading is not None and monitor is not None and monitor.ready:
+                monitor.set_param("SCR_USER1", reading)
+                self.tank_battery_sets += 1
 
     def _extra_params_file(self) -> Path:
         """The extra parameters as a defaults file, loaded after the sprayer's."""
@@ -323,6 +365,7 @@ class FirmwareVehicle:
             "companion_waits": self.gate.waits,
             "companion_echoes": self.gate.echoed,
             "tank_sensor": None if self.tank_sensor is None else self.tank_sensor.stats(),
+            "tank_battery_sets": self.tank_battery_sets if self.tank_battery else None,
         }
 
 

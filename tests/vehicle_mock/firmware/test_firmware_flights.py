@@ -84,8 +84,10 @@ def _assert_spray_pass(run, engage_mode: str) -> None:
     assert stats["liquid_volume_l"] < FULL_TANK_L - 0.1, detail
     # the plant, not just the estimate, ended on the ground
     assert stats["position_enu_m"][2] < 0.3, detail
-    # the tank level sensor's readings came over MQTT and the estimate followed the plant
-    assert stats["tank_sensor"]["published"] > 100, detail
+    # the tank level sensor's readings came (over MQTT on PX4, through ArduCopter's Lua
+    # tank monitor as BATTERY_STATUS there) and the estimate followed the plant
+    mqtt_readings = (stats.get("tank_sensor") or {}).get("published", 0)
+    assert mqtt_readings + (stats.get("tank_battery_sets") or 0) > 100, detail
     flight_rows = _flight_rows(run)
     reported = np.array([float(r["tank_reported_l"] or "nan") for r in flight_rows])
     assert np.isfinite(reported).sum() > 100, detail
