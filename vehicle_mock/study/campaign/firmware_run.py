@@ -43,7 +43,10 @@ from vehicle_mock.study.campaign.firmware import (
 from vehicle_mock.study.campaign.grid import Cell, RunSpec
 
 REPO = Path(__file__).resolve().parents[3]
-RUN_TIMEOUT_S = 900.0
+# wall time: a loaded 2-core machine ran flights at 0.2x real time (load average 15-19),
+# where offboard's own 300 s ran out before a campaign field was flown
+FLIGHT_TIMEOUT_S = 600.0
+RUN_TIMEOUT_S = 1200.0
 
 
 def namespace_prefix() -> list[str] | None:
@@ -165,6 +168,7 @@ def fly_spec(payload: dict[str, Any], work: Path) -> dict[str, Any]:
         instance=int(payload["instance"]),
         speedup=float(payload["speedup"]),
         vehicle_args=[*vehicle_args(cell, seed), *extra],
+        flight_timeout_s=FLIGHT_TIMEOUT_S,
     )
     completed = flight.outcome == "completed"
     rows: list[dict[str, str]] = []
