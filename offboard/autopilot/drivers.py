@@ -93,7 +93,9 @@ class AutopilotDriver:
         if tank_source == "fuel_status":
             streams.append((MAVLINK_MSG_ID_FUEL_STATUS, TANK_STREAM_HZ))
         if tank_source == "battery":
-            streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, TANK_STREAM_HZ))
+            # ArduPilot sends one monitor per BATTERY_STATUS, its monitors in turn: with
+            # the flight battery and the tank, each comes at half the rate asked
+            streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0 * TANK_STREAM_HZ))
         if stop_unused:
             streams += [(message_id, 0.0) for message_id in UNUSED_STREAMS]
         for message_id, hz in streams:
