@@ -49,6 +49,15 @@ ARDUPILOT_HAND_BACK_MODES = {
 GUID_OPTIONS_THRUST_BIT = 8  # bit 3: SET_ATTITUDE_TARGET thrust is thrust, not climb rate
 
 
+# Streams PX4's onboard link sends at 10-50 Hz that no part of the flight reads:
+# HIGHRES_IMU, GLOBAL_POSITION_INT, ODOMETRY, ESC_INFO, ESC_STATUS, GPS_RAW_INT,
+# ALTITUDE, SERVO_OUTPUT_RAW, VFR_HUD, POSITION_TARGET_LOCAL_NED
+UNUSED_STREAMS = (105, 33, 331, 290, 291, 24, 141, 36, 74, 85)
+# the tank level's stream (FUEL_STATUS or the tank battery): the estimate believes a
+# sudden change (a dump, a leak) after ten readings that agree, one second at 10 Hz
+TANK_STREAM_HZ = 10.0
+
+
 class AutopilotDriver:
     name = "generic"
     autopilot_id = -1
@@ -67,7 +76,9 @@ class AutopilotDriver:
         # True: the autopilot's own position controller flies our position targets
         self.position_targets = False
 
-    async def request_streams(self, tank_source: str) -> None:
+    async def request_streams(self, tank_source: str, stop_unused: bool = False) -> None:
+        """The streams the flight reads, at its rates; with ``stop_unused`` the
+        high-rate ones it never reads are stopped (interval -1)."""
         rate = self.telemetry_rate_hz
         streams = [
             (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
@@ -83,9 +94,14 @@ class AutopilotDriver:
             (mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0),
         ]
         if tank_source == "fuel_status":
-            streams.append((MAVLINK_MSG_ID_FUEL_STATUS, 2.0))
-        # the propulsion pack's charge state (and, with tank.source = "battery", the tank)
-        streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0))
+            streams.append((MAVLINK_MSG_ID_FUEL_STATUS, TANK_STREAM_HZ))
+        # the propulsion pack's charge state (and, with tank.source = "battery", the tank:
+        # ArduPilot sends one monitor per BATTERY_STATUS, its monitors in turn, so with
+        # the flight battery and the tank each comes at half the rate asked)
+        battery_hz = 2.0 * TANK_STREAM_HZ if tank_source == "battery" else 2.0
+        streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, battery_hz))
+        if stop_unused:
+            streams += [(message_id, 0.0) for message_id in UNUSED_STREAMS]
         for message_id, hz in streams:
             result = await self.link.set_message_interval(message_id, hz)
             if not result.ok:
