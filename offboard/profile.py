@@ -383,6 +383,49 @@ class FlightConfig(StrictModel):
     touchdown_hold_s: float = Field(1.0, gt=0.0, le=30.0)
 
 
+# MAV_CMD_USER_1: the ground station's engage (param1 = 1) / abort (param1 = 0),
+# sent to our system and component (QGroundControl's MAVLink Actions can)
+PILOT_COMMAND = 31010
+
+
+class EngageConfig(StrictModel):
+    """Who starts offboard's take-over and who aborts it (docs/field-guide.md section 3).
+
+    ``none``: the flight starts when the checks pass (the bench). ``rc``: the pilot's
+    switch on ``rc_channel`` (RC_CHANNELS): it must be seen off (<= ``rc_abort_pwm``)
+    before on (>= ``rc_engage_pwm``) engages, so a switch left on never engages by
+    itself (a restart comes back idle); moved to off it aborts. ``gcs``: the ground
+    station's MAV_CMD_USER_1 to our component (param1 1 engage, 0 abort).
+    ``rc_or_gcs``: either engages, either aborts."""
+
+    source: Literal["none", "rc", "gcs", "rc_or_gcs"] = "none"
+    rc_channel: int = Field(7, ge=1, le=18)
+    rc_engage_pwm: int = Field(1800, ge=1000, le=2200)
+    rc_abort_pwm: int = Field(1300, ge=800, le=2000)
+    # engaged by the switch: RC_CHANNELS silent this long aborts (the switch is unknown)
+    rc_timeout_s: float = Field(1.0, gt=0.0, le=10.0)
+    # waiting for the pilot: give up after this long (None: until stopped)
+    wait_s: float | None = Field(None, gt=0.0, le=86_400.0)
+    on_abort: HandBackAction = "hold"
+
+    @property
+    def uses_rc(self) -> bool:
+        return self.source in ("rc", "rc_or_gcs")
+
+    @property
+    def uses_gcs(self) -> bool:
+        return self.source in ("gcs", "rc_or_gcs")
+
+    @model_validator(mode="after")
+    def _thresholds(self) -> EngageConfig:
+        if self.rc_abort_pwm >= self.rc_engage_pwm:
+            raise ValueError(
+                "engage.rc_abort_pwm: must be below engage.rc_engage_pwm "
+                f"({self.rc_abort_pwm} >= {self.rc_engage_pwm}); the gap between is hysteresis"
+            )
+        return self
+
+
 class PreflightConfig(StrictModel):
     # checks by name (as the dry run prints them: "tank", "GPS", "SPRAY", ...) whose
     # failure a field profile flies with; a check that refuses on every profile (an
@@ -420,6 +463,7 @@ class Profile(StrictModel):
     geofence: GeofenceConfig = GeofenceConfig()
     failsafe: FailsafeConfig = FailsafeConfig()
     flight: FlightConfig = FlightConfig()
+    engage: EngageConfig = EngageConfig()
     preflight: PreflightConfig = PreflightConfig()
     record: RecordConfig = RecordConfig()
 

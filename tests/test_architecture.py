@@ -24,6 +24,7 @@ PURE_APP_MODULES = (
     "offboard/app/step.py",
     "offboard/app/plan.py",
     "offboard/app/tick.py",
+    "offboard/app/pilot_gate.py",
     "offboard/state.py",
     "offboard/wire.py",
 )

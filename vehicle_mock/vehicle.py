@@ -37,6 +37,7 @@ from vehicle_mock.services.encoders import TelemetryEncoder
 from vehicle_mock.services.link import Link
 from vehicle_mock.services.microservices import MicroServices
 from vehicle_mock.services.parameters import ParameterService
+from vehicle_mock.services.rc import RcInput
 from vehicle_mock.services.setpoints import SetpointService
 from vehicle_mock.services.streams import StreamScheduler
 
@@ -98,6 +99,7 @@ class MockVehicle:
         self.commands = CommandService(self)
         self.parameters = ParameterService(self)
         self.microservices = MicroServices(self)
+        self.rc = RcInput(self)
         self._handlers: dict[str, Callable[[Link, Any], None]] = {
             "SET_ATTITUDE_TARGET": self.setpoints.on_set_attitude_target,
             "SET_POSITION_TARGET_LOCAL_NED": self.setpoints.on_set_position_target_local_ned,
@@ -114,6 +116,7 @@ class MockVehicle:
             "TIMESYNC": self.microservices.on_timesync,
             "PING": self.microservices.on_ping,
             "HEARTBEAT": self.microservices.on_heartbeat,
+            "RC_CHANNELS_OVERRIDE": self.rc.on_rc_channels_override,
         }
 
     def warm_up(self) -> None:
@@ -226,7 +229,10 @@ class MockVehicle:
         if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
             return
         target = getattr(msg, "target_system", 0)
-        if target == self.sysid:
+        component = getattr(msg, "target_component", 0)
+        # addressed to us alone; one of our system's other components (the companion:
+        # a ground station's command to offboard) is routed on, as ArduPilot and PX4 do
+        if target == self.sysid and component in (0, self.compid):
             return
         frame = msg.get_msgbuf()
         for link in self.links:

@@ -27,6 +27,7 @@ from offboard.app.console import ConsoleStatus, status_line
 from offboard.app.controllers import build_control_step, build_flight_tick, controller_for
 from offboard.app.critical import hand_back, lift_off, switch_pump
 from offboard.app.mission_factory import build_mission
+from offboard.app.pilot_gate import GCS_ABORT, GCS_ENGAGE, PilotGate, PilotInput, Verdict
 from offboard.app.preflight import (
     check_vehicle,
     connect_driver,
@@ -52,12 +53,15 @@ from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import TankMassEstimator
 from offboard.mavlink import MavlinkEndpoint
-from offboard.profile import Profile
+from offboard.mavlink import mavlink_dialect as mav
+from offboard.profile import PILOT_COMMAND, Profile
 
 logger = logging.getLogger(__name__)
 
 # events the operator must see in the log as well as in the record
-WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe"})
+WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe", "pilot"})
+# how often the wait for the pilot's engage looks at the switch and the commands
+PILOT_POLL_S = 0.05
 
 
 class Flight:
@@ -94,6 +98,9 @@ class Flight:
         self.tick: FlightTick | None = None
         self.tank_inbox = TankInbox(profile.tank.source)
         self.stream: SetpointStream | None = None
+        # the pilot's engage and abort (RC switch, ground station command)
+        self.pilot_gate = PilotGate(profile.engage)
+        self._gcs_request: int | None = None
         self.kernels_compile_s: float | None = None
         self.clock = LoopClock(
             self.period_s,
@@ -216,6 +223,65 @@ class Flight:
             self.clock.notify_position()
         elif part == "tank" and (reading := self.session.decoder.tank) is not None:
             self.tank_inbox.put(reading.received_s, reading.liquid_volume_l, reading.source)
+        elif part == "command" and int(msg.command) == PILOT_COMMAND:
+            self._on_pilot_command(msg)
+
+    def _on_pilot_command(self, msg: Any) -> None:
+        """The ground station's engage (param1 = 1) / abort (0): taken, and answered."""
+        param1 = float(msg.param1)
+        request = {float(GCS_ENGAGE): GCS_ENGAGE, float(GCS_ABORT): GCS_ABORT}.get(param1)
+        what = {GCS_ENGAGE: "engage", GCS_ABORT: "abort", None: f"param1 {param1}"}[request]
+        accepted = False
+        if not self.profile.engage.uses_gcs:
+            verdict = "refused (engage.source does not name gcs)"
+        elif request is None:
+            verdict = "refused (param1 must be 1 engage or 0 abort)"
+        else:
+            accepted, verdict = True, "taken"
+            self._gcs_request = request
+        self._event(
+            self.flight_time_s,
+            "pilot_command",
+            f"ground station {msg.get_srcSystem()}/{msg.get_srcComponent()}: {what} {verdict}",
+        )
+        if self.session is not None:
+            result = mav.MAV_RESULT_ACCEPTED if accepted else mav.MAV_RESULT_DENIED
+            self.session.link.send(
+                mav.MAVLink_command_ack_message(
+                    PILOT_COMMAND, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            )
+
+    def _pilot_input(self, decoder: Any, wall: float) -> PilotInput:
+        """The switch and the ground station's latest request (taken: once only)."""
+        request, self._gcs_request = self._gcs_request, None
+        channel = self.profile.engage.rc_channel
+        received = decoder.rc_stamp.received_s
+        age = wall - received if received == received else float("inf")
+        return PilotInput(wall, decoder.rc_channel_pwm(channel), age, request)
+
+    async def _wait_for_pilot(self, session: Session) -> FlightResult | None:
+        """Idle until the pilot engages (None), or the flight result if it never comes."""
+        gate = self.pilot_gate
+        status = ConsoleStatus(self.console_enabled)
+        announced = False
+        try:
+            while True:
+                if self._stop_reason is not None:
+                    return FlightResult(Outcome.ABORTED, self._stop_reason, None)
+                decision = gate.update(self._pilot_input(session.decoder, time.monotonic()))
+                if decision.verdict is Verdict.ENGAGE:
+                    self._event(0.0, "pilot", f"engaged: {decision.reason}")
+                    return None
+                if decision.verdict is Verdict.GIVE_UP:
+                    return FlightResult(Outcome.ABORTED, decision.reason, None)
+                if not announced:
+                    announced = True
+                    self._event(0.0, "pilot", f"idle, waiting for {decision.reason}")
+                status.update_waiting(f"idle, waiting for {decision.reason}")
+                await asyncio.sleep(PILOT_POLL_S)
+        finally:
+            status.stop()
 
     # --- before the loop --------------------------------------------------------------
 
@@ -246,6 +312,12 @@ class Flight:
             )
         finally:
             waiting.stop()
+        if not self.options.dry_run and self.profile.engage.source != "none":
+            if report.refused:  # refused before the pilot is asked
+                publish_checks(report, recorder, session.ground_station, driver.name)
+            idle_end = await self._wait_for_pilot(session)
+            if idle_end is not None:
+                return idle_end
         total_mass_kg = self.tank_estimator.estimate.total_mass_kg
         await prepare_takeover(profile, driver, session.decoder, self.step, total_mass_kg, report)
         publish_checks(report, recorder, session.ground_station, driver.name)
@@ -316,6 +388,7 @@ class Flight:
                 vehicle_clock=self.clock.vehicle_ticker is not None,
                 loop_gap_s=loop_gap_s,
                 stop_reason=self._stop_reason,
+                abort_reason=self._pilot_abort(decoder, wall),
                 watchdog_reason=None if self.stream is None else self.stream.stopped_reason,
                 engage_task=engage_task,
             )
@@ -357,6 +430,11 @@ class Flight:
                 publish_values(session.ground_station, now, state, out)
                 if status.due():
                     status.update(status_line(driver.mode_name(), out, state, self.stats))
+
+    def _pilot_abort(self, decoder: Any, wall: float) -> str | None:
+        """The pilot's abort, once engaged (None: none)."""
+        decision = self.pilot_gate.update(self._pilot_input(decoder, wall))
+        return decision.reason if decision.verdict is Verdict.ABORT else None
 
     def _carry_out(self, out: TickOutput, driver: AutopilotDriver, vehicle_time_s: float) -> None:
         """Send what the tick formed and start the side tasks it asks for."""

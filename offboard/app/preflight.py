@@ -118,7 +118,7 @@ async def check_vehicle(
     before the first. ``tank_estimator`` gets the profile's mass choice when no
     reading comes (:func:`settle_tank_mass`).
     """
-    await driver.request_streams(profile.tank.source)
+    await driver.request_streams(profile.tank.source, rc_channels=profile.engage.uses_rc)
     report = PrepareReport(
         findings_refuse=profile.is_field, waived=frozenset(profile.preflight.waive)
     )

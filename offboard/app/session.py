@@ -67,6 +67,7 @@ class Session:
         vehicle_clock: bool,
         loop_gap_s: float,
         stop_reason: str | None,
+        abort_reason: str | None = None,
         watchdog_reason: str | None,
         engage_task: asyncio.Task[None] | None,
     ) -> Snapshot:
@@ -89,6 +90,7 @@ class Session:
             engaged=driver.is_engaged(),
             mode_name=driver.mode_name(),
             stop_reason=stop_reason,
+            abort_reason=abort_reason,
             watchdog_reason=watchdog_reason,
             engage=engage_status(engage_task),
             engage_error=engage_error(engage_task),

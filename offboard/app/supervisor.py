@@ -117,6 +117,7 @@ class Snapshot:
     engaged: bool = False  # the autopilot is in our offboard / guided mode
     mode_name: str = "?"  # the autopilot's mode, for the takeover message
     stop_reason: str | None = None  # Ctrl-C / SIGTERM
+    abort_reason: str | None = None  # the pilot's abort (RC switch, ground station)
     watchdog_reason: str | None = None  # the setpoint watchdog has already handed back
     engage: EngageStatus = EngageStatus.NOT_STARTED
     engage_error: str | None = None
@@ -234,6 +235,8 @@ class FlightSupervisor:
             if m.armed_once:
                 return self.hand_back(failsafe.on_interrupt, snap.stop_reason)
             return self.hand_back(None, snap.stop_reason, Outcome.ABORTED)
+        if snap.abort_reason is not None:
+            return self.hand_back(self.profile.engage.on_abort, snap.abort_reason)
         wall_limit_s = failsafe.telemetry_timeout_s
         if self.vehicle_clock:
             wall_limit_s = max(wall_limit_s, self.vehicle_clock_wall_timeout_s)

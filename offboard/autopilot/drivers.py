@@ -67,7 +67,7 @@ class AutopilotDriver:
         # True: the autopilot's own position controller flies our position targets
         self.position_targets = False
 
-    async def request_streams(self, tank_source: str) -> None:
+    async def request_streams(self, tank_source: str, rc_channels: bool = False) -> None:
         rate = self.telemetry_rate_hz
         streams = [
             (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
@@ -83,6 +83,8 @@ class AutopilotDriver:
             streams.append((MAVLINK_MSG_ID_FUEL_STATUS, 2.0))
         if tank_source == "battery":
             streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, 2.0))
+        if rc_channels:  # the pilot's engage switch
+            streams.append((mav.MAVLINK_MSG_ID_RC_CHANNELS, 10.0))
         for message_id, hz in streams:
             result = await self.link.set_message_interval(message_id, hz)
             if not result.ok:

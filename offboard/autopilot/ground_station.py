@@ -31,6 +31,7 @@ PREFIX = "offboard: "
 # event kinds of the flight record that the pilot hears about, and how loudly
 EVENT_SEVERITY = {
     "engaged": mav.MAV_SEVERITY_NOTICE,
+    "pilot": mav.MAV_SEVERITY_NOTICE,  # waiting for the pilot's engage; engage; abort
     "phase": mav.MAV_SEVERITY_INFO,
     "failsafe": mav.MAV_SEVERITY_CRITICAL,
     "hand_back": mav.MAV_SEVERITY_WARNING,

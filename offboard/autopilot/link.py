@@ -224,6 +224,11 @@ class VehicleLink:
         # our HEARTBEAT period, on the wall clock and on the vehicle's, whichever runs
         # faster (a simulator at --speedup); the ArduPilot companion failsafe shortens it
         self.heartbeat_period_s = 1.0
+        # who we are on the wire: COMMAND_LONG addressed to us (the ground station's
+        # engage / abort, routed by the autopilot) reaches the listeners as "command"
+        mav = getattr(endpoint, "mav", None)
+        self.own_system: int | None = None if mav is None else int(mav.srcSystem)
+        self.own_component: int | None = None if mav is None else int(mav.srcComponent)
         endpoint.add_handler(self._on_message)
         add_foreign = getattr(endpoint, "add_foreign_handler", None)
         if add_foreign is not None:
@@ -261,6 +266,9 @@ class VehicleLink:
                     return
             self.other_system_frames += 1
             return
+        if kind == "COMMAND_LONG" and self._addressed_to_us(msg):
+            self._notify("command", msg)
+            return
         if not self._from_autopilot(msg):
             self.other_system_frames += 1
             return
@@ -291,6 +299,13 @@ class VehicleLink:
         part = self.decoder.handle(msg, now)
         if part is not None:
             self._notify(part, msg)
+
+    def _addressed_to_us(self, msg: Any) -> bool:
+        return (
+            self.own_system is not None
+            and int(msg.target_system) == self.own_system
+            and int(msg.target_component) == self.own_component
+        )
 
     def _pin(self, msg: Any) -> None:
         address = getattr(msg, "_peer", None)

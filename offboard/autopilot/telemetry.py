@@ -95,6 +95,9 @@ class TelemetryDecoder:
     # ATTITUDE_TARGET: the collective thrust the autopilot is flying now (0..1)
     thrust_target: float = math.nan
     thrust_target_stamp: Stamped = field(default_factory=Stamped)
+    # RC_CHANNELS: the PWM of each channel the autopilot reports (us; index 0 is channel 1)
+    rc_pwm: tuple[int, ...] = ()
+    rc_stamp: Stamped = field(default_factory=Stamped)
 
     def _reject(self, what: str) -> None:
         self.rejected[what] = self.rejected.get(what, 0) + 1
@@ -147,9 +150,25 @@ class TelemetryDecoder:
             self.thrust_target = thrust
             self._stamp(self.thrust_target_stamp, self._vehicle_time(msg), received_s)
             return "thrust_target"
+        if kind == "RC_CHANNELS":
+            return self._rc_channels(msg, received_s)
         if hasattr(msg, "time_boot_ms"):
             self._vehicle_time(msg)
         return None
+
+    def _rc_channels(self, msg: Any, received_s: float) -> str | None:
+        count = min(int(msg.chancount), 18)
+        raw = [int(getattr(msg, f"chan{i}_raw")) for i in range(1, count + 1)]
+        # UINT16_MAX: a channel the receiver does not have
+        self.rc_pwm = tuple(0 if pwm == 65535 else pwm for pwm in raw)
+        self._stamp(self.rc_stamp, self._vehicle_time(msg), received_s)
+        return "rc"
+
+    def rc_channel_pwm(self, channel: int) -> int | None:
+        """The PWM of RC ``channel`` (1-based) in the latest RC_CHANNELS (None: absent)."""
+        if not 1 <= channel <= len(self.rc_pwm) or self.rc_pwm[channel - 1] <= 0:
+            return None
+        return self.rc_pwm[channel - 1]
 
     @property
     def on_ground(self) -> bool | None:

@@ -53,6 +53,12 @@ class Encoders(Protocol):
     def statustext(self, text: StatusText) -> Any: ...
 
 
+class Rc(Protocol):
+    """What the encoders ask of the RC input (``rc.RcInput``)."""
+
+    def message(self) -> Any: ...
+
+
 class Vehicle(Protocol):
     ap: Autopilot
     plant: QuadrotorPlant
@@ -70,6 +76,9 @@ class Vehicle(Protocol):
 
     @property
     def encoders(self) -> Encoders: ...
+
+    @property
+    def rc(self) -> Rc: ...
 
     @property
     def t_s(self) -> float: ...

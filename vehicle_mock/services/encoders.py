@@ -29,6 +29,7 @@ from vehicle_mock.services.streams import (
     ID_HEARTBEAT,
     ID_HOME_POSITION,
     ID_LOCAL_POSITION_NED,
+    ID_RC_CHANNELS,
     ID_SYS_STATUS,
     ID_SYSTEM_TIME,
     ID_VFR_HUD,
@@ -154,6 +155,8 @@ class TelemetryEncoder:
             return [self.fuel_status()]
         if msg_id == ID_AUTOPILOT_VERSION:
             return [self.autopilot_version()]
+        if msg_id == ID_RC_CHANNELS:
+            return [vehicle.rc.message()]
         return []
 
     def statustext(self, text: StatusText) -> Any:

@@ -174,6 +174,13 @@ def test_stop_before_take_off_aborts_without_hand_back():
     assert (decision.do, decision.outcome, decision.action) == (Do.HAND_BACK, Outcome.ABORTED, None)
 
 
+def test_pilot_abort_before_arming_hands_nothing_back():
+    sup = supervisor()
+    sup.step(snap(0.0))
+    decision = sup.step(snap(0.5, abort_reason="pilot abort: the ground station's abort"))
+    assert (decision.do, decision.outcome, decision.action) == (Do.HAND_BACK, Outcome.ABORTED, None)
+
+
 def test_watchdog_before_arming_is_an_abort():
     sup = supervisor()
     sup.step(snap(0.0))
@@ -190,6 +197,7 @@ AIR_FAILSAFES = [
     ({"telemetry_fresh": False}, "land", Outcome.HANDED_BACK, "telemetry lost (no position)"),
     ({"heartbeat_age_s": 3.5}, "land", Outcome.HANDED_BACK, "heartbeat lost"),
     ({"stop_reason": "signal SIGTERM"}, "hold", Outcome.HANDED_BACK, "SIGTERM"),
+    ({"abort_reason": "pilot abort: RC7 switched off"}, "hold", Outcome.HANDED_BACK, "RC7"),
     ({"watchdog_reason": "setpoint watchdog"}, None, Outcome.HANDED_BACK, "watchdog"),
     ({"distance_from_start_m": 121.0}, "return", Outcome.HANDED_BACK, "geofence: 121.0 m"),
     ({"height_above_ground_m": 21.0}, "return", Outcome.HANDED_BACK, "geofence: height"),

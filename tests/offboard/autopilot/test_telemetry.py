@@ -72,3 +72,16 @@ def test_tank_readings_from_fuel_status_and_battery_monitor():
         0, 0, 0, 32767, [48000] + [65535] * 9, 1000, 1234, -1, 80
     )
     assert decoder.handle(other_battery, 3.0) is None  # the propulsion battery
+
+
+def test_rc_channels_give_each_reported_channel_and_none_for_the_rest():
+    decoder = TelemetryDecoder()
+    assert decoder.rc_channel_pwm(7) is None  # nothing heard yet
+    pwm = [1500] * 18
+    pwm[6], pwm[7] = 1900, 65535  # channel 8: the receiver does not have it
+    msg = mav.MAVLink_rc_channels_message(2000, 8, *pwm, 255)
+    assert decoder.handle(msg, received_s=4.0) == "rc"
+    assert decoder.rc_channel_pwm(7) == 1900
+    assert decoder.rc_channel_pwm(8) is None
+    assert decoder.rc_channel_pwm(9) is None  # beyond chancount
+    assert decoder.rc_stamp.received_s == 4.0 and decoder.rc_stamp.vehicle_time_s == 2.0
