@@ -4,7 +4,9 @@
 flies the matching simulation profile (sim-px4 / sim-ardupilot for the vehicle
 mock's sprayer, sim-px4-sih / sim-ardupilot-quad for the firmware's own SITL
 quad); field profiles are only ever flown when named. ``offboard report DIR
-[DIR2 ...]`` redraws a flight record's report and prints its summary.
+[DIR2 ...]`` redraws a flight record's report and prints its summary. ``offboard
+signing --key-file K [--connect URL]`` makes the MAVLink signing key and sets it on
+an ArduPilot.
 
 Exit codes: 0 flight completed (or dry run passed), 2 bad profile/arguments,
 3 refused before arming (pre-flight check failed, no autopilot), 4 a failsafe
@@ -211,6 +213,11 @@ def main(argv: list[str] | None = None) -> None:
         from offboard.app.report import report_app
 
         report_app(args=args[1:], prog_name="offboard report")
+        return
+    if args and args[0] == "signing":
+        from offboard.app.signing_setup import signing_app
+
+        signing_app(args=args[1:], prog_name="offboard signing")
         return
     app(args=args, prog_name="offboard")
 

@@ -39,6 +39,7 @@ from vehicle_mock.services.microservices import MicroServices
 from vehicle_mock.services.parameters import ParameterService
 from vehicle_mock.services.rc import RcInput
 from vehicle_mock.services.setpoints import SetpointService
+from vehicle_mock.services.signing import SigningService
 from vehicle_mock.services.streams import StreamScheduler
 
 logger = logging.getLogger(__name__)
@@ -100,6 +101,7 @@ class MockVehicle:
         self.parameters = ParameterService(self)
         self.microservices = MicroServices(self)
         self.rc = RcInput(self)
+        self.signing = SigningService(self)
         self._handlers: dict[str, Callable[[Link, Any], None]] = {
             "SET_ATTITUDE_TARGET": self.setpoints.on_set_attitude_target,
             "SET_POSITION_TARGET_LOCAL_NED": self.setpoints.on_set_position_target_local_ned,
@@ -117,6 +119,7 @@ class MockVehicle:
             "PING": self.microservices.on_ping,
             "HEARTBEAT": self.microservices.on_heartbeat,
             "RC_CHANNELS_OVERRIDE": self.rc.on_rc_channels_override,
+            "SETUP_SIGNING": self.signing.on_setup_signing,
         }
 
     def warm_up(self) -> None:

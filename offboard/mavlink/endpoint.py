@@ -204,6 +204,25 @@ class MavlinkEndpoint:
             self._peers[target] = self._fixed_peer
         await link.open(callbacks, connect_timeout_s)
 
+    def set_signing(self, signing: SigningConfig | None) -> None:
+        """Sign (and check) from now on with ``signing``; None: neither (an all-zero key
+        on the other side). Every peer's parser gets the new receive state."""
+        self.signing = signing
+        if signing is not None:
+            signing.configure_packer(self.mav)
+            self._rx_signing = signing.new_receive_state()
+        else:
+            self.mav.signing.sign_outgoing = False
+            self.mav.signing.secret_key = None
+            self._rx_signing = None
+        for peer in self._peers.values():
+            if self._rx_signing is not None:
+                share_receive_state(peer.parser, self._rx_signing)
+            else:
+                fresh = new_mavlink()
+                peer.parser.signing = fresh.signing
+                peer.parser.check_signature = fresh.check_signature
+
     def _new_parser(self) -> Any:
         parser = new_mavlink()
         if self.signing is not None:
