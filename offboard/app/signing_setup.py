@@ -8,8 +8,8 @@ that both ends sign.
    has no signing; field guide section 1 says what protects its link) and disarmed
    (ArduPilot ignores SETUP_SIGNING while armed); SETUP_SIGNING sends the key.
 3. Our end then signs and accepts only signed frames: a HEARTBEAT from the autopilot
-   proves that it signs with the key, and its answer to our signed parameter read that
-   it accepts what we sign.
+   proves that it signs with the key, and its COMMAND_ACK to our signed request that it
+   accepts what we sign.
 
 Exit codes: 0 the key is set and both ends sign (or, without ``--connect``, the key
 was written), 2 a bad argument or a key file that exists, 3 refused (no autopilot,
@@ -34,8 +34,8 @@ from offboard.mavlink import MavlinkEndpoint, SigningConfig, signing_timestamp_n
 from offboard.mavlink import mavlink_dialect as mav
 
 KEY_BYTES = 32
-# a parameter every ArduPilot has: read signed, it proves the autopilot takes our frames
-PROOF_PARAM = "SYSID_THISMAV"
+# a request every ArduPilot answers (COMMAND_ACK): answered, our signed frames are taken
+PROOF_REQUEST = "MAV_CMD_REQUEST_MESSAGE AUTOPILOT_VERSION"
 
 signing_app = typer.Typer(add_completion=False, help=__doc__, pretty_exceptions_enable=False)
 
@@ -93,7 +93,7 @@ async def set_key_on_autopilot(
 ) -> SigningResult:
     """SETUP_SIGNING to the first autopilot on ``url``, then both ends checked signed."""
     # imported here: the link layer pulls in what the key-writing path does not need
-    from offboard.autopilot.link import VehicleLink
+    from offboard.autopilot.link import CommandResult, VehicleLink
     from offboard.autopilot.telemetry import MAV_AUTOPILOT_PX4
 
     endpoint = await MavlinkEndpoint.open(
@@ -136,15 +136,17 @@ async def set_key_on_autopilot(
                 f"the autopilot does not sign with the new key: no signed HEARTBEAT within "
                 f"{timeout_s:g} s ({dropped} unsigned frames, {bad} with a wrong signature)"
             ) from None
-        value = await link.read_param(PROOF_PARAM)
-        if value is None:
+        answer = await link.command(
+            mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        )
+        if answer is CommandResult.TIMEOUT:
             raise SigningRefused(
-                "the autopilot signs but does not answer our signed request "
-                f"(PARAM_REQUEST_READ {PROOF_PARAM})"
+                f"the autopilot signs but does not answer our signed {PROOF_REQUEST}"
             )
         return SigningResult(
             link.target_system,
-            f"a signed HEARTBEAT came back and our signed read of {PROOF_PARAM} was answered",
+            f"a signed HEARTBEAT came back and our signed {PROOF_REQUEST} was answered "
+            f"({answer.value})",
         )
     finally:
         await link.stop()

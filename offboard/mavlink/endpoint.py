@@ -322,9 +322,20 @@ class MavlinkEndpoint:
             if self._pinned is not None and peer is not self._pinned:
                 self._dispatch_foreign(message)
                 continue
+            if self._rx_signing is not None and message.get_signed():
+                self._follow_signing_clock()
             self._count_sequence(peer, message)
             self._dispatch(message)
         return got_valid
+
+    def _follow_signing_clock(self) -> None:
+        """Sign from the newest timestamp a valid signature brought: a stream more than a
+        minute behind the other side's clock is one it rejects (ArduPilot's runs ahead
+        of ours once it has a GPS time or a stored timestamp from an earlier boot)."""
+        out = self.mav.signing
+        newest = int(self._rx_signing.timestamp)
+        if out.timestamp < newest:
+            out.timestamp = newest
 
     def _count_unsigned(self, bad_data: Any) -> None:
         source = unsigned_frame_source(bytes(bad_data.get_msgbuf()))

@@ -136,3 +136,34 @@ async def test_a_signing_endpoint_counts_the_unsigned_frames_it_drops_by_system(
     finally:
         for endpoint in (listener, unsigned, signed):
             await endpoint.close()
+
+
+async def test_an_endpoint_signs_from_the_newest_timestamp_it_heard():
+    """A peer whose signing clock runs ahead (ArduPilot after a reboot with a stored
+    timestamp, or with a GPS time) rejects a stream more than a minute behind it: our
+    frames must follow its clock, and a peer that signs with it takes them."""
+    from offboard.mavlink import MavlinkEndpoint
+
+    ahead_ticks = 120 * 100_000  # two minutes ahead of our clock
+    ours = await MavlinkEndpoint.open("udpin://127.0.0.1:0", signing=SigningConfig(KEY))
+    port = ours.local_address[1]
+    theirs = await MavlinkEndpoint.open(
+        f"udpout://127.0.0.1:{port}", source_system=1, source_component=1,
+        signing=SigningConfig(KEY, link_id=2),
+    )  # fmt: skip
+    theirs.mav.signing.timestamp += ahead_ticks
+    theirs._rx_signing = None  # its parser is made at the first reply with its own clock
+    try:
+        theirs.send(mav.MAVLink_heartbeat_message(2, 3, 0, 0, 3, 3))
+        await ours.recv_match("HEARTBEAT", timeout_s=5.0)
+        sent = ours.mav.signing.timestamp
+        assert sent >= signing_timestamp_now() + ahead_ticks - 100_000
+        # their receiving side, at their clock, takes what we sign now
+        state = SigningConfig(KEY).new_receive_state()
+        state.timestamp = theirs.mav.signing.timestamp
+        parser = _parser(SigningConfig(KEY), state)
+        frame = mav.MAVLink_system_time_message(1, 1).pack(ours.mav)
+        assert _parse(parser, frame).get_type() == "SYSTEM_TIME"
+    finally:
+        await ours.close()
+        await theirs.close()
