@@ -75,6 +75,14 @@ def run(
     record_dir: Annotated[Path | None, typer.Option(help="where flight records go")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live status line")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    state_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--state-dir",
+            help="running as a service: where the marker that tells a restart after a "
+            "crash is kept (systemd: ${RUNTIME_DIRECTORY}); needs an [engage] switch",
+        ),
+    ] = None,
     overrides: Annotated[
         list[str] | None,
         typer.Option(
@@ -113,6 +121,12 @@ def run(
         loaded = apply_overrides(load_profile(profile), overrides or [])
         if not dry_run and not clear_of_vehicle:
             _refuse_unconfirmed_roles(loaded)
+        if state_dir is not None and not dry_run and loaded.engage.source == "none":
+            raise ConfigError(
+                "--state-dir (a service): engage.source is 'none'; a service waits for the "
+                "pilot's engage ([engage] source = 'rc', 'gcs' or 'rc_or_gcs'), so that a "
+                "restart never takes over by itself"
+            )
         options = FlightOptions(
             connect_url=connect,
             clock=clock,
@@ -132,9 +146,24 @@ def run(
         typer.echo(f"offboard: {identity_line}; profile {loaded.name}: {sizing}")
     else:
         typer.echo(f"offboard: profile {loaded.name}: {sizing}")
+    service = None
+    if state_dir is not None:
+        from offboard.app.service_state import ServiceState
+
+        service = ServiceState(state_dir)
+        try:
+            previous = service.begin(loaded.name)
+        except OSError as exc:
+            typer.echo(f"offboard: --state-dir: {exc}", err=True)
+            raise typer.Exit(2) from None
+        if previous is not None:
+            flight.options.restarted = previous.describe()
+            typer.echo(f"offboard: {previous.describe()}; idle until the pilot engages")
     # before the link opens: no deadline may start while the control law compiles
     typer.echo(f"offboard: control kernels ready in {flight.compile_kernels():.1f} s")
     result = asyncio.run(flight.run())
+    if service is not None:
+        service.end()  # an orderly end, whatever the outcome: no crash for the next start
     tracking = result.summary.get("tracking") or {}
     timing = result.summary.get("timing") or {}
     reason = result.reason

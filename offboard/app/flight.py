@@ -180,6 +180,18 @@ class Flight:
         profile = self.profile
         mqtt_task = None
         result: FlightResult
+        restarted = self.options.restarted
+        if restarted is not None:
+            recorder.summary["restarted"] = restarted
+            recorder.event(0.0, "restart", restarted)
+            if profile.engage.source == "none" and not self.options.dry_run:
+                reason = (
+                    f"{restarted}; the profile has no engage switch (engage.source = "
+                    "'none'), so this start will not take over by itself"
+                )
+                result = FlightResult(Outcome.REFUSED, reason, recorder.folder)
+                result.record_dir = self._write_record(result)
+                return result
         try:
             compile_s = self.compile_kernels()
             recorder.summary["compile_s"] = round(compile_s, 3)
@@ -275,9 +287,11 @@ class Flight:
                     return None
                 if decision.verdict is Verdict.GIVE_UP:
                     return FlightResult(Outcome.ABORTED, decision.reason, None)
-                if not announced:
+                if not announced:  # the vehicle is heard by now: the pilot hears this
                     announced = True
-                    self._event(0.0, "pilot", f"idle, waiting for {decision.reason}")
+                    restarted = self.options.restarted
+                    prefix = "" if restarted is None else "restarted after a crash; "
+                    self._event(0.0, "pilot", f"{prefix}idle, waiting for {decision.reason}")
                 status.update_waiting(f"idle, waiting for {decision.reason}")
                 await asyncio.sleep(PILOT_POLL_S)
         finally:

@@ -26,6 +26,9 @@ class FlightOptions:
     # --clock vehicle: how long (wall) without a fresh position counts as lost; longer
     # than the wall timeout because a loaded simulator may run slower than real time
     vehicle_clock_wall_timeout_s: float = 1.0
+    # this start follows a crash (offboard.app.service_state): why, for the record and the
+    # ground station; such a flight takes over only on the pilot's fresh engage
+    restarted: str | None = None
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """Engage and abort from the pilot's hands, on the mock: offboard waits idle until the
 pilot's RC switch (RC_CHANNELS) or the ground station's command (MAV_CMD_USER_1 to
 our component, routed by the autopilot) engages; the other one aborts it: the stream
-stops, the pump goes off and the vehicle is handed back in Hold."""
+stops, the pump goes off and the vehicle is handed back in Hold. A start after a crash
+(the service's restart) says so to the ground station and waits idle all the same."""
 
 from __future__ import annotations
 
@@ -67,7 +68,10 @@ async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tm
             await asyncio.to_thread(gcs.wait_heartbeat, 20.0)
             gcs.start_heartbeat()
             vehicle.rc.set(SWITCH, ON)  # left on (a restart): must not engage by itself
-            flight = Flight(profile, vehicle_clock_options(tmp_path, url))
+            options = vehicle_clock_options(tmp_path, url)
+            if personality == "px4":  # as systemd starts it again after a crash
+                options.restarted = "restarted: the previous run did not end in order"
+            flight = Flight(profile, options)
             task = asyncio.create_task(flight.run())
             await wait_for(lambda: idle_events(flight) or task.done(), 60.0)
             assert not task.done(), task.result().reason
@@ -75,6 +79,10 @@ async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tm
             assert not vehicle.ap.armed and not task.done()
             assert vehicle.stats.setpoints_received == 0  # idle: nothing streamed
             assert "off, then on" in idle_events(flight)[0]
+            # what the ground station is told (the mock routes it there)
+            told = flight.session.ground_station.sent_texts
+            assert told[-1].startswith("pilot: ") and "waiting for" in told[-1], told
+            assert ("restarted after a crash" in told[-1]) == (personality == "px4")
             if personality == "px4":
                 vehicle.rc.set(SWITCH, OFF)
                 await asyncio.sleep(0.5)
@@ -108,3 +116,4 @@ async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tm
     kinds = [e["kind"] for e in result.summary["events"]]
     texts = " | ".join(e["text"] for e in result.summary["events"] if e["kind"] == "pilot")
     assert "engaged: " in texts and kinds.index("pilot") < kinds.index("engaged"), texts
+    assert ("restart" in kinds) == (personality == "px4")
