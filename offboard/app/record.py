@@ -19,6 +19,7 @@ import contextlib
 import csv
 import datetime as dt
 import enum
+import importlib.util
 import io
 import json
 import logging
@@ -149,6 +150,20 @@ class RecordWriter:
             with contextlib.suppress(OSError, ValueError):
                 self._handle.close()
             self._handle = None
+
+
+# report.png needs matplotlib, which a field install leaves out unless asked for
+NO_PLOTS = (
+    "report.png not drawn: matplotlib is not installed (pip install 'sprayer-offboard[plots]', "
+    "or draw it elsewhere with offboard report DIR)"
+)
+
+
+def plotting_available() -> bool:
+    try:
+        return importlib.util.find_spec("matplotlib") is not None
+    except (ImportError, ValueError):  # blocked, or a broken install
+        return False
 
 
 COLUMNS = (
@@ -323,7 +338,10 @@ class FlightRecorder:
         if self.writer.rows_dropped:
             self.problems.append(f"{self.writer.rows_dropped} CSV rows dropped")
         report = None
-        if png and self.rows:
+        if png and self.rows and not plotting_available():
+            # a field install without the [plots] extra: the record is complete without it
+            self.summary["report_skipped"] = NO_PLOTS
+        elif png and self.rows:
             try:
                 self._plot(self.folder / "report.png")
                 report = "report.png"

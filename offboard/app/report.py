@@ -16,7 +16,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from offboard.app.record import FlightRecorder
+from offboard.app.record import NO_PLOTS, FlightRecorder, plotting_available
 
 report_app = typer.Typer(add_completion=False, help=__doc__, pretty_exceptions_enable=False)
 
@@ -132,6 +132,9 @@ def report(
     no_png: Annotated[bool, typer.Option("--no-png", help="print only")] = False,
 ) -> None:
     """Print each record's summary, redraw its report.png; compare several in one figure."""
+    if not no_png and not plotting_available():
+        typer.echo(f"offboard report: {NO_PLOTS}; --no-png prints the summaries", err=True)
+        raise typer.Exit(2)
     recorders = []
     for folder in folders:
         try:
