@@ -13,12 +13,19 @@ The rule (:func:`pick_simulation_profile`, pure):
   (``SYS_AUTOSTART`` 10040 ``sihsim_quadx``) with the SIH default mass
   (``SIH_MASS`` 1 kg, read back): the 1 kg SIH quadrotor, ``sim-px4-sih``. The
   physics is inside the firmware and its parameters say what it flies, so the
-  pick is reliable; any other airframe or mass is not picked;
-* ArduCopter SITL (``SIM_SPEEDUP`` exists only in SITL): no pick. Its parameters
-  do not say which physics runs (``--model quad`` or an external JSON plant such
-  as the 30 kg sprayer of the firmware tier), so ``sim-ardupilot-quad`` is an
-  explicit choice and the refusal names it;
-* anything else: no pick; the user must name a profile.
+  pick is reliable; any other mass is not picked;
+* PX4 SITL (``SIM_BAT_DRAIN``: the battery simulator of the SITL build) on an external
+  physics airframe with a sprayer pump output (an output function 301..306, "Peripheral
+  via Actuator Set", what the firmware tier gives the pump): the 30 kg sprayer plant
+  flown through the real firmware (``vehicle-mock --firmware``), ``firmware/px4-offboard``;
+* ArduCopter SITL (``SIM_SPEEDUP`` exists only in SITL) with a sprayer
+  (``SPRAY_ENABLE`` 1 and a ``SERVOn_FUNCTION`` 22, SprayerPump): the same plant over
+  ArduPilot's JSON physics, ``firmware/ardupilot-offboard``; a quad (``FRAME_CLASS`` 1)
+  without one: SITL's own quadrotor (``--model quad``, ``sim_vehicle.py -v ArduCopter``),
+  ``sim-ardupilot-quad``. Another plant without a sprayer output over JSON would look
+  the same as SITL's quad: name its profile;
+* anything else (a real vehicle, another frame, unreadable parameters): no pick; the
+  user must name a profile.
 """
 
 from __future__ import annotations
@@ -39,12 +46,51 @@ MOCK_UID_TAG = 0x4D4F434B  # b"MOCK" in the upper 32 bits of AUTOPILOT_VERSION.u
 PX4_SIH_QUAD_AUTOSTART = 10040  # airframe 10040_sihsim_quadx
 SIH_QUAD_MASS_KG = 1.0  # SIH_MASS default: the vehicle configs/sim-px4-sih is sized for
 SIH_MASS_TOLERANCE_KG = 0.05
-
-# parameters read for identification, per stack (also kept in the flight record)
-IDENTITY_PARAMS = {
-    "px4": ("SYS_AUTOSTART", "SIH_MASS"),
-    "ardupilot": ("FRAME_CLASS", "FRAME_TYPE", "SIM_SPEEDUP"),
+PX4_SITL_PARAM = "SIM_BAT_DRAIN"  # the SITL build's battery simulator
+PX4_OUTPUTS = tuple(f"PWM_MAIN_FUNC{i}" for i in range(1, 9))
+PX4_PUMP_FUNCTIONS = range(301, 307)  # Peripheral via Actuator Set 1..6
+ARDUPILOT_SERVOS = tuple(f"SERVO{i}_FUNCTION" for i in range(1, 17))
+ARDUPILOT_SPRAYER_PUMP = 22  # SERVOn_FUNCTION SprayerPump
+QUAD_FRAME_CLASS = 1
+# the firmware tier's 30 kg sprayer plant flown through real firmware
+FIRMWARE_SPRAYER_PROFILES = {
+    "px4": "firmware/px4-offboard",
+    "ardupilot": "firmware/ardupilot-offboard",
 }
+
+# parameters read for identification, per stack (also kept in the flight record); more
+# follow from what these say (:func:`follow_up_params`)
+IDENTITY_PARAMS = {
+    "px4": ("SYS_AUTOSTART",),
+    "ardupilot": ("FRAME_CLASS", "FRAME_TYPE", "SIM_SPEEDUP", "SPRAY_ENABLE"),
+}
+
+
+def follow_up_params(stack: str, params: dict[str, float]) -> tuple[str, ...]:
+    """The parameters worth reading after :data:`IDENTITY_PARAMS` answered ``params``."""
+    if stack == "px4":
+        autostart = params.get("SYS_AUTOSTART")
+        if autostart is None:
+            return ()
+        if int(autostart) == PX4_SIH_QUAD_AUTOSTART:
+            return ("SIH_MASS",)
+        return (PX4_SITL_PARAM, *PX4_OUTPUTS)
+    if stack == "ardupilot" and params.get("SPRAY_ENABLE") == 1:
+        return ARDUPILOT_SERVOS
+    return ()
+
+
+def sprayer_output(stack: str, params: dict[str, float]) -> str | None:
+    """``PWM_MAIN_FUNC5 = 301``: the output that drives a sprayer pump (None: none)."""
+    if stack == "px4":
+        for name in PX4_OUTPUTS:
+            if int(params.get(name, 0)) in PX4_PUMP_FUNCTIONS:
+                return f"{name} = {int(params[name])}"
+    if stack == "ardupilot" and params.get("SPRAY_ENABLE") == 1:
+        for name in ARDUPILOT_SERVOS:
+            if int(params.get(name, 0)) == ARDUPILOT_SPRAYER_PUMP:
+                return f"{name} = {ARDUPILOT_SPRAYER_PUMP}"
+    return None
 
 
 class NoProfileMatch(RuntimeError):
@@ -64,19 +110,41 @@ class AutopilotIdentity:
     def is_mock(self) -> bool:
         return self.uid is not None and (self.uid >> 32) == MOCK_UID_TAG
 
+    @property
+    def is_sitl(self) -> bool:
+        params = self.params
+        if self.stack == "ardupilot":
+            return "SIM_SPEEDUP" in params
+        sih = int(params.get("SYS_AUTOSTART", -1)) == PX4_SIH_QUAD_AUTOSTART
+        return PX4_SITL_PARAM in params or (sih and "SIH_MASS" in params)
+
     def describe(self) -> str:
         """``PX4 1.16.0 (vehicle mock), system 1``; what the vehicle says it is."""
         stack = {"px4": "PX4", "ardupilot": "ArduPilot"}.get(self.stack, self.stack)
+        params = self.params
+        details = []
         if self.is_mock:
-            kind = "vehicle mock"
-        elif "SIM_SPEEDUP" in self.params or "SIH_MASS" in self.params:
-            kind = "SITL"
+            details.append("vehicle mock")
+        elif self.is_sitl:
+            details.append("SITL")
+            autostart = params.get("SYS_AUTOSTART")
+            if self.stack == "px4" and autostart is not None:
+                if int(autostart) == PX4_SIH_QUAD_AUTOSTART:
+                    mass = params.get("SIH_MASS")
+                    shown = "?" if mass is None else f"{mass:g}"
+                    details.append(f"SIH quadrotor, SIH_MASS {shown} kg")
+                else:
+                    details.append(f"external physics, SYS_AUTOSTART {int(autostart)}")
+            if self.stack == "ardupilot" and "FRAME_CLASS" in params:
+                details.append(f"FRAME_CLASS {int(params['FRAME_CLASS'])}")
+            pump = sprayer_output(self.stack, params)
+            if pump is not None:
+                details.append(f"sprayer pump {pump}")
+            elif self.stack == "ardupilot" or "SIH_MASS" not in params:
+                details.append("no sprayer output")
         else:
-            kind = "vehicle"
-        extra = ""
-        if "SIH_MASS" in self.params:
-            extra = f", SIH_MASS {self.params['SIH_MASS']:g} kg"
-        return f"{stack} {self.version} ({kind}{extra}), system {self.system_id}"
+            details.append("vehicle")
+        return f"{stack} {self.version} ({', '.join(details)}), system {self.system_id}"
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -109,13 +177,26 @@ def pick_simulation_profile(identity: AutopilotIdentity) -> str:
     params = identity.params
     if identity.is_mock:
         return f"sim-{identity.stack}"
+    pump = sprayer_output(identity.stack, params)
     if identity.stack == "px4":
         autostart = params.get("SYS_AUTOSTART")
-        if autostart is None or int(autostart) != PX4_SIH_QUAD_AUTOSTART:
+        if autostart is None:
             raise NoProfileMatch(
-                f"PX4 airframe SYS_AUTOSTART={_int_or_unknown(autostart)} is not the SIH "
-                f"quadrotor ({PX4_SIH_QUAD_AUTOSTART}); name a profile with --profile"
+                "PX4 airframe SYS_AUTOSTART unreadable; name a profile with --profile"
             )
+        if int(autostart) != PX4_SIH_QUAD_AUTOSTART:
+            if not identity.is_sitl:
+                raise NoProfileMatch(
+                    f"PX4 airframe SYS_AUTOSTART={int(autostart)} without {PX4_SITL_PARAM} is "
+                    "not SITL; name a profile with --profile"
+                )
+            if pump is None:
+                raise NoProfileMatch(
+                    f"PX4 SITL airframe SYS_AUTOSTART={int(autostart)} flies an external "
+                    "physics with no sprayer pump output (PWM_MAIN_FUNCn 301..306): it is not "
+                    "the sprayer plant; name a profile with --profile"
+                )
+            return FIRMWARE_SPRAYER_PROFILES["px4"]
         mass = params.get("SIH_MASS")
         if mass is None or abs(mass - SIH_QUAD_MASS_KG) > SIH_MASS_TOLERANCE_KG:
             shown = "unreadable" if mass is None else f"{mass:g} kg"
@@ -129,10 +210,15 @@ def pick_simulation_profile(identity: AutopilotIdentity) -> str:
             raise NoProfileMatch(
                 "ArduPilot without SIM_* parameters is not SITL; name a profile with --profile"
             )
-        raise NoProfileMatch(
-            "ArduCopter SITL does not say which physics it flies: name it, e.g. "
-            "--profile configs/sim-ardupilot-quad (--model quad)"
-        )
+        frame = params.get("FRAME_CLASS")
+        if frame is None or int(frame) != QUAD_FRAME_CLASS:
+            raise NoProfileMatch(
+                f"ArduCopter SITL with FRAME_CLASS {_int_or_unknown(frame)}, not a quad "
+                f"({QUAD_FRAME_CLASS}): no shipped profile; name one with --profile"
+            )
+        if pump is not None:
+            return FIRMWARE_SPRAYER_PROFILES["ardupilot"]
+        return "sim-ardupilot-quad"
     raise NoProfileMatch(f"autopilot stack {identity.stack!r} has no simulation profile")
 
 
@@ -238,17 +324,24 @@ async def identify_autopilot(
         encoding = ParamEncoding.BYTEWISE if stack == "px4" else ParamEncoding.C_CAST
         values: dict[str, float] = {}
         mock = av is not None and (int(av.uid) >> 32) == MOCK_UID_TAG
-        for name in () if mock else IDENTITY_PARAMS[stack]:
+
+        async def read(name: str) -> None:
             answer: asyncio.Future[Any] = loop.create_future()
             params[name] = answer
-            read = mav.MAVLink_param_request_read_message(
+            request = mav.MAVLink_param_request_read_message(
                 system, component, encode_param_id(name), -1
             )
-            msg = await _ask(endpoint, read, answer, reply_timeout_s, attempts)
+            msg = await _ask(endpoint, request, answer, reply_timeout_s, attempts)
             if msg is not None:
                 values[name] = decode_param_value(
                     float(msg.param_value), int(msg.param_type), encoding
                 )
+
+        if not mock:
+            for name in IDENTITY_PARAMS[stack]:
+                await read(name)
+            for name in follow_up_params(stack, values):
+                await read(name)
         return AutopilotIdentity(
             stack=stack,
             system_id=system,

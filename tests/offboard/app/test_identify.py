@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from offboard.app.identify import (
+    FIRMWARE_SPRAYER_PROFILES,
     AutopilotIdentity,
     NoProfileMatch,
     identify_autopilot,
@@ -34,11 +35,38 @@ def test_px4_sih_quadrotor_flies_the_sih_profile():
     assert pick_simulation_profile(sih) == "sim-px4-sih"
 
 
-def test_ardupilot_sitl_is_an_explicit_choice_named_in_the_refusal():
-    # --model quad and a JSON plant (the 30 kg sprayer) have the same parameters
-    sitl = identity("ardupilot", 0, FRAME_CLASS=1, FRAME_TYPE=1, SIM_SPEEDUP=1)
-    with pytest.raises(NoProfileMatch, match="--profile configs/sim-ardupilot-quad"):
-        pick_simulation_profile(sitl)
+def test_ardupilot_sitls_own_quad_flies_the_sitl_quad_profile():
+    # sim_vehicle.py -v ArduCopter / arducopter --model quad: a + quad, no sprayer
+    sitl = identity("ardupilot", 0, FRAME_CLASS=1, FRAME_TYPE=0, SIM_SPEEDUP=1, SPRAY_ENABLE=0)
+    assert pick_simulation_profile(sitl) == "sim-ardupilot-quad"
+    assert "SITL, FRAME_CLASS 1, no sprayer output" in sitl.describe()
+
+
+def test_the_sprayer_plant_through_ardupilot_sitl_flies_the_firmware_profile():
+    # configs/firmware/ardupilot-sprayer-30kg.parm: the pump on SERVO9 (SprayerPump)
+    sprayer = identity(
+        "ardupilot", 0, FRAME_CLASS=1, FRAME_TYPE=1, SIM_SPEEDUP=1, SPRAY_ENABLE=1,
+        SERVO1_FUNCTION=33, SERVO9_FUNCTION=22,
+    )  # fmt: skip
+    assert pick_simulation_profile(sprayer) == "firmware/ardupilot-offboard"
+    assert "sprayer pump SERVO9_FUNCTION = 22" in sprayer.describe()
+
+
+def test_the_sprayer_plant_through_px4_sitl_flies_the_firmware_profile():
+    # vehicle-mock --autopilot px4 --firmware: none_iris (10016), the pump on MAIN 5
+    sprayer = identity(
+        "px4", 0x1234, SYS_AUTOSTART=10016, SIM_BAT_DRAIN=60, PWM_MAIN_FUNC1=101,
+        PWM_MAIN_FUNC5=301,
+    )  # fmt: skip
+    assert pick_simulation_profile(sprayer) == "firmware/px4-offboard"
+    described = sprayer.describe()
+    assert "SITL, external physics, SYS_AUTOSTART 10016" in described
+    assert "sprayer pump PWM_MAIN_FUNC5 = 301" in described and "SIH_MASS" not in described
+
+
+def test_the_sih_quadrotor_is_described_as_such():
+    sih = identity("px4", 0x1234, SYS_AUTOSTART=10040, SIH_MASS=1.0)
+    assert "SITL, SIH quadrotor, SIH_MASS 1 kg" in sih.describe()
 
 
 @pytest.mark.parametrize(
@@ -48,7 +76,10 @@ def test_ardupilot_sitl_is_an_explicit_choice_named_in_the_refusal():
         identity("px4", 0x1234),  # parameters unreadable
         identity("ardupilot", 0, FRAME_CLASS=1),  # no SIM_*: real hardware
         identity("ardupilot", 0, FRAME_CLASS=2, SIM_SPEEDUP=1),  # SITL hexa
-        identity("px4", 0x1234, SYS_AUTOSTART=10016),  # none_iris: an external plant
+        identity("px4", 0x1234, SYS_AUTOSTART=10016),  # none_iris: not known to be SITL
+        # SITL on an external plant that has no sprayer output: not ours
+        identity("px4", 0x1234, SYS_AUTOSTART=10016, SIM_BAT_DRAIN=60, PWM_MAIN_FUNC1=101),
+        identity("ardupilot", 0, FRAME_CLASS=1, SPRAY_ENABLE=1, SERVO9_FUNCTION=22),  # real
         identity("px4", 0x1234, SYS_AUTOSTART=10040),  # SIH, mass unreadable
         identity("px4", 0x1234, SYS_AUTOSTART=10040, SIH_MASS=2.5),  # SIH, heavier
     ],
@@ -63,6 +94,10 @@ def test_every_pick_is_a_shipped_valid_profile():
         profile = load_profile(REPO / "configs" / name)
         assert profile.name == name
         assert profile.autopilot.expect in name
+    for stack, name in FIRMWARE_SPRAYER_PROFILES.items():
+        profile = load_profile(REPO / "configs" / name)
+        assert not profile.is_field and profile.autopilot.expect == stack
+        assert profile.vehicle.dry_mass_kg == 18.0  # the sprayer plant (vehicles/sprayer-30kg)
 
 
 def test_version_words_as_the_stacks_pack_them():
