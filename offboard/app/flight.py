@@ -326,15 +326,17 @@ class Flight:
             )
         finally:
             waiting.stop()
+        published = 0
         if not self.options.dry_run and self.profile.engage.source != "none":
-            if report.refused:  # refused before the pilot is asked
-                publish_checks(report, recorder, session.ground_station, driver.name)
+            # the pilot hears every finding (or the refusal) before being asked to engage
+            publish_checks(report, recorder, session.ground_station, driver.name)
+            published = len(report.checks)
             idle_end = await self._wait_for_pilot(session)
             if idle_end is not None:
                 return idle_end
         total_mass_kg = self.tank_estimator.estimate.total_mass_kg
         await prepare_takeover(profile, driver, session.decoder, self.step, total_mass_kg, report)
-        publish_checks(report, recorder, session.ground_station, driver.name)
+        publish_checks(report, recorder, session.ground_station, driver.name, published)
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)

@@ -298,15 +298,19 @@ async def record_autopilot(
 
 
 def publish_checks(
-    report: PrepareReport, recorder: FlightRecorder, ground_station: Any, autopilot: str
+    report: PrepareReport,
+    recorder: FlightRecorder,
+    ground_station: Any,
+    autopilot: str,
+    published: int = 0,
 ) -> None:
     """Every check in the record and each finding on the ground station before anything
     moves; ``PreflightRefused`` if a check that refuses failed or the record cannot be
-    written."""
+    written. ``published``: the first checks, already announced by an earlier call."""
     recorder.summary["autopilot"] = autopilot
     recorder.summary["checks"] = [c.__dict__ for c in report.checks]
     recorder.summary["checks_verdict"] = report.verdict()
-    for check in report.checks:
+    for check in report.checks[published:]:
         verdict = "ok" if check.ok else "FAIL"
         recorder.event(0.0, "check", f"{check.name}: {verdict} {check.detail}")
         if not check.ok:
