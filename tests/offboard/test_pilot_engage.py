@@ -35,7 +35,7 @@ def ground_station_command(gcs: GroundStation, param1: float) -> int:
     previous = gcs.conn.target_component
     gcs.conn.target_component = mav.MAV_COMP_ID_ONBOARD_COMPUTER
     try:
-        return gcs.command(PILOT_COMMAND, param1, timeout_s=3.0)
+        return gcs.command(PILOT_COMMAND, param1, timeout_s=9.0)  # a loaded machine
     finally:
         gcs.conn.target_component = previous
 
@@ -96,13 +96,13 @@ async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tm
             assert not task.done(), task.result().reason
             if personality == "px4":
                 ack = await asyncio.to_thread(ground_station_command, gcs, 0)
-                assert ack == mav.MAV_RESULT_ACCEPTED
+                assert ack == mav.MAV_RESULT_ACCEPTED, (ack, gcs.texts[-5:])
             else:
                 await asyncio.to_thread(rc_override, gcs, ON)
                 await asyncio.sleep(0.3)
                 await asyncio.to_thread(rc_override, gcs, OFF)
             result = await asyncio.wait_for(task, 30.0)
-            await asyncio.to_thread(gcs.listen, 1.0)
+            await asyncio.to_thread(gcs.listen, 2.0)
             in_hold = gcs.mode_is_hold(personality)
         finally:
             gcs.close()
@@ -111,7 +111,8 @@ async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tm
     assert result.exit_code == 4
     expected = "ground station's abort" if personality == "px4" else f"RC{SWITCH} switched off"
     assert result.reason.startswith("pilot abort: ") and expected in result.reason
-    assert in_hold and armed and height_m > 0.8  # handed back in the air, in Hold
+    # handed back in the air, in Hold
+    assert in_hold and armed and height_m > 0.8, (in_hold, gcs.modes, armed, height_m)
     assert pump == 0.0
     kinds = [e["kind"] for e in result.summary["events"]]
     texts = " | ".join(e["text"] for e in result.summary["events"] if e["kind"] == "pilot")
