@@ -47,7 +47,7 @@ from offboard.app.tank_inbox import TankInbox
 from offboard.app.tasks import SideTasks
 from offboard.app.tick import EMPTY_TANK_L, FlightTick, TickInput, TickOutput
 from offboard.app.timing import LoopClock, LoopStats, set_realtime_priority
-from offboard.autopilot import AutopilotDriver, PreflightRefused, VehicleLink
+from offboard.autopilot import AutopilotDriver, PreflightRefused, PrepareReport, VehicleLink
 from offboard.autopilot.link import LinkMonitor
 from offboard.configuration import ConfigError
 from offboard.control import Controller
@@ -62,6 +62,8 @@ logger = logging.getLogger(__name__)
 WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe", "pilot"})
 # how often the wait for the pilot's engage looks at the switch and the commands
 PILOT_POLL_S = 0.05
+# how long the check of the engage switch waits for the first RC_CHANNELS
+RC_CHECK_S = 2.0
 
 
 class Flight:
@@ -272,6 +274,29 @@ class Flight:
         age = wall - received if received == received else float("inf")
         return PilotInput(wall, decoder.rc_channel_pwm(channel), age, request)
 
+    async def _check_engage_switch(self, session: Session, report: PrepareReport) -> None:
+        """Is the engage switch readable (RC_CHANNELS carries its channel), and where is it?"""
+        engage = self.profile.engage
+        decoder = session.decoder
+        deadline = time.monotonic() + RC_CHECK_S
+        while decoder.rc_stamp.count == 0 and time.monotonic() < deadline:
+            await asyncio.sleep(PILOT_POLL_S)
+        position = self.pilot_gate.switch(self._pilot_input(decoder, time.monotonic()))
+        channel = f"RC{engage.rc_channel}"
+        if position.value == "unknown":
+            only = "; only the ground station can engage" if engage.uses_gcs else ""
+            detail = f"{channel} not in RC_CHANNELS within {RC_CHECK_S:g} s{only}"
+            report.add("engage switch", engage.uses_gcs, detail, fatal=False)
+            return
+        pwm = decoder.rc_channel_pwm(engage.rc_channel)
+        report.add(
+            "engage switch",
+            True,
+            f"{channel} {pwm} us ({position.value}; off <= {engage.rc_abort_pwm}, "
+            f"on >= {engage.rc_engage_pwm})",
+            fatal=False,
+        )
+
     async def _wait_for_pilot(self, session: Session) -> FlightResult | None:
         """Idle until the pilot engages (None), or the flight result if it never comes."""
         gate = self.pilot_gate
@@ -326,6 +351,8 @@ class Flight:
             )
         finally:
             waiting.stop()
+        if profile.engage.uses_rc:
+            await self._check_engage_switch(session, report)
         published = 0
         if not self.options.dry_run and self.profile.engage.source != "none":
             # the pilot hears every finding (or the refusal) before being asked to engage

@@ -31,7 +31,9 @@ IDLE_S = 1.0  # wall seconds the flight must stay idle with the switch left on
 
 
 def ground_station_command(gcs: GroundStation, param1: float) -> int:
-    """MAV_CMD_USER_1 to the companion (component 191), as QGC's MAVLink Actions sends it."""
+    """MAV_CMD_USER_1 to the companion (component 191), as QGC's MAVLink Actions sends it.
+    Its COMMAND_ACK may drown here: the lockstep mock floods this ground station's socket
+    with telemetry faster than a loaded machine reads it."""
     previous = gcs.conn.target_component
     gcs.conn.target_component = mav.MAV_COMP_ID_ONBOARD_COMPUTER
     try:
@@ -88,15 +90,14 @@ async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tm
                 await asyncio.sleep(0.5)
                 vehicle.rc.set(SWITCH, ON)
             else:
-                assert await asyncio.to_thread(ground_station_command, gcs, 1) == 0  # ACCEPTED
+                await asyncio.to_thread(ground_station_command, gcs, 1)
             height = lambda: vehicle.plant.state.position_enu_m[2] - vehicle.ap.home_enu_m[2]  # noqa: E731
             await wait_for(
                 lambda: (flight.supervisor.flying and height() > 1.0) or task.done(), 60.0
             )
             assert not task.done(), task.result().reason
             if personality == "px4":
-                ack = await asyncio.to_thread(ground_station_command, gcs, 0)
-                assert ack == mav.MAV_RESULT_ACCEPTED, (ack, gcs.texts[-5:])
+                await asyncio.to_thread(ground_station_command, gcs, 0)
             else:
                 await asyncio.to_thread(rc_override, gcs, ON)
                 await asyncio.sleep(0.3)
@@ -118,3 +119,10 @@ async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tm
     texts = " | ".join(e["text"] for e in result.summary["events"] if e["kind"] == "pilot")
     assert "engaged: " in texts and kinds.index("pilot") < kinds.index("engaged"), texts
     assert ("restart" in kinds) == (personality == "px4")
+    # the command went through the autopilot to us (its COMMAND_ACK: test_pilot_command)
+    commands = [e["text"] for e in result.summary["events"] if e["kind"] == "pilot_command"]
+    expected_command = "abort taken" if personality == "px4" else "engage taken"
+    assert any(expected_command in text for text in commands), commands
+    checks = {c["name"]: c for c in result.summary["checks"]}
+    switch = checks["engage switch"]
+    assert switch["ok"] and switch["detail"].startswith(f"RC{SWITCH} 1900 us (on;"), switch
