@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from offboard.app.service_state import MARKER
+from offboard.cli import main
 from offboard.profile import load_profile
 
 REPO = Path(__file__).resolve().parents[1]
@@ -77,7 +78,7 @@ def test_systemd_analyze_verifies_the_unit(tmp_path):
     assert result.returncode == 0 and not ours, result.stderr
 
 
-def test_exec_start_is_a_command_offboard_takes(tmp_path):
+def test_exec_start_is_a_command_offboard_takes(tmp_path, capsys):
     """Run as written (the profile from configs/, the state folder a temporary one): it
     loads, passes every argument check and stops only at the missing serial port."""
     args = exec_start_args()[1:]
@@ -93,12 +94,12 @@ def test_exec_start_is_a_command_offboard_takes(tmp_path):
     args[args.index("--record-dir") + 1] = str(tmp_path / "records")
     key = tmp_path / "link.key"
     key.write_text("11" * 32)  # the installed key file stands in for /etc's
-    command = [sys.executable, "-m", "offboard.cli", *args]
-    command += ["--set", f"connection.signing.key_file='{key}'"]
-    result = subprocess.run(command, capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    output = result.stdout + result.stderr
-    assert result.returncode == 3, output  # 2 would be a refused argument or profile
-    assert "/dev/autopilot" in output
+    args += ["--set", f"connection.signing.key_file='{key}'"]
+    with pytest.raises(SystemExit) as ended:
+        main(args)
+    output = capsys.readouterr()
+    assert ended.value.code == 3, output  # 2 would be a refused argument or profile
+    assert "/dev/autopilot" in output.out + output.err
     assert not (state / MARKER).exists()  # an orderly end leaves no restart marker
 
 

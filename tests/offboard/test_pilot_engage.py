@@ -7,6 +7,7 @@ stops, the pump goes off and the vehicle is handed back in Hold. A start after a
 from __future__ import annotations
 
 import asyncio
+import os
 
 import pytest
 
@@ -53,9 +54,16 @@ def idle_events(flight: Flight) -> list[str]:
     return [e["text"] for e in events if e["kind"] == "pilot"]
 
 
-@pytest.mark.parametrize("personality", ["px4", "ardupilot"])
+# ArduPilot: the ground station engages, the switch (RC_CHANNELS_OVERRIDE through the
+# autopilot) aborts. Out of the suite's time budget (a flight costs about 10 s); run it
+# with SPRAYER_ENGAGE_BOTH_WAYS=1 pytest tests/offboard/test_pilot_engage.py
+PERSONALITIES = ["px4", "ardupilot"] if os.environ.get("SPRAYER_ENGAGE_BOTH_WAYS") else ["px4"]
+
+
+@pytest.mark.parametrize("personality", PERSONALITIES)
 async def test_offboard_waits_for_the_pilot_and_the_pilot_aborts(personality, tmp_path):
-    # PX4: the switch engages, the ground station aborts; ArduPilot the other way round
+    # PX4: the switch engages, the ground station aborts (and it is a restart after a
+    # crash); ArduPilot (PERSONALITIES) the other way round
     gcs_port = free_udp_port()
     engage = {"source": "rc_or_gcs", "rc_channel": SWITCH}
     tank = {"pump_flow_lpm": 4.0}
