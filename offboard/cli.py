@@ -4,7 +4,9 @@
 flies the matching simulation profile (sim-px4 / sim-ardupilot for the vehicle
 mock's sprayer, sim-px4-sih / sim-ardupilot-quad for the firmware's own SITL
 quad); field profiles are only ever flown when named. ``offboard report DIR
-[DIR2 ...]`` redraws a flight record's report and prints its summary.
+[DIR2 ...]`` redraws a flight record's report and prints its summary. ``offboard
+signing --key-file K [--connect URL]`` makes the MAVLink signing key and sets it on
+an ArduPilot.
 
 Exit codes: 0 flight completed (or dry run passed), 2 bad profile/arguments,
 3 refused before arming (pre-flight check failed, no autopilot), 4 a failsafe
@@ -80,6 +82,14 @@ def run(
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no live status line")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    state_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--state-dir",
+            help="running as a service: where the marker that tells a restart after a "
+            "crash is kept (systemd: ${RUNTIME_DIRECTORY}); needs an [engage] switch",
+        ),
+    ] = None,
     overrides: Annotated[
         list[str] | None,
         typer.Option(
@@ -124,6 +134,12 @@ def run(
             if loaded.mission.kind != "field":
                 raise ConfigError("--resume: the profile's mission is not a field (mission.kind)")
             resume_lines(resume)  # a record without a breakpoint: refused before the link
+        if state_dir is not None and not dry_run and loaded.engage.source == "none":
+            raise ConfigError(
+                "--state-dir (a service): engage.source is 'none'; a service waits for the "
+                "pilot's engage ([engage] source = 'rc', 'gcs' or 'rc_or_gcs'), so that a "
+                "restart never takes over by itself"
+            )
         options = FlightOptions(
             connect_url=connect,
             resume=resume,
@@ -144,9 +160,24 @@ def run(
         typer.echo(f"offboard: {identity_line}; profile {loaded.name}: {sizing}")
     else:
         typer.echo(f"offboard: profile {loaded.name}: {sizing}")
+    service = None
+    if state_dir is not None:
+        from offboard.app.service_state import ServiceState
+
+        service = ServiceState(state_dir)
+        try:
+            previous = service.begin(loaded.name)
+        except OSError as exc:
+            typer.echo(f"offboard: --state-dir: {exc}", err=True)
+            raise typer.Exit(2) from None
+        if previous is not None:
+            flight.options.restarted = previous.describe()
+            typer.echo(f"offboard: {previous.describe()}; idle until the pilot engages")
     # before the link opens: no deadline may start while the control law compiles
     typer.echo(f"offboard: control kernels ready in {flight.compile_kernels():.1f} s")
     result = asyncio.run(flight.run())
+    if service is not None:
+        service.end()  # an orderly end, whatever the outcome: no crash for the next start
     tracking = result.summary.get("tracking") or {}
     timing = result.summary.get("timing") or {}
     reason = result.reason
@@ -225,6 +256,11 @@ def main(argv: list[str] | None = None) -> None:
         from offboard.app.report import report_app
 
         report_app(args=args[1:], prog_name="offboard report")
+        return
+    if args and args[0] == "signing":
+        from offboard.app.signing_setup import signing_app
+
+        signing_app(args=args[1:], prog_name="offboard signing")
         return
     app(args=args, prog_name="offboard")
 

@@ -34,6 +34,7 @@ from offboard.app.mission_factory import (
     field_summary,
     resume_lines,
 )
+from offboard.app.pilot_gate import GCS_ABORT, GCS_ENGAGE, PilotGate, PilotInput, Verdict
 from offboard.app.preflight import (
     check_vehicle,
     connect_driver,
@@ -62,8 +63,9 @@ from offboard.configuration import ConfigError
 from offboard.control import Controller
 from offboard.estimation import TankMassEstimator
 from offboard.mavlink import MavlinkEndpoint
+from offboard.mavlink import mavlink_dialect as mav
 from offboard.missions.fields.coverage import CoveragePlan
-from offboard.profile import Profile
+from offboard.profile import PILOT_COMMAND, Profile
 
 logger = logging.getLogger(__name__)
 
@@ -74,7 +76,11 @@ FENCE_PARAMS = {"px4": "GF_ACTION", "ardupilot": "FENCE_ENABLE, FENCE_TYPE bit 4
 # the autopilot's ATTITUDE_TARGET counts this long (wall) for the flight envelope
 ATTITUDE_TARGET_FRESH_S = 0.5
 # events the operator must see in the log as well as in the record
-WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe", "position_reset"})
+WARNING_EVENTS = frozenset({"prestream", "tank_fault", "failsafe", "position_reset", "pilot"})
+# how often the wait for the pilot's engage looks at the switch and the commands
+PILOT_POLL_S = 0.05
+# how long the check of the engage switch waits for the first RC_CHANNELS
+RC_CHECK_S = 2.0
 
 
 class Flight:
@@ -111,6 +117,9 @@ class Flight:
         self.tick: FlightTick | None = None
         self.tank_inbox = TankInbox(profile.tank.source)
         self.stream: SetpointStream | None = None
+        # the pilot's engage and abort (RC switch, ground station command)
+        self.pilot_gate = PilotGate(profile.engage)
+        self._gcs_request: int | None = None
         self.kernels_compile_s: float | None = None
         self.clock = LoopClock(
             self.period_s,
@@ -192,6 +201,18 @@ class Flight:
         profile = self.profile
         mqtt_task = None
         result: FlightResult
+        restarted = self.options.restarted
+        if restarted is not None:
+            recorder.summary["restarted"] = restarted
+            recorder.event(0.0, "restart", restarted)
+            if profile.engage.source == "none" and not self.options.dry_run:
+                reason = (
+                    f"{restarted}; the profile has no engage switch (engage.source = "
+                    "'none'), so this start will not take over by itself"
+                )
+                result = FlightResult(Outcome.REFUSED, reason, recorder.folder)
+                result.record_dir = self._write_record(result)
+                return result
         try:
             compile_s = self.compile_kernels()
             # what a checkpoint summary (a companion killed in flight) says of the flight
@@ -242,6 +263,90 @@ class Flight:
             self.clock.notify_position()
         elif part == "tank" and (reading := self.session.decoder.tank) is not None:
             self.tank_inbox.put(reading.received_s, reading.liquid_volume_l, reading.source)
+        elif part == "command" and int(msg.command) == PILOT_COMMAND:
+            self._on_pilot_command(msg)
+
+    def _on_pilot_command(self, msg: Any) -> None:
+        """The ground station's engage (param1 = 1) / abort (0): taken, and answered."""
+        param1 = float(msg.param1)
+        request = {float(GCS_ENGAGE): GCS_ENGAGE, float(GCS_ABORT): GCS_ABORT}.get(param1)
+        what = {GCS_ENGAGE: "engage", GCS_ABORT: "abort", None: f"param1 {param1}"}[request]
+        accepted = False
+        if not self.profile.engage.uses_gcs:
+            verdict = "refused (engage.source does not name gcs)"
+        elif request is None:
+            verdict = "refused (param1 must be 1 engage or 0 abort)"
+        else:
+            accepted, verdict = True, "taken"
+            self._gcs_request = request
+        self._event(
+            self.flight_time_s,
+            "pilot_command",
+            f"ground station {msg.get_srcSystem()}/{msg.get_srcComponent()}: {what} {verdict}",
+        )
+        if self.session is not None:
+            result = mav.MAV_RESULT_ACCEPTED if accepted else mav.MAV_RESULT_DENIED
+            self.session.link.send(
+                mav.MAVLink_command_ack_message(
+                    PILOT_COMMAND, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+                )
+            )
+
+    def _pilot_input(self, decoder: Any, wall: float) -> PilotInput:
+        """The switch and the ground station's latest request (taken: once only)."""
+        request, self._gcs_request = self._gcs_request, None
+        channel = self.profile.engage.rc_channel
+        received = decoder.rc_stamp.received_s
+        age = wall - received if received == received else float("inf")
+        return PilotInput(wall, decoder.rc_channel_pwm(channel), age, request)
+
+    async def _check_engage_switch(self, session: Session, report: PrepareReport) -> None:
+        """Is the engage switch readable (RC_CHANNELS carries its channel), and where is it?"""
+        engage = self.profile.engage
+        decoder = session.decoder
+        deadline = time.monotonic() + RC_CHECK_S
+        while decoder.rc_stamp.count == 0 and time.monotonic() < deadline:
+            await asyncio.sleep(PILOT_POLL_S)
+        position = self.pilot_gate.switch(self._pilot_input(decoder, time.monotonic()))
+        channel = f"RC{engage.rc_channel}"
+        if position.value == "unknown":
+            only = "; only the ground station can engage" if engage.uses_gcs else ""
+            detail = f"{channel} not in RC_CHANNELS within {RC_CHECK_S:g} s{only}"
+            report.add("engage switch", engage.uses_gcs, detail, fatal=False)
+            return
+        pwm = decoder.rc_channel_pwm(engage.rc_channel)
+        report.add(
+            "engage switch",
+            True,
+            f"{channel} {pwm} us ({position.value}; off <= {engage.rc_abort_pwm}, "
+            f"on >= {engage.rc_engage_pwm})",
+            fatal=False,
+        )
+
+    async def _wait_for_pilot(self, session: Session) -> FlightResult | None:
+        """Idle until the pilot engages (None), or the flight result if it never comes."""
+        gate = self.pilot_gate
+        status = ConsoleStatus(self.console_enabled)
+        announced = False
+        try:
+            while True:
+                if self._stop_reason is not None:
+                    return FlightResult(Outcome.ABORTED, self._stop_reason, None)
+                decision = gate.update(self._pilot_input(session.decoder, time.monotonic()))
+                if decision.verdict is Verdict.ENGAGE:
+                    self._event(0.0, "pilot", f"engaged: {decision.reason}")
+                    return None
+                if decision.verdict is Verdict.GIVE_UP:
+                    return FlightResult(Outcome.ABORTED, decision.reason, None)
+                if not announced:  # the vehicle is heard by now: the pilot hears this
+                    announced = True
+                    restarted = self.options.restarted
+                    prefix = "" if restarted is None else "restarted after a crash; "
+                    self._event(0.0, "pilot", f"{prefix}idle, waiting for {decision.reason}")
+                status.update_waiting(f"idle, waiting for {decision.reason}")
+                await asyncio.sleep(PILOT_POLL_S)
+        finally:
+            status.stop()
 
     # --- before the loop --------------------------------------------------------------
 
@@ -272,11 +377,21 @@ class Flight:
             )
         finally:
             waiting.stop()
+        if profile.engage.uses_rc:
+            await self._check_engage_switch(session, report)
+        published = 0
+        if not self.options.dry_run and self.profile.engage.source != "none":
+            # the pilot hears every finding (or the refusal) before being asked to engage
+            publish_checks(report, recorder, session.ground_station, driver.name)
+            published = len(report.checks)
+            idle_end = await self._wait_for_pilot(session)
+            if idle_end is not None:
+                return idle_end
         total_mass_kg = self.tank_estimator.estimate.total_mass_kg
         await prepare_takeover(profile, driver, session.decoder, self.step, total_mass_kg, report)
         if self.field_site is not None:
             await self._place_field(self.field_site, session, driver, report)
-        publish_checks(report, recorder, session.ground_station, driver.name)
+        publish_checks(report, recorder, session.ground_station, driver.name, published)
         if self.options.dry_run:
             return FlightResult(Outcome.DRY_RUN_OK, "all checks passed; not armed (dry run)", None)
         refuse_if_moving(session.decoder, profile)
@@ -406,6 +521,7 @@ class Flight:
                 vehicle_clock=self.clock.vehicle_ticker is not None,
                 loop_gap_s=loop_gap_s,
                 stop_reason=self._stop_reason,
+                abort_reason=self._pilot_abort(decoder, wall),
                 watchdog_reason=None if self.stream is None else self.stream.stopped_reason,
                 engage_task=engage_task,
             )
@@ -450,6 +566,11 @@ class Flight:
                 publish_values(session.ground_station, now, state, out)
                 if status.due():
                     status.update(status_line(driver.mode_name(), out, state, self.stats))
+
+    def _pilot_abort(self, decoder: Any, wall: float) -> str | None:
+        """The pilot's abort, once engaged (None: none)."""
+        decision = self.pilot_gate.update(self._pilot_input(decoder, wall))
+        return decision.reason if decision.verdict is Verdict.ABORT else None
 
     def _carry_out(self, out: TickOutput, driver: AutopilotDriver, vehicle_time_s: float) -> None:
         """Send what the tick formed and start the side tasks it asks for."""

@@ -127,7 +127,11 @@ async def check_vehicle(
     before the first. ``tank_estimator`` gets the profile's mass choice when no
     reading comes (:func:`settle_tank_mass`).
     """
-    await driver.request_streams(profile.tank.source, profile.autopilot.stop_unused_streams)
+    await driver.request_streams(
+        profile.tank.source,
+        profile.autopilot.stop_unused_streams,
+        rc_channels=profile.engage.uses_rc,
+    )
     report = PrepareReport(
         findings_refuse=profile.is_field, waived=frozenset(profile.preflight.waive)
     )
@@ -352,15 +356,19 @@ async def record_autopilot(
 
 
 def publish_checks(
-    report: PrepareReport, recorder: FlightRecorder, ground_station: Any, autopilot: str
+    report: PrepareReport,
+    recorder: FlightRecorder,
+    ground_station: Any,
+    autopilot: str,
+    published: int = 0,
 ) -> None:
     """Every check in the record and each finding on the ground station before anything
     moves; ``PreflightRefused`` if a check that refuses failed or the record cannot be
-    written."""
+    written. ``published``: the first checks, already announced by an earlier call."""
     recorder.summary["autopilot"] = autopilot
     recorder.summary["checks"] = [c.__dict__ for c in report.checks]
     recorder.summary["checks_verdict"] = report.verdict()
-    for check in report.checks:
+    for check in report.checks[published:]:
         verdict = "ok" if check.ok else "FAIL"
         recorder.event(0.0, "check", f"{check.name}: {verdict} {check.detail}")
         if not check.ok:

@@ -28,6 +28,9 @@ class FlightOptions:
     vehicle_clock_wall_timeout_s: float = 1.0
     # a field flight's record whose tank ran dry: fly the lines it left (after a refill)
     resume: Path | None = None
+    # this start follows a crash (offboard.app.service_state): why, for the record and the
+    # ground station; such a flight takes over only on the pilot's fresh engage
+    restarted: str | None = None
 
 
 @dataclass

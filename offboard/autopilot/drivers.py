@@ -76,9 +76,12 @@ class AutopilotDriver:
         # True: the autopilot's own position controller flies our position targets
         self.position_targets = False
 
-    async def request_streams(self, tank_source: str, stop_unused: bool = False) -> None:
+    async def request_streams(
+        self, tank_source: str, stop_unused: bool = False, rc_channels: bool = False
+    ) -> None:
         """The streams the flight reads, at its rates; with ``stop_unused`` the
-        high-rate ones it never reads are stopped (interval -1)."""
+        high-rate ones it never reads are stopped (interval -1); ``rc_channels`` for the
+        pilot's engage switch."""
         rate = self.telemetry_rate_hz
         streams = [
             (mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
@@ -100,6 +103,8 @@ class AutopilotDriver:
         # the flight battery and the tank each comes at half the rate asked)
         battery_hz = 2.0 * TANK_STREAM_HZ if tank_source == "battery" else 2.0
         streams.append((mav.MAVLINK_MSG_ID_BATTERY_STATUS, battery_hz))
+        if rc_channels:  # the pilot's engage switch
+            streams.append((mav.MAVLINK_MSG_ID_RC_CHANNELS, 10.0))
         if stop_unused:
             streams += [(message_id, 0.0) for message_id in UNUSED_STREAMS]
         for message_id, hz in streams:
