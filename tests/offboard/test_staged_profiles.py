@@ -1,4 +1,4 @@
-"""The staged first flights' profiles (docs/field-guide.md section 16): each one a field
+"""The staged first flights' profiles (docs/field-guide.md section 17): each one a field
 profile that waits for the pilot, flies less than the next stage, inside a tighter fence."""
 
 from __future__ import annotations
