@@ -82,7 +82,8 @@ class FieldMission(StrictModel):
     turns: Literal["auto", "stop"] = "auto"  # auto: U-turns where they fit
     min_line_m: float = PydanticField(1.0, ge=0.0, le=100.0)
     # switch the pump this early (on and off) for the lag of pump and boom to reach the
-    # nozzles: a first-order lag tau is centred on the line ends with a lead of tau
+    # nozzles: a first-order lag tau reaches half its flow (and half of it is left)
+    # tau ln 2 after the switch, so a lead of tau ln 2 puts those points on the line ends
     pump_lead_s: float = PydanticField(0.0, ge=0.0, le=3.0)
     # the tank runs dry mid-field: hand back (return / hold) with the breakpoint recorded,
     # for `offboard --resume RECORD` after the refill; continue: fly on, pump off
