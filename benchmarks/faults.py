@@ -388,10 +388,16 @@ def _vehicle_probe(
     outcomes: set[Outcome],
     params: dict[str, float] | None = None,
     from_declaration: bool = False,
+    declared_after_s: float | None = None,
 ) -> Probe:
     async def probe_fn(tmp: Path) -> tuple[bool, str]:
         run = await vehicle_fault_flight(
-            tmp, personality, inject, params=params, from_declaration=from_declaration
+            tmp,
+            personality,
+            inject,
+            params=params,
+            from_declaration=from_declaration,
+            declared_after_s=declared_after_s,
         )
         return run.judge(outcomes)
 
@@ -406,7 +412,15 @@ def _ardupilot_motor_cut(vehicle) -> None:
 ENVELOPE = {Outcome.CONTROL_FAULT, Outcome.VEHICLE_MOTOR}
 VEHICLE_PROBES: dict[str, Probe] = {
     # PX4: MAV_CMD_INJECT_FAILURE for GPS and battery (SYS_FAILURE_EN 1, as in SITL)
-    "px4_gps_loss": _vehicle_probe("px4", px4_gps_loss, {Outcome.VEHICLE_NAVIGATION}),
+    # v1.16 shows nothing for EKF2_NOAID_TOUT (here 1 s), then the ESTIMATOR_STATUS
+    # flags drop the horizontal position: judged from there
+    "px4_gps_loss": _vehicle_probe(
+        "px4",
+        px4_gps_loss,
+        {Outcome.VEHICLE_NAVIGATION},
+        {"EKF2_NOAID_TOUT": 1_000_000},
+        declared_after_s=1.0,
+    ),
     "px4_battery_off_lands": _vehicle_probe(
         "px4", px4_battery_off, {Outcome.VEHICLE_BATTERY_CRITICAL}, {"COM_LOW_BAT_ACT": 3}
     ),

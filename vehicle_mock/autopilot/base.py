@@ -284,6 +284,18 @@ class Autopilot:
     def gps_ok(self) -> bool:
         return not self.faults.on(Fault.GPS)
 
+    def reports_gps_health(self) -> bool:
+        """SYS_STATUS's GPS bit follows the GPS (ArduPilot); PX4 v1.16 leaves it set."""
+        return True
+
+    def horizontal_position_valid(self) -> bool:
+        """The estimator still has a horizontal position (dead reckoning counts)."""
+        return self.gps_ok()
+
+    def estimator_flags(self) -> int | None:
+        """ESTIMATOR_STATUS flags (None: the stack does not send the message)."""
+        return None
+
     def battery_charge_state(self) -> int:
         """MAV_BATTERY_CHARGE_STATE of the propulsion pack."""
         low, critical, emergency = self.battery_thresholds()
@@ -300,7 +312,7 @@ class Autopilot:
         """SYS_STATUS bits: (present besides the standard set, not healthy)."""
         present = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER if self.has_rc() else 0
         unhealthy = 0
-        if not self.gps_ok():
+        if not self.gps_ok() and self.reports_gps_health():
             unhealthy |= mavlink.MAV_SYS_STATUS_SENSOR_GPS
         if self.faults.on(Fault.RC):
             unhealthy |= mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER

@@ -331,13 +331,34 @@ class Px4Autopilot(Autopilot):
 
     def on_fault(self, fault: Fault, on: bool) -> None:
         if fault is Fault.GPS:
-            # ekf2 stops fusing GNSS at once; the position is dead-reckoned until
-            # EKF2_NOAID_TOUT, then invalid
-            self.say(
-                mavlink.MAV_SEVERITY_WARNING,
-                "GNSS data fusion stopped" if on else "GNSS data fusion started",
-            )
+            # ekf2 dead-reckons until EKF2_NOAID_TOUT, then has no horizontal position.
+            # On v1.16 SITL nothing shows before that (SYS_STATUS keeps its GPS bit, no
+            # STATUSTEXT; "GNSS data fusion stopped" is an event only): then the
+            # ESTIMATOR_STATUS flags drop velocity and horizontal position
+            # (831 -> 805, benchmarks/firmware_faults.py)
             self._navigation_failsafe = False
+
+    def reports_gps_health(self) -> bool:
+        return False
+
+    def horizontal_position_valid(self) -> bool:
+        timeout_s = self.params["EKF2_NOAID_TOUT"] * 1e-6
+        return self.faults.age_s(Fault.GPS, self.t_s) < timeout_s
+
+    def estimator_flags(self) -> int:
+        m = mavlink
+        flags = (
+            m.ESTIMATOR_ATTITUDE
+            | m.ESTIMATOR_VELOCITY_VERT
+            | m.ESTIMATOR_POS_VERT_ABS
+            | m.ESTIMATOR_PRED_POS_HORIZ_REL
+            | m.ESTIMATOR_PRED_POS_HORIZ_ABS
+        )
+        if self.horizontal_position_valid():
+            flags |= (
+                m.ESTIMATOR_VELOCITY_HORIZ | m.ESTIMATOR_POS_HORIZ_REL | m.ESTIMATOR_POS_HORIZ_ABS
+            )
+        return int(flags)
 
     def _failsafe_to(self, custom_mode: int, why: str) -> None:
         """Commander's failsafe: the mode, and the message it sends."""
@@ -365,12 +386,18 @@ class Px4Autopilot(Autopilot):
                     self._failsafe_to(target, "low battery")
         # GPS: once the dead reckoning has timed out a mode that needs a position lands
         # (COM_POSCTL_NAVL); OFFBOARD with attitude setpoints needs none
-        timeout_s = self.params["EKF2_NOAID_TOUT"] * 1e-6
+        position_setpoints = self.custom_mode == OFFBOARD and self.setpoint.kind in (
+            SetpointKind.POSITION,
+            SetpointKind.VELOCITY,
+        )
+        needs_position = (
+            self.mode.kind in (ModeKind.HOLD, ModeKind.POSITION, ModeKind.RTL) or position_setpoints
+        )
         if (
-            self.faults.age_s(Fault.GPS, self.t_s) >= timeout_s
+            not self.horizontal_position_valid()
             and not self._navigation_failsafe
             and self.armed
-            and self.mode.kind in (ModeKind.HOLD, ModeKind.POSITION, ModeKind.RTL)
+            and needs_position
         ):
             self._navigation_failsafe = True
             self._failsafe_to(LAND, "no valid position estimate")

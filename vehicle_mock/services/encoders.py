@@ -23,6 +23,7 @@ from vehicle_mock.services.streams import (
     ID_ATTITUDE_QUATERNION,
     ID_AUTOPILOT_VERSION,
     ID_BATTERY_STATUS,
+    ID_ESTIMATOR_STATUS,
     ID_EXTENDED_SYS_STATE,
     ID_FUEL_STATUS,
     ID_GLOBAL_POSITION_INT,
@@ -152,6 +153,15 @@ class TelemetryEncoder:
             if not ap.streams_fuel_status():
                 return []
             return [self.fuel_status()]
+        if msg_id == ID_ESTIMATOR_STATUS:
+            flags = ap.estimator_flags()
+            if flags is None:
+                return []
+            return [
+                MSG.MAVLink_estimator_status_message(
+                    int(vehicle.t_s * 1e6), flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+                )
+            ]
         if msg_id == ID_AUTOPILOT_VERSION:
             return [self.autopilot_version()]
         return []

@@ -83,6 +83,7 @@ async def vehicle_fault_flight(
     params: dict[str, float] | None = None,
     inject_after_s: float = INJECT_AFTER_FLIGHT_S,
     from_declaration: bool = False,
+    declared_after_s: float | None = None,
 ) -> VehicleFaultRun:
     """Fly the short spray pass on the mock in lockstep, inject mid-pass, fly to the end."""
     profile = sim_profile(personality, mission={"kind": "spray_pass", "spray_pass": SHORT_PASS})
@@ -139,6 +140,11 @@ async def vehicle_fault_flight(
             run.inject_t_s = ap.t_s
             inject(vehicle)
         run.result = await asyncio.wait_for(task, 120.0)
+        if declared_after_s is not None:
+            # the stack declares it silently (estimator flags), this long after
+            run.from_declaration = True
+            run.declared_t_s = run.inject_t_s + declared_after_s
+            run.declared = f"(estimator flags, {declared_after_s:g} s after the injection)"
         run.mode_after = ap.mode.name
     return run
 

@@ -25,6 +25,10 @@ def battery(h):
     return h.vehicle.build_messages(mav.MAVLINK_MSG_ID_BATTERY_STATUS)[0]
 
 
+def estimator_flags(h) -> int:
+    return int(h.vehicle.build_messages(mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS)[0].flags)
+
+
 def texts(h) -> list[str]:
     """The STATUSTEXTs the link carried since the last command."""
     sent = [m.text for m in h.link_endpoint.of_type("STATUSTEXT")]
@@ -60,17 +64,22 @@ def test_px4_gps_injection_needs_sys_failure_en(px4):
     assert px4.command(INJECT, *off) == mav.MAV_RESULT_DENIED
     set_param(px4, "SYS_FAILURE_EN", 1)
     assert px4.command(INJECT, *off) == mav.MAV_RESULT_ACCEPTED
-    assert not sys_status(px4).onboard_control_sensors_health & GPS_BIT
-    assert "GNSS data fusion stopped" in texts(px4)
-    assert px4.command(INJECT, mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OK) == 0
+    # as v1.16 SITL: SYS_STATUS keeps its GPS bit and nothing is said; the estimator
+    # dead-reckons for EKF2_NOAID_TOUT, then drops the horizontal position (831 -> 805)
     assert sys_status(px4).onboard_control_sensors_health & GPS_BIT
+    assert estimator_flags(px4) == 831
+    px4.run(5.1)
+    assert estimator_flags(px4) == 805
+    assert px4.command(INJECT, mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OK) == 0
+    px4.run(0.1)
+    assert estimator_flags(px4) == 831
 
 
 def test_px4_without_gps_offboard_flies_on_but_hold_lands_after_the_dead_reckoning(px4):
     px4_hovering(px4)
     px4.command(INJECT, mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF)
     px4.run(6.0, setpoint=lambda: px4.attitude(thrust=px4.hover_fraction))
-    # attitude offboard needs no position: PX4 leaves it alone, the estimate drifts
+    # attitude offboard needs no position: PX4 leaves it alone, the estimate drifted
     assert px4.ap.custom_mode == px4_mode("OFFBOARD")
     drift = px4.ap.estimate.position_enu_m - px4.vehicle.plant.state.position_enu_m
     assert float((drift[0] ** 2 + drift[1] ** 2) ** 0.5) > 1.0
