@@ -31,7 +31,6 @@ SENSOR_XY_POSITION_CONTROL = 0x4000
 # ESTIMATOR_STATUS flags (ESTIMATOR_STATUS_FLAGS)
 ESTIMATOR_POS_HORIZ_REL = 8
 ESTIMATOR_POS_HORIZ_ABS = 16
-ESTIMATOR_GPS_GLITCH = 1024
 # MAV_BATTERY_CHARGE_STATE
 CHARGE_LOW = 2
 CHARGE_CRITICAL = 3
@@ -121,11 +120,11 @@ def _conditions(health: VehicleHealth) -> dict[VehicleFault, str]:
         if unhealthy(SENSOR_BATTERY):
             found[VehicleFault.BATTERY_LOW] = "SYS_STATUS: battery unhealthy"
     flags = health.estimator_flags
-    if flags is not None and VehicleFault.NAVIGATION not in found:
-        if not flags & (ESTIMATOR_POS_HORIZ_REL | ESTIMATOR_POS_HORIZ_ABS):
-            found[VehicleFault.NAVIGATION] = "ESTIMATOR_STATUS: horizontal position invalid"
-        elif flags & ESTIMATOR_GPS_GLITCH:
-            found[VehicleFault.NAVIGATION] = "ESTIMATOR_STATUS: GPS glitch"
+    # (not the GPS-glitch bit: real PX4 SITL raises it for moments in a normal pass while
+    # the estimate stays good; only a position the estimator has given up counts)
+    horizontal = ESTIMATOR_POS_HORIZ_REL | ESTIMATOR_POS_HORIZ_ABS
+    if flags is not None and VehicleFault.NAVIGATION not in found and not flags & horizontal:
+        found[VehicleFault.NAVIGATION] = "ESTIMATOR_STATUS: horizontal position invalid"
     charge = health.battery_charge_state
     if charge is not None:
         if charge >= CHARGE_CRITICAL:
