@@ -153,6 +153,8 @@ class TankMassEstimator:
         self._frozen_value: float | None = None
         self._frozen_since_t_s = 0.0
         self._frozen_model_drained_l = 0.0
+        self._frozen_flow_scale = 0.0
+        self._frozen_flow_scale_var = cfg.initial_flow_scale_sigma**2
         self._stuck = False
         # jump re-anchoring
         self._rejected_run: list[float] = []
@@ -270,6 +272,8 @@ class TankMassEstimator:
             self._frozen_value = value
             self._frozen_since_t_s = self._t_s
             self._frozen_model_drained_l = self._model_drained_l
+            self._frozen_flow_scale = float(self._x[1])
+            self._frozen_flow_scale_var = float(self._p[1, 1])
             self._stuck = False
             return False
         frozen_for_s = self._t_s - self._frozen_since_t_s
@@ -284,6 +288,11 @@ class TankMassEstimator:
             # began: restart from the last genuine value minus what the model drained since
             self._x[0] = min(max(value - model_moved_l, 0.0), cfg.capacity_l)
             self._p[0, 0] = max(self._p[0, 0], cfg.level_noise_l**2)
+            # ... and have taught the flow scale that the pump moves nothing (the more
+            # readings a second, the more): back to what it was when the freeze began
+            self._x[1] = self._frozen_flow_scale
+            self._p[1, 1] = max(self._p[1, 1], self._frozen_flow_scale_var)
+            self._p[0, 1] = self._p[1, 0] = 0.0
         return self._stuck
 
     def _reanchor(self, value: float) -> bool:

@@ -43,7 +43,17 @@ def sensor(truth: TruthTank, t_s: float, rng: np.random.Generator) -> float:
     return truth.volume_l + 0.2 * math.sin(2 * math.pi * 1.2 * t_s) + rng.normal(0.0, 0.1)
 
 
-def fly(est, truth, duration_s, command_lpm, rng, t0_s=0.0, reading=None, errors=None):
+def fly(
+    est,
+    truth,
+    duration_s,
+    command_lpm,
+    rng,
+    t0_s=0.0,
+    reading=None,
+    errors=None,
+    period_s=READING_PERIOD_S,
+):
     """Advance truth and estimator together; ``reading(t, truth)`` -> value or None."""
     steps = round(duration_s / DT_S)
     next_reading_t = t0_s
@@ -53,7 +63,7 @@ def fly(est, truth, duration_s, command_lpm, rng, t0_s=0.0, reading=None, errors
         est.predict(DT_S, command_lpm)
         t_s += DT_S
         if t_s >= next_reading_t:
-            next_reading_t += READING_PERIOD_S
+            next_reading_t += period_s
             value = sensor(truth, t_s, rng) if reading is None else reading(t_s, truth)
             if value is not None:
                 est.update_level(t_s, value, "test")
@@ -129,12 +139,16 @@ def test_dropout_goes_stale_and_the_model_carries_the_estimate(cfg):
     assert est.estimate.fault is TankFault.NONE
 
 
-def test_frozen_sensor_is_caught_and_ignored(cfg):
+# FUEL_STATUS / MQTT at 2 Hz, and the 10 Hz the flight asks for: every frozen reading
+# until the fault is caught teaches the flow scale that the pump moves nothing
+@pytest.mark.parametrize("period_s", [READING_PERIOD_S, 0.1])
+def test_frozen_sensor_is_caught_and_ignored(cfg, period_s):
     rng = np.random.default_rng(4)
     truth = TruthTank(16.0)
     est = TankMassEstimator(cfg)
-    t = fly(est, truth, 60.0, 6.0, rng)
+    t = fly(est, truth, 60.0, 6.0, rng, period_s=period_s)
     frozen_value = sensor(truth, t, rng)
+    learned_flow_scale = est.estimate.flow_scale
     errors: list[float] = []
     faults: list[TankFault] = []
 
@@ -142,13 +156,15 @@ def test_frozen_sensor_is_caught_and_ignored(cfg):
         faults.append(est.fault)
         return frozen_value
 
-    fly(est, truth, 30.0, 6.0, rng, t0_s=t, reading=frozen, errors=errors)
+    fly(est, truth, 30.0, 6.0, rng, t0_s=t, reading=frozen, errors=errors, period_s=period_s)
     assert est.estimate.fault is TankFault.STUCK
     # caught within the window plus two readings, while the true level fell ~3 L
-    first_stuck = faults.index(TankFault.STUCK) * READING_PERIOD_S
-    assert first_stuck <= cfg.stuck_window_s + 2 * READING_PERIOD_S
+    first_stuck = faults.index(TankFault.STUCK) * period_s
+    assert first_stuck <= cfg.stuck_window_s + 2 * period_s
     assert truth.volume_l < frozen_value - 2.8
     assert abs(errors[-1]) < 0.5
+    # what the pump model learned before the freeze is what it flies on after it
+    assert est.estimate.flow_scale == pytest.approx(learned_flow_scale, abs=0.01)
 
 
 def test_frozen_reading_with_pump_off_is_not_a_fault(cfg):
