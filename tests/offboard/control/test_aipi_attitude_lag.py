@@ -19,6 +19,7 @@ within seconds and the loop falls into a saturated oscillation, as on the firmwa
 import math
 
 import numpy as np
+import pytest
 
 from offboard.configuration import load_config
 from offboard.control import GRAVITY_MPS2, AipiSmc, AipiSmcGains, Channels, ControlInput
@@ -116,6 +117,7 @@ def fly(gains: AipiSmcGains, seed: int = 0) -> dict[str, np.ndarray]:
     return {"error": np.array(error), "saturated": np.array(saturated), "theta": np.array(theta)}
 
 
+@pytest.mark.slow  # three 30 s flights at 400 Hz in Python: ~4 CPU-s
 def test_the_printed_theta_law_walks_the_lagged_loop_into_a_limit_cycle() -> None:
     """Before the fix (the printed Theta law, no clamp in the law): Theta reaches its cap
     and the command is clamped most of the second half; with Theta held while the
