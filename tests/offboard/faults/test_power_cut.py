@@ -38,6 +38,15 @@ def _rows(folder: Path) -> int:
     return path.read_text().count("\n") - 1 if path.exists() else 0
 
 
+def _checkpoint_events(folder: Path) -> list[str]:
+    """The event kinds of the summary checkpoint on disk (empty: none yet)."""
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return []
+    return [str(e["kind"]) for e in summary.get("events", [])]
+
+
 def test_sigkill_mid_flight_leaves_a_record_that_reads_back(tmp_path):
     port = free_udp_port()
     mock = subprocess.Popen(
@@ -63,7 +72,8 @@ def test_sigkill_mid_flight_leaves_a_record_that_reads_back(tmp_path):
         (folder,) = records.iterdir()
         # into the flight (3 s at 100 Hz): rows and a checkpoint summary
         _wait(lambda: _rows(folder) > 300, 90.0, "300 rows")
-        _wait(lambda: (folder / "summary.json").exists(), 10.0, "a summary checkpoint")
+        # the checkpoints come once a second: wait for one written after the engage
+        _wait(lambda: "engaged" in _checkpoint_events(folder), 10.0, "a checkpoint in flight")
         os.kill(offboard.pid, signal.SIGKILL)
         assert offboard.wait(10) == -signal.SIGKILL
     finally:
