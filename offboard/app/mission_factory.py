@@ -166,18 +166,38 @@ def build_plan(
         return _field_plan(profile, state, ground_z_m, coverage)
     height = float(state.position_enu_m[2]) - ground_z_m
     mission = build_mission(profile, start_height_m=max(height, 0.0) if airborne else 0.0)
-    plan = FlightPlan(
+    plan = _flight_plan(
+        profile, mission, state, ground_z_m, relative_to_start=profile.mission.relative_to_start
+    )
+    return plan, mission
+
+
+def _flight_plan(
+    profile: Profile,
+    mission: Reference,
+    state: VehicleState,
+    ground_z_m: float,
+    *,
+    relative_to_start: bool,
+    fence: PolygonFence | None = None,
+    on_empty: str | None = None,
+) -> FlightPlan:
+    """The plan around ``mission`` from where the vehicle is, with the profile's
+    climb, landing and (airborne take-over) the vehicle's own velocity and yaw."""
+    airborne = profile.flight.takeoff == "airborne"
+    return FlightPlan(
         mission,
         state.position_enu_m,
-        relative_to_start=profile.mission.relative_to_start,
+        relative_to_start=relative_to_start,
         climb_speed_mps=profile.mission.climb_speed_mps,
         land_speed_mps=profile.mission.land_speed_mps,
         land=profile.flight.landing == "offboard",
         ground_z_m=ground_z_m,
         start_velocity_enu_mps=state.velocity_enu_mps if airborne else None,
         start_yaw_rad=state.yaw_rad if airborne else None,
+        fence=fence,
+        on_empty=on_empty,
     )
-    return plan, mission
 
 
 def _field_plan(
@@ -199,17 +219,12 @@ def _field_plan(
         )
     except FieldError as exc:
         raise ConfigError(f"mission.field: {exc}") from None
-    airborne = profile.flight.takeoff == "airborne"
-    plan = FlightPlan(
+    plan = _flight_plan(
+        profile,
         mission,
-        state.position_enu_m,
+        state,
+        ground_z_m,
         relative_to_start=False,
-        climb_speed_mps=profile.mission.climb_speed_mps,
-        land_speed_mps=profile.mission.land_speed_mps,
-        land=profile.flight.landing == "offboard",
-        ground_z_m=ground_z_m,
-        start_velocity_enu_mps=state.velocity_enu_mps if airborne else None,
-        start_yaw_rad=state.yaw_rad if airborne else None,
         fence=PolygonFence(coverage.fence, f"field {coverage.field.name!r} fence"),
         on_empty=None if config.on_empty == "continue" else config.on_empty,
     )
