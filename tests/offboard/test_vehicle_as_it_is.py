@@ -4,7 +4,6 @@ reports, a vehicle without a tank, and what the ground station hears."""
 from __future__ import annotations
 
 import asyncio
-import socket
 
 import pytest
 from pymavlink import mavutil
@@ -13,9 +12,6 @@ from offboard.app.flight import Flight, FlightOptions, Outcome
 from offboard.app.record import FlightRecorder
 from offboard.profile import HoverMission
 from tests.offboard.mock_harness import SHORT_PASS, free_udp_port, running_mock, sim_profile
-
-# Linux: set a receive buffer past net.core.rmem_max (needs CAP_NET_ADMIN)
-SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)
 
 HOVER = HoverMission(position_enu_m=(0.0, 0.0, 1.5), duration_s=2.0)
 # two 10 m lines: long enough for every phase and a few dozen live values
@@ -130,23 +126,11 @@ async def test_vehicle_without_a_tank_flies_a_fixed_mass(tmp_path):
     assert result.summary["tracking"]["max_pos_m"] < 0.6
 
 
-def _enlarge_receive_buffer(sock: socket.socket, size: int) -> None:
-    """SO_RCVBUFFORCE where allowed (root: past net.core.rmem_max), else SO_RCVBUF."""
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, size)
-    except OSError:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
-
-
 class PymavlinkGroundStation:
     """A ground station as a user runs one: pymavlink on a UDP port, polled."""
 
     def __init__(self, port: int) -> None:
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
-        # the mock forwards every stream at lockstep pace and this polls between the
-        # flight's ticks: on a loaded machine the default buffer overflows and drops
-        # the named values being counted
-        _enlarge_receive_buffer(self.conn.port, 8 << 20)
         self.texts: list[str] = []
         self._chunks: dict[int, str] = {}
         self.values: dict[str, list[float]] = {}
