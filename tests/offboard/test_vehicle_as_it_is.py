@@ -4,12 +4,12 @@ reports, a vehicle without a tank, and what the ground station hears."""
 from __future__ import annotations
 
 import asyncio
+import csv
 
 import pytest
 from pymavlink import mavutil
 
 from offboard.app.flight import Flight, FlightOptions, Outcome
-from offboard.app.record import FlightRecorder
 from offboard.profile import HoverMission
 from tests.offboard.mock_harness import SHORT_PASS, free_udp_port, running_mock, sim_profile
 
@@ -190,9 +190,15 @@ async def test_ground_station_hears_engage_phases_and_live_values(personality, t
     assert any(t.startswith("offboard: completed:") for t in texts), texts
     assert routed.sources == {(1, 191)}  # the companion's own identity, kept on the way
     assert set(routed.values) == {"OB_MASS", "OB_TANK", "OB_ERR", "OB_SAT"}
-    # a few Hz: 4 by default, over the flown ticks of the record
-    ticks = FlightRecorder.load(result.record_dir).column("t_s")
-    flown_s = float(ticks[-1] - ticks[0])
+    # a few Hz: 4 by default, over the ticks that fly (not the prestream before the
+    # engage nor the touchdown after landing, which send no values)
+    with (result.record_dir / "flight.csv").open(newline="") as handle:
+        flying = [
+            float(row["t_s"])
+            for row in csv.DictReader(handle)
+            if row["phase"] in ("climb", "mission", "land")
+        ]
+    flown_s = flying[-1] - flying[0]
     assert 3.5 * flown_s <= len(routed.values["OB_MASS"]) <= 4.0 * flown_s + 1
     assert max(routed.values["OB_MASS"]) <= 18.0 + 1.0 + 1e-3
     assert min(routed.values["OB_MASS"]) >= 18.0 - 1e-3
