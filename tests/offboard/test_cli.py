@@ -67,7 +67,8 @@ def mock_process(
         ],
         cwd=REPO,
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        # not a pipe: nobody reads it, and a full pipe would stop the vehicle mid-test
+        stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
         yield f"udpin://127.0.0.1:{port}"

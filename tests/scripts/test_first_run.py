@@ -14,6 +14,7 @@ from __future__ import annotations
 import concurrent.futures
 import os
 import re
+import signal
 import subprocess
 from pathlib import Path
 
@@ -44,6 +45,31 @@ def short_pass_profile(autopilot: str, folder: Path) -> Path:
     return profile
 
 
+def run_as_a_group(
+    command: list[str], environment: dict[str, str], timeout_s: float
+) -> tuple[int | None, str]:
+    """Exit code (None: timed out) and output of ``command`` in a process group of its
+    own. ``scripts/fly`` starts the mock and offboard as its children; on a timeout the
+    whole group goes, since a child still holding the output pipe would keep reading it
+    open for ever."""
+    with subprocess.Popen(
+        command,
+        cwd=REPO,
+        env=environment,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    ) as process:
+        try:
+            output, _ = process.communicate(timeout=timeout_s)
+            return process.returncode, output
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            output, _ = process.communicate()
+            return None, f"timed out after {timeout_s:.0f} s\n{output}"
+
+
 def fly_twice(autopilot: str, folder: Path, port: int) -> list[str]:
     """``scripts/fly`` twice in a row against one initially empty numba cache: cold,
     then warm; what went wrong, run by run (empty: both completed)."""
@@ -62,12 +88,9 @@ def fly_twice(autopilot: str, folder: Path, port: int) -> list[str]:
             environment["SPRAYER_SKIP_KERNEL_CACHE"] = "1"
         else:
             environment.pop("SPRAYER_SKIP_KERNEL_CACHE", None)
-        run = subprocess.run(
-            command, cwd=REPO, env=environment, capture_output=True, text=True, timeout=600
-        )
-        output = run.stdout + run.stderr
-        if run.returncode != 0 or "completed: landed and disarmed" not in output:
-            problems.append(f"{autopilot} run {attempt} exited {run.returncode}:\n{output[-3000:]}")
+        returncode, output = run_as_a_group(command, environment, timeout_s=600)
+        if returncode != 0 or "completed: landed and disarmed" not in output:
+            problems.append(f"{autopilot} run {attempt} exited {returncode}:\n{output[-3000:]}")
         if not any(cache.rglob("*.nbi")):
             problems.append(f"{autopilot} run {attempt}: numba wrote no cache into NUMBA_CACHE_DIR")
     return problems

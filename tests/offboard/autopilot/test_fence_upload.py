@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import asyncio
+
 import numpy as np
 import pytest
 
@@ -24,7 +26,7 @@ HOME = (47.397742, 8.545594)  # the mock's home (vehicle_mock/profile.py)
 async def _link(url: str) -> tuple[MavlinkEndpoint, VehicleLink]:
     endpoint = await MavlinkEndpoint.open(url, source_system=1, source_component=191)
     link = VehicleLink(endpoint, TelemetryDecoder(), command_timeout_s=2.0)
-    await link.autopilot_heartbeat.wait()
+    await asyncio.wait_for(link.autopilot_heartbeat.wait(), 10)
     return endpoint, link
 
 

@@ -57,7 +57,7 @@ async def test_setpoints_and_commands_stay_with_the_vehicle_after_spoofed_heartb
     spoofer = await _vehicle(port)  # the same system and component, another port
     try:
         vehicle.send(_autopilot_heartbeat())
-        await link.autopilot_heartbeat.wait()
+        await asyncio.wait_for(link.autopilot_heartbeat.wait(), 5)
         assert endpoint.pinned_peer[1] == vehicle.local_address[1]
         for _ in range(10):  # in bursts a loopback socket buffer holds
             for _ in range(20):
@@ -98,7 +98,7 @@ async def test_peer_change_is_refused_in_the_air_and_allowed_on_the_ground_after
     link.add_listener(lambda part, msg: events.append(msg) if part == "link_event" else None)
     try:
         first.send(_autopilot_heartbeat())
-        await link.autopilot_heartbeat.wait()
+        await asyncio.wait_for(link.autopilot_heartbeat.wait(), 5)
         link.peer_change_allowed = False  # armed
         moved.send(_autopilot_heartbeat())
         await _settle(marker_from=first, marker_to=endpoint)
@@ -129,7 +129,7 @@ async def test_a_signed_frame_replayed_from_a_new_port_is_rejected():
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         vehicle.send(_autopilot_heartbeat())
-        await link.autopilot_heartbeat.wait()
+        await asyncio.wait_for(link.autopilot_heartbeat.wait(), 5)
         vehicle.send(_position(1.0))
         await endpoint.recv_match("LOCAL_POSITION_NED", timeout_s=5)
         received = endpoint.stats.received
@@ -159,7 +159,7 @@ async def test_a_forged_future_timestamp_cannot_lock_out_the_real_stream():
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         vehicle.send(_autopilot_heartbeat())
-        await link.autopilot_heartbeat.wait()
+        await asyncio.wait_for(link.autopilot_heartbeat.wait(), 5)
         raw.sendto(_position(9.0).pack(forger), ("127.0.0.1", port))
         vehicle.send(_position(3.0))
         got = await endpoint.recv_match("LOCAL_POSITION_NED", timeout_s=5)
