@@ -21,6 +21,7 @@ import json
 import os
 import resource
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -128,25 +129,42 @@ def firmware_run_row(spec: RunSpec, config: FirmwareRunConfig) -> dict[str, Any]
         ]
         cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         started = time.monotonic()
-        done = subprocess.run(
-            argv,
-            cwd=REPO,
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
-            text=True,
-            timeout=RUN_TIMEOUT_S,
-        )
+        returncode, output = _run_in_own_group(argv, Path(tmp) / "run.log", RUN_TIMEOUT_S)
         wall = time.monotonic() - started
         cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if not out.exists():
+            ended = "timed out" if returncode is None else f"exit {returncode}"
             raise RuntimeError(
                 f"{config.autopilot}/{spec.controller} {spec.cell.key} seed {spec.seed}: "
-                f"the run wrote no row (exit {done.returncode}): {done.stderr[-1500:]}"
+                f"the run wrote no row ({ended} after {wall:.0f} s): {output[-1500:]}"
             )
         flight = json.loads(out.read_text())
     flight["wall_s"] = wall
     flight["cpu_s"] = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
     return build_row(spec, config, flight["metrics"], flight)
+
+
+def _run_in_own_group(argv: list[str], log: Path, timeout_s: float) -> tuple[int | None, str]:
+    """Exit code (None: timed out) and output of a run in a process group of its own,
+    the output through a file: a child left behind holding a pipe would keep a read of
+    it waiting for ever, and on a timeout or an exit every process of the run goes."""
+    with open(log, "wb") as sink:
+        process = subprocess.Popen(
+            argv,
+            cwd=REPO,
+            stdin=subprocess.DEVNULL,
+            stdout=sink,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        try:
+            returncode: int | None = process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            returncode = None
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    return returncode, log.read_text(errors="replace")
 
 
 def fly_spec(payload: dict[str, Any], work: Path) -> dict[str, Any]:
