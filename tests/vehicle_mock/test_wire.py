@@ -54,8 +54,10 @@ async def _ack(client, command):
 
 async def _takeoff_px4(client, vehicle):
     await client.recv_match("HEARTBEAT", timeout_s=3)
-    while not vehicle.ap.prearm_ok():
-        await asyncio.sleep(0.05)
+    async with asyncio.timeout(30):
+        async with asyncio.timeout(30):
+            while not vehicle.ap.prearm_ok():
+                await asyncio.sleep(0.05)
     _command(client, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert (await _ack(client, mav.MAV_CMD_COMPONENT_ARM_DISARM)).result == 0
     _command(client, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
@@ -281,8 +283,9 @@ async def test_signed_links_reject_unsigned_commands():
     try:
         beat = await client.recv_match("HEARTBEAT", timeout_s=3)
         assert beat._signed  # the vehicle signs what it sends
-        while not vehicle.ap.prearm_ok():
-            await asyncio.sleep(0.05)
+        async with asyncio.timeout(30):
+            while not vehicle.ap.prearm_ok():
+                await asyncio.sleep(0.05)
         vehicle_port = client.last_peer[1]
         intruder = await MavlinkEndpoint.open(f"udpout://127.0.0.1:{vehicle_port}")
         _command(intruder, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
