@@ -49,7 +49,15 @@ fi
 # on a fresh clone, well under one when warm) so that no flight starts by compiling.
 # (SPRAYER_SKIP_KERNEL_CACHE=1 skips it, to see what a cold cache does to a flight.)
 if [ -z "${SPRAYER_SKIP_KERNEL_CACHE:-}" ]; then
-    "$venv/bin/python" -m vehicle_mock.plant.kernels >&2
-    "$venv/bin/python" -m vehicle_mock.autopilot.cascade_kernels >&2
-    "$venv/bin/python" -m offboard.control.kernels >&2
+    # imported, not run with -m: vehicle_mock.autopilot imports its kernels itself, and
+    # runpy warns when a module it is about to run as __main__ is already loaded
+    "$venv/bin/python" - >&2 <<'PY'
+from offboard.control import kernels as control
+from vehicle_mock.autopilot import cascade_kernels as autopilot
+from vehicle_mock.plant import kernels as plant
+
+print(f"vehicle-mock: plant kernels compiled in {plant.compile_kernels():.1f} s")
+print(f"vehicle-mock: autopilot kernels compiled in {autopilot.compile_kernels():.1f} s")
+print(f"offboard: control kernels compiled in {control.compile_kernels():.1f} s")
+PY
 fi
