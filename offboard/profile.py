@@ -11,6 +11,7 @@ the profile name is safe as a folder name (it names the record folder).
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import tomllib
@@ -504,6 +505,26 @@ class RecordConfig(StrictModel):
     console: bool = True  # live one-line status
 
 
+class ExcitationConfig(StrictModel):
+    """Roll / pitch steps and doublets added to the attitude the law sends, to identify
+    the autopilot's attitude loop (offboard/control/excitation.py;
+    benchmarks/attitude_calibration.py). Flown only while the mission runs."""
+
+    # mission times (s) at which one program (every axis, 5 x hold_s each) starts
+    starts_s: list[Annotated[float, Field(ge=0.0)]] = Field(min_length=1)
+    amplitude_deg: float = Field(3.0, gt=0.0, le=10.0)
+    hold_s: float = Field(0.8, ge=0.1, le=5.0)
+    axes: list[Literal["roll", "pitch"]] = Field(default=["roll", "pitch"], min_length=1)
+
+    @model_validator(mode="after")
+    def _programs_apart(self) -> ExcitationConfig:
+        length = 5.0 * self.hold_s * len(self.axes)
+        starts = sorted(self.starts_s)
+        if any(b - a < length for a, b in itertools.pairwise(starts)):
+            raise ValueError(f"starts_s: programs {length:g} s long overlap")
+        return self
+
+
 class Profile(StrictModel):
     name: str = "unnamed"
     # field: a real vehicle - flight roles stated, every failed pre-flight check refuses
@@ -522,6 +543,8 @@ class Profile(StrictModel):
     engage: EngageConfig = EngageConfig()
     preflight: PreflightConfig = PreflightConfig()
     record: RecordConfig = RecordConfig()
+    # attitude excitation for identification (None: never); not on a field profile
+    excitation: ExcitationConfig | None = None
 
     @property
     def is_field(self) -> bool:
@@ -549,6 +572,8 @@ class Profile(StrictModel):
     def _field_states_its_roles(self) -> Profile:
         if self.name.startswith("field-") and not self.is_field:
             raise ValueError(f"kind: a profile named {self.name!r} must say kind = 'field'")
+        if self.is_field and self.excitation is not None:
+            raise ValueError("excitation: identification flights are for simulation profiles")
         if not self.is_field:
             return self
         unstated = [

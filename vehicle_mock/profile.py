@@ -113,8 +113,19 @@ class BatterySettings(StrictModel):
     idle_current_a: float = Field(default=1.5, ge=0.0)
 
 
+class AttitudeResponseSettings(StrictModel):
+    """How the mock's attitude loop answers a setpoint (vehicle_mock/autopilot/response.py)."""
+
+    setpoint_delay_s: float = Field(default=0.0, ge=0.0, le=0.3)
+    torque_lag_s: float = Field(default=0.0, ge=0.0, le=0.3)
+    torque_authority: float = Field(default=1.0, ge=0.2, le=5.0)
+
+
 class Px4Settings(StrictModel):
     prearm_delay_s: float = Field(default=3.0, ge=0.0)
+    # how the attitude loop answers a setpoint beyond the cascade (neutral: as before;
+    # vehicle_mock/autopilot/response.py, the firmware's fit in FIRMWARE_RESPONSE)
+    attitude_response: AttitudeResponseSettings = AttitudeResponseSettings()
     # the setpoint stream must have run this long (at >= 2 Hz) before OFFBOARD is accepted
     offboard_stream_min_s: float = Field(default=1.0, ge=0.0)
     params: dict[str, float] = Field(default_factory=dict)
@@ -122,6 +133,7 @@ class Px4Settings(StrictModel):
 
 class ArduPilotSettings(StrictModel):
     prearm_delay_s: float = Field(default=5.0, ge=0.0)
+    attitude_response: AttitudeResponseSettings = AttitudeResponseSettings()
     # LOCAL_POSITION_NED appears once the EKF uses GPS (~40 s in real SITL)
     ekf_gps_delay_s: float = Field(default=5.0, ge=0.0)
     # real ArduPilot does not send FUEL_STATUS; the tank is a battery monitor

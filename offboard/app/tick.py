@@ -35,6 +35,7 @@ from offboard.app.mission_factory import ground_height_m
 from offboard.app.plan import FlightPlan, finite
 from offboard.app.step import Command, ControlFault, ControlStep
 from offboard.app.supervisor import Decision, Do, FlightSupervisor, Outcome, Snapshot
+from offboard.control.excitation import ExcitationProgram, program_from
 from offboard.estimation import MassEstimate, TankFault, TankMassEstimator
 from offboard.frames import body_z_up, euler_from_quat, quat_from_euler
 from offboard.missions import ReferenceSample
@@ -157,6 +158,10 @@ class FlightTick:
         self.position_shift_enu_m: np.ndarray | None = None
         self._last_sample: VehicleState | None = None
         self._pending_events: list[tuple[str, str]] = []
+        ex = profile.excitation
+        self.excitation: ExcitationProgram | None = (
+            None if ex is None else program_from(ex.starts_s, ex.amplitude_deg, ex.hold_s, ex.axes)
+        )
 
     def _profile_pump_flow(self, on: bool, ground_speed_mps: float) -> float:
         return self.profile.tank.pump_flow_lpm if on else 0.0
@@ -250,6 +255,10 @@ class FlightTick:
             command = self.step.compute(self.dt_s, state, ref, mass)
         except ControlFault as exc:
             return self._hand_back(self.profile.failsafe.on_control_fault, str(exc), out)
+        if self.excitation is not None and out.phase == "mission":
+            mission_t = flight_t - plan.t_mission_start_s
+            excited = self.excitation.apply(command.q_body_to_enu, mission_t)
+            command = dataclasses.replace(command, q_body_to_enu=excited)
         return self._send(out, command, inp)
 
     def start_airborne(self, now: float, state: VehicleState, ground_z_m: float) -> None:

@@ -167,3 +167,29 @@ def test_overrides_keep_a_field_profile_explicit():
     # a field- profile cannot pass for a simulation one
     with pytest.raises(ValueError, match="must say kind = 'field'"):
         Profile.model_validate({**field.model_dump(), "kind": "simulation"})
+
+
+def test_an_excitation_table_is_validated_and_kept_off_field_profiles(tmp_path):
+    head = "[vehicle]\ndry_mass_kg = 18\nmax_thrust_n = 900\n"
+    path = tmp_path / "sim.toml"
+    path.write_text(head + "[excitation]\nstarts_s = [3.0, 20.0]\namplitude_deg = 2.5\n")
+    excitation = load_profile(path).excitation
+    assert excitation is not None
+    assert (excitation.starts_s, excitation.axes) == ([3.0, 20.0], ["roll", "pitch"])
+    bare = Profile.model_validate({"vehicle": {"dry_mass_kg": 18, "max_thrust_n": 900}})
+    assert bare.excitation is None
+    for table, message in (
+        ("starts_s = [3.0]\namplitude_deg = 30\n", r"excitation\.amplitude_deg"),
+        ("starts_s = [3.0, 5.0]\n", r"excitation.*overlap"),
+        ('starts_s = [3.0]\naxes = ["yaw"]\n', r"excitation\.axes"),
+    ):
+        path.write_text(head + "[excitation]\n" + table)
+        with pytest.raises(ConfigError, match=message):
+            load_profile(path)
+    field = tmp_path / "field-test.toml"
+    field.write_text(
+        FIELD_HEAD + '[flight]\narming = "offboard"\ntakeoff = "airborne"\n'
+        "[excitation]\nstarts_s = [3.0]\n"
+    )
+    with pytest.raises(ConfigError, match="excitation: identification flights"):
+        load_profile(field)

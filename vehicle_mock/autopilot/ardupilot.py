@@ -34,7 +34,7 @@ from vehicle_mock.autopilot.types import (
     within_setpoint_limits,
 )
 from vehicle_mock.plant import QuadrotorPlant
-from vehicle_mock.profile import MockProfile
+from vehicle_mock.profile import AttitudeResponseSettings, MockProfile
 
 Mode = ArduCopterMode
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE, GUIDED_NOGPS = (
@@ -263,6 +263,9 @@ class ArduPilotAutopilot(Autopilot):
 
     def prearm_delay_s(self) -> float:
         return self.profile.ardupilot.prearm_delay_s
+
+    def attitude_response_settings(self) -> AttitudeResponseSettings:
+        return self.profile.ardupilot.attitude_response
 
     def ekf_uses_gps(self) -> bool:
         return self.time_since_boot_s >= self.profile.ardupilot.ekf_gps_delay_s

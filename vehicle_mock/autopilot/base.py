@@ -35,6 +35,7 @@ from vehicle_mock.autopilot.faults import Fault, InjectedFaults
 from vehicle_mock.autopilot.landed import LandedDetector
 from vehicle_mock.autopilot.navigator import Navigator, OuterLoopOutput
 from vehicle_mock.autopilot.parameter_table import ParameterStore
+from vehicle_mock.autopilot.response import AttitudeResponse
 from vehicle_mock.autopilot.types import (
     Behaviour,
     Counters,
@@ -46,7 +47,7 @@ from vehicle_mock.autopilot.types import (
     StatusText,
 )
 from vehicle_mock.plant import QuadrotorPlant
-from vehicle_mock.profile import MockProfile
+from vehicle_mock.profile import AttitudeResponseSettings, MockProfile
 
 
 class Autopilot:
@@ -109,6 +110,7 @@ class Autopilot:
         )
         self.last_thrust_n = 0.0
         self._last_q_sp = state.q_body_to_enu.copy()
+        self.response = AttitudeResponse(self.attitude_response_settings(), self.rate_dt_s)
         self._build_controllers()
         self.params.add_listener(self._on_param_changed)
         self.estimator = NoisyEstimator(profile.sensors, self.rng)
@@ -175,6 +177,11 @@ class Autopilot:
     def tank_battery_monitor(self) -> bool:
         """Whether a second BATTERY_STATUS (id 1) reports the tank as a fuel level."""
         return False
+
+    def attitude_response_settings(self) -> AttitudeResponseSettings:
+        """How the attitude loop answers beyond the cascade (neutral unless the profile's
+        personality section says otherwise; vehicle_mock/autopilot/response.py)."""
+        return AttitudeResponseSettings()
 
     def _on_param_changed(self, name: str, value: float) -> None:
         self._build_controllers()
@@ -524,11 +531,16 @@ class Autopilot:
             q_sp, thrust_n, rate_sp, yaw_rate_ff = self.navigator.outer_loop(
                 dt_s, behaviour, estimate
             )
+            if behaviour is Behaviour.EXTERNAL:
+                q_sp, thrust_n, rate_sp, yaw_rate_ff = self.response.setpoint(
+                    q_sp, thrust_n, rate_sp, yaw_rate_ff
+                )
             if rate_sp is None:
                 rate_sp = self.attitude_ctrl.update(estimate.q_body_to_enu, q_sp, yaw_rate_ff)
             torque = self.rate_ctrl.update(
                 dt_s, estimate.omega_body_flu_radps, rate_sp, landed=self.landed
             )
+            torque = self.response.torque(torque)
             thrust_n = float(np.clip(thrust_n, 0.0, self.thrust_max_n))
             rotor_cmd = self.plant.allocate(thrust_n, torque)
             if np.all(np.isfinite(rotor_cmd)):
@@ -550,6 +562,7 @@ class Autopilot:
     def _reset_loops(self) -> None:
         self.position_ctrl.reset()
         self.rate_ctrl.reset()
+        self.response.reset()
 
     def climb_rate_thrust_n(
         self, dt_s: float, estimate: Estimate, climb_rate_mps: float, q_sp: np.ndarray

@@ -31,7 +31,7 @@ from vehicle_mock.autopilot.types import (
     within_setpoint_limits,
 )
 from vehicle_mock.plant import QuadrotorPlant
-from vehicle_mock.profile import MockProfile
+from vehicle_mock.profile import AttitudeResponseSettings, MockProfile
 
 Main = Px4MainMode
 Sub = Px4AutoSubMode
@@ -238,6 +238,9 @@ class Px4Autopilot(Autopilot):
 
     def prearm_delay_s(self) -> float:
         return self.profile.px4.prearm_delay_s
+
+    def attitude_response_settings(self) -> AttitudeResponseSettings:
+        return self.profile.px4.attitude_response
 
     def cascade_gains(self) -> CascadeGains:
         p = self.params

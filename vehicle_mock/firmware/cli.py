@@ -37,6 +37,7 @@ def run_firmware(
     params: dict[str, str] | None = None,
     tank_mqtt_url: str | None = None,
     tank_battery: bool = False,
+    attitude_csv: Path | None = None,
 ) -> int:
     """Run until interrupted (or ``duration_s`` of sim time); returns the exit code."""
     try:
@@ -78,6 +79,8 @@ def run_firmware(
                 f"{vehicle.process.pid if vehicle.process else '?'}) on the plant, lockstep "
                 f"{pace}; log {vehicle.process.log_path if vehicle.process else '?'}"
             )
+        if attitude_csv is not None:
+            vehicle.keep_attitude_setpoints()
         vehicle.run(duration_s, trace=truth_csv is not None)
     except (OSError, TimeoutError) as exc:
         _say(f"firmware bridge: {exc}")
@@ -86,6 +89,8 @@ def run_firmware(
         stats = vehicle.stats()
         if truth_csv is not None:
             vehicle.write_trace(truth_csv)
+        if attitude_csv is not None:
+            vehicle.write_attitude_setpoints(attitude_csv)
         vehicle.close()
         if stats_json is not None:
             stats_json.write_text(json.dumps(stats, indent=2))
@@ -119,6 +124,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--duration", type=float, default=None, help="sim seconds")
     parser.add_argument("--stats-json", type=Path, default=None)
     parser.add_argument("--truth-csv", type=Path, default=None)
+    parser.add_argument(
+        "--attitude-csv",
+        type=Path,
+        default=None,
+        help="write each attitude setpoint as it reached the firmware (plant time, ENU/FLU)"
+        " and keep the ground truth at every plant step",
+    )
     parser.add_argument(
         "--wind", type=float, nargs=3, default=None, metavar=("E", "N", "U"), help="steady m/s"
     )
@@ -200,6 +212,7 @@ def main(argv: list[str] | None = None) -> None:
         gust_std_mps=args.gust,
         quiet=args.quiet,
         truth_csv=args.truth_csv,
+        attitude_csv=args.attitude_csv,
         seed=args.seed,
         fill=args.fill,
         field_events=events,

@@ -39,6 +39,7 @@ import heapq
 import itertools
 import select
 import socket
+import struct
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -66,6 +67,21 @@ def mavlink_frames(datagram: bytes) -> Iterator[tuple[int, bytes]]:
             at += 6 + length + 2
         else:
             return
+
+
+SET_ATTITUDE_TARGET_ID = 82
+_ATTITUDE_TARGET = struct.Struct("<I4f4fBBB")  # time_boot_ms, q, body rates, thrust, ...
+
+
+def attitude_targets(datagram: bytes) -> list[tuple[float, float, float, float, float]]:
+    """(qw, qx, qy, qz, thrust) of each SET_ATTITUDE_TARGET in a datagram, as sent
+    (NED / FRD; MAVLink 2 may cut trailing zeros)."""
+    out: list[tuple[float, float, float, float, float]] = []
+    for msgid, payload in mavlink_frames(datagram):
+        if msgid == SET_ATTITUDE_TARGET_ID:
+            fields = _ATTITUDE_TARGET.unpack(payload[: _ATTITUDE_TARGET.size].ljust(39, b"\0"))
+            out.append((fields[1], fields[2], fields[3], fields[4], fields[8]))
+    return out
 
 
 def time_boot_ms(payload: bytes) -> int:
@@ -258,6 +274,9 @@ class MavlinkRelay:
         self._thread = threading.Thread(target=self._run, name="mavlink-relay", daemon=True)
         self.to_companion = 0
         self.to_firmware = 0
+        # (plant time, qw, qx, qy, qz NED/FRD, thrust) of each attitude setpoint as it
+        # reaches the firmware (None: not kept; the attitude calibration keeps them)
+        self.attitude_log: list[tuple[float, ...]] | None = None
 
     def start(self) -> None:
         self._thread.start()
@@ -283,6 +302,9 @@ class MavlinkRelay:
                 self._companion_sock.sendto(data, self.companion_addr)
                 self.to_companion += 1
         elif self.firmware_addr is not None:
+            if self.attitude_log is not None:
+                now = self.gate.sim_now
+                self.attitude_log.extend((now, *t) for t in attitude_targets(data))
             with contextlib.suppress(OSError):
                 self._firmware_sock.sendto(data, self.firmware_addr)
                 self.to_firmware += 1

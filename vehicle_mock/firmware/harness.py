@@ -41,6 +41,7 @@ class FlightRun:
     wall_s: float
     truth_csv: Path | None = None
     notes: list[str] = field(default_factory=list)
+    attitude_csv: Path | None = None
 
     @property
     def outcome(self) -> str | None:
@@ -78,11 +79,14 @@ def fly_once(
     offboard_args: list[str] | None = None,
     truth: bool = False,
     tank_mqtt: bool | None = None,
+    attitude: bool = False,
 ) -> FlightRun:
     """``tank_mqtt``: a mosquitto broker for the flight and the plant's tank level
     sensor publishing to it, offboard subscribed (None: when the profile's
     ``tank.source`` is "mqtt"). A profile reading the tank battery on ArduCopter
-    gets the sensor feeding the firmware's Lua tank monitor."""
+    gets the sensor feeding the firmware's Lua tank monitor. ``attitude``: keep the
+    attitude setpoints as they reached the firmware and the truth at every plant step
+    (``FlightRun.attitude_csv``, ``truth_csv``)."""
     work_dir.mkdir(parents=True, exist_ok=True)
     source = profile_tank_source(offboard_profile)
     if tank_mqtt is None:
@@ -110,7 +114,8 @@ def fly_once(
             flight_timeout_s,
             vehicle_args,
             offboard_args,
-            truth,
+            truth or attitude,
+            attitude,
         )
     finally:
         if broker is not None:
@@ -140,9 +145,11 @@ def _fly_once(
     vehicle_args: list[str],
     offboard_args: list[str],
     truth: bool,
+    attitude: bool = False,
 ) -> FlightRun:
     stats_path = work_dir / f"{autopilot}-{controller}-vehicle.json"
     truth_path = work_dir / f"{autopilot}-{controller}-truth.csv" if truth else None
+    attitude_path = work_dir / f"{autopilot}-{controller}-attitude.csv" if attitude else None
     argv = [
         _python(),
         "-m",
@@ -157,6 +164,7 @@ def _fly_once(
         str(stats_path),
         *(["--firmware", firmware] if firmware else []),
         *(["--truth-csv", str(truth_path)] if truth_path else []),
+        *(["--attitude-csv", str(attitude_path)] if attitude_path else []),
         *vehicle_args,
     ]
     env = dict(os.environ)
@@ -257,4 +265,5 @@ def _fly_once(
         time.monotonic() - started,
         truth_path,
         notes,
+        attitude_path,
     )

@@ -187,6 +187,7 @@ class FirmwareVehicle:
         self.gate = CompanionGate()
         self.relay: MavlinkRelay | None = None
         self._ready_thread: threading.Thread | None = None
+        self._fine_trace = False
 
     @property
     def offboard_url(self) -> str:
@@ -309,11 +310,32 @@ class FirmwareVehicle:
                     self.on_ready(message)
                 return
 
+    def keep_attitude_setpoints(self) -> None:
+        """Log every attitude setpoint the firmware is sent, and the truth at every step
+        (the attitude calibration identifies the attitude loop from both)."""
+        self._fine_trace = True
+        if self.relay is not None:
+            self.relay.attitude_log = []
+
     def run(self, duration_s: float | None = None, trace: bool = False) -> None:
         assert self.bridge is not None
         if trace:
             self.bridge.trace = []
+            if self._fine_trace:
+                self.bridge.trace_every = 1
         self.bridge.run(duration_s=duration_s)
+
+    def write_attitude_setpoints(self, path: Path) -> None:
+        """The attitude setpoints as they reached the firmware: plant time, ENU/FLU."""
+        from offboard.frames import quat_ned_frd_to_enu_flu
+
+        relay = self.relay
+        log = [] if relay is None or relay.attitude_log is None else relay.attitude_log
+        lines = ["t_s,qw,qx,qy,qz,thrust"]
+        for t, qw, qx, qy, qz, thrust in log:
+            q = quat_ned_frd_to_enu_flu(np.array([qw, qx, qy, qz]))
+            lines.append(",".join(f"{v:.6g}" for v in (t, *q.tolist(), thrust)))
+        path.write_text("\n".join(lines) + "\n")
 
     def write_trace(self, path: Path) -> None:
         """Ground truth of the run as CSV (FirmwareAirframe.TRUTH_COLUMNS)."""

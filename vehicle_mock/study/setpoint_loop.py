@@ -121,12 +121,16 @@ class SetpointResult:
         return float(self.trace.t_s[-1]) if self.trace.t_s.size else 0.0
 
 
-def build_autopilot(plant: Any, personality: AutopilotKind, seed: int) -> Any:
-    """The mock's personality on this plant (parameters at their defaults)."""
+def build_autopilot(
+    plant: Any, personality: AutopilotKind, seed: int, mock_profile: Any = None
+) -> Any:
+    """The mock's personality on this plant (parameters at their defaults; the
+    personality settings of ``mock_profile``, a MockProfile, default: MockProfile())."""
     from vehicle_mock.autopilot import build_autopilot as build
     from vehicle_mock.profile import MockProfile
 
-    return build(personality, plant, MockProfile(), rng=np.random.default_rng(seed))
+    profile = MockProfile() if mock_profile is None else mock_profile
+    return build(personality, plant, profile, rng=np.random.default_rng(seed))
 
 
 def _vehicle_state(plant_state: Any, t_s: float) -> VehicleState:
@@ -232,6 +236,7 @@ def simulate_setpoint(
     command_delay_s: float = 0.0,
     mass_estimate_scale: float = 1.0,
     liquid_dumps: Sequence[tuple[float, float]] = (),
+    mock_profile: Any = None,
 ) -> SetpointResult:
     """Fly ``scenario`` through the field's FlightTick and the mock's inner loops.
 
@@ -251,7 +256,8 @@ def simulate_setpoint(
     ``mass_estimate_scale`` scales the total mass the controller is told (a biased
     mass estimate; the plant is untouched). ``liquid_dumps`` are ``(t_s, fraction)``:
     at ``t_s`` that fraction of the liquid then in the tank leaves at once (a scripted
-    dump: a mass step the level sensor sees).
+    dump: a mass step the level sensor sees). ``mock_profile`` (a MockProfile) gives the
+    personality its settings (default: MockProfile()).
     """
     if law is None and controller not in SETPOINT_CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {SETPOINT_CONTROLLERS}")
@@ -278,7 +284,7 @@ def simulate_setpoint(
     pending: deque[tuple[int, AttitudeTarget]] = deque()
 
     plant = make_plant(scenario)
-    autopilot = build_autopilot(plant, personality, scenario.seed)
+    autopilot = build_autopilot(plant, personality, scenario.seed, mock_profile)
     if configure_autopilot is not None:
         configure_autopilot(autopilot)
     own_position_loop = controller == "autopilot_cascade"
@@ -394,10 +400,12 @@ def simulate_setpoint(
         q_now = kinematics[_Q]
         omega_now = kinematics[_OMEGA]
         estimate = _estimate_from(kinematics, t)
-        q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.navigator.external(dt_rate, estimate)
+        q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.response.setpoint(
+            *autopilot.navigator.external(dt_rate, estimate)
+        )
         if rate_sp is None:
             rate_sp = autopilot.attitude_ctrl.update(q_now, q_sp, yaw_rate_ff)
-        torque = autopilot.rate_ctrl.update(dt_rate, omega_now, rate_sp)
+        torque = autopilot.response.torque(autopilot.rate_ctrl.update(dt_rate, omega_now, rate_sp))
         thrust_n = min(max(float(thrust_n), 0.0), float(autopilot.thrust_max_n))
         if offboard_tick:
             if own_position_loop:  # at the autopilot's tilt or thrust limit
