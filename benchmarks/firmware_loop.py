@@ -8,6 +8,7 @@ crosswind and gusts on the plant:
 
 * ``aipi_smc``: AIPI-SMC -> SET_ATTITUDE_TARGET;
 * ``pid``: the tuned PID through the same path;
+* ``pid_dob``: PID + disturbance observer through the same path;
 * ``autopilot_cascade``: position + velocity + acceleration targets, which the
   firmware's own position controller closes.
 
@@ -22,6 +23,7 @@ Both firmwares bind 0.0.0.0: as root outside a network namespace the script
 re-runs itself inside ``unshare -n`` with loopback up.
 
     python benchmarks/firmware_loop.py [--json OUT.json] [--quick] [--autopilot px4]
+        [--controller NAME ...] [--seed N ...]
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from vehicle_mock.firmware.locate import (  # noqa: E402
     isolated_network,
 )
 
-CONTROLLERS = ("aipi_smc", "pid", "autopilot_cascade")
+CONTROLLERS = ("aipi_smc", "pid", "pid_dob", "autopilot_cascade")
 PROFILES = {
     "px4": REPO / "configs/firmware/px4-offboard.toml",
     "ardupilot": REPO / "configs/firmware/ardupilot-offboard.toml",
@@ -104,9 +106,18 @@ def p95(values: np.ndarray) -> float | None:
     return None if values.size == 0 else round(float(np.percentile(values, 95)), 3)
 
 
-def run(autopilot: str, controller: str, quick: bool, work: Path, speedup: float) -> dict:
+def run(
+    autopilot: str,
+    controller: str,
+    quick: bool,
+    work: Path,
+    speedup: float,
+    seed: int | None = None,
+) -> dict:
     profiles = QUICK_PROFILES if quick else PROFILES
     vehicle_args = ["--wind", *map(str, WIND_ENU_MPS), "--gust", str(GUST_STD_MPS)]
+    if seed is not None:  # the plant's seed (gusts, sensor noise); None: the profile's
+        vehicle_args += ["--seed", str(seed)]
     flight = fly_once(
         autopilot,
         profiles[autopilot],
@@ -157,6 +168,9 @@ def main() -> None:
     parser.add_argument("--autopilot", choices=["px4", "ardupilot"], action="append")
     parser.add_argument("--controller", choices=CONTROLLERS, action="append")
     parser.add_argument("--speedup", type=float, default=TARGET_RTF, help="at most N x real time")
+    parser.add_argument(
+        "--seed", type=int, action="append", help="plant seed; several: one flight each"
+    )
     args = parser.parse_args()
     _reexec_in_namespace()
     autopilots = args.autopilot or ["px4", "ardupilot"]
@@ -176,19 +190,28 @@ def main() -> None:
                 print(f"{autopilot}: skipped: {missing}")
                 continue
             per: dict = {}
-            for controller in controllers:
-                per[controller] = run(
-                    autopilot, controller, args.quick, Path(tmp) / autopilot, args.speedup
-                )
-                r = per[controller]
+            seeds: list[int | None] = list(args.seed) if args.seed else [None]
+            for controller, seed in ((c, s) for c in controllers for s in seeds):
+                work = Path(tmp) / autopilot
+                r = run(autopilot, controller, args.quick, work, args.speedup, seed)
+                r["seed"] = seed
+                if len(seeds) == 1:
+                    per[controller] = r
+                else:
+                    per.setdefault(controller, {"seeds": []})["seeds"].append(r)
+                    xtes = [s["xte_p95_m"] for s in per[controller]["seeds"] if s["xte_p95_m"]]
+                    per[controller]["xte_p95_m_median"] = (
+                        round(float(np.median(xtes)), 3) if xtes else None
+                    )
                 print(
-                    f"{autopilot:9s} {controller:17s} completed={r['completed']!s:5s} "
+                    f"{autopilot:9s} {controller:17s} seed={seed} completed={r['completed']!s:5s} "
                     f"xte_p95={r['xte_p95_m']} m height_p95={r['height_err_p95_m']} m "
                     f"rms={r['rms_pos_m']} m rtf={r['real_time_factor']} "
                     f"({r['outcome']}: {r['reason']})",
                     flush=True,
                 )
-            rtfs = [r["real_time_factor"] for r in per.values() if r.get("real_time_factor")]
+            flights = [f for r in per.values() for f in r.get("seeds", [r])]
+            rtfs = [f["real_time_factor"] for f in flights if f.get("real_time_factor")]
             per["real_time_factor"] = round(min(rtfs), 2) if rtfs else None
             results[autopilot] = per
     if args.json:
