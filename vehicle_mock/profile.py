@@ -119,6 +119,7 @@ class AttitudeResponseSettings(StrictModel):
     setpoint_delay_s: float = Field(default=0.0, ge=0.0, le=0.3)
     torque_lag_s: float = Field(default=0.0, ge=0.0, le=0.3)
     torque_authority: float = Field(default=1.0, ge=0.2, le=5.0)
+    attitude_p_scale: float = Field(default=1.0, ge=0.2, le=5.0)
 
 
 class Px4Settings(StrictModel):

@@ -190,6 +190,11 @@ class Autopilot:
 
     def _build_controllers(self) -> None:
         gains = self.cascade_gains()
+        scale = self.response.settings.attitude_p_scale
+        if scale != 1.0:
+            gains = gains.model_copy(
+                update={"roll_p": gains.roll_p * scale, "pitch_p": gains.pitch_p * scale}
+            )
         self.gains = gains
         self.position_ctrl = PositionCascade(gains)
         self.attitude_ctrl = AttitudeControl(gains)

@@ -14,7 +14,10 @@ personality in the mock profile):
 * ``torque_lag_s``: a first-order lag on the rate loop's torque (what the estimate's
   filtering and the output stage add inside the loop: less damping, more overshoot);
 * ``torque_authority``: the N m a normalised torque of 1 is worth, against the
-  mock's geometric estimate (the rate loop's effective gain: the time constant).
+  mock's geometric estimate (the rate loop's effective gain: the time constant);
+* ``attitude_p_scale``: the attitude P the cascade flies, against the parameter's
+  value (what the stack's own setpoint shaping and rate feed-forward add, which the
+  PX4-style cascade does not model: speed and overshoot).
 
 All at their neutral values the mock flies as before. The values fitted to the
 firmware (``benchmarks/attitude_calibration.py``) are ``FIRMWARE_RESPONSE``.
@@ -42,7 +45,12 @@ class AttitudeResponse:
     @property
     def neutral(self) -> bool:
         s = self.settings
-        return self.delay_ticks == 0 and s.torque_lag_s == 0.0 and s.torque_authority == 1.0
+        return (
+            self.delay_ticks == 0
+            and s.torque_lag_s == 0.0
+            and s.torque_authority == 1.0
+            and s.attitude_p_scale == 1.0
+        )
 
     def reset(self) -> None:
         self._line.clear()
@@ -86,8 +94,27 @@ __all__ = [
 # Fitted to real PX4 v1.16 / ArduCopter 4.7 SITL flying the plant
 # (benchmarks/attitude_calibration.py; docs/firmware.md, "Calibration").
 FIRMWARE_RESPONSE: dict[str, AttitudeResponseSettings] = {
-    "px4": AttitudeResponseSettings(),
-    "ardupilot": AttitudeResponseSettings(),
+    # PX4 v1.16, pooled over full / half / empty tank, hover and 4 m/s, roll and pitch
+    # (2026-12-25): 63 % time 0.169 s, delay 0.037 s, overshoot 3.1 %, -3 dB 1.60 Hz.
+    # The stock mock (MC_ROLLRATE_P 0.15, MC_ROLL_P 6.5) was too fast (0.137 s,
+    # 2.12 Hz); on the firmware's own parameters (0.10, 5.0) too slow and too
+    # oscillatory (0.194 s, 8.9 %): the firmware's allocation makes more of a
+    # normalised torque than the mock's geometric estimate (authority 1.5 restores the
+    # rate loop's speed and damping), its attitude loop is a little stiffer than its
+    # P alone (x 1.1), and its setpoint waits 10 ms longer than the mock's (MAVLink
+    # thread, uORB, the 250 Hz loop) before the attitude loop takes it.
+    "px4": AttitudeResponseSettings(
+        setpoint_delay_s=0.010, torque_authority=1.5, attitude_p_scale=1.1
+    ),
+    # ArduCopter 4.7, pooled the same way: 0.171 s, 0.032 s, 12.2 %, 1.79 Hz. The mock
+    # on the firmware's rate gains (ATC_RAT_* 0.10) was slow and well damped (0.208 s,
+    # 7.2 %, 1.40 Hz): ArduCopter shapes the step and feeds the shaped rate forward
+    # (ATC_RATE_FF_ENAB), which the P-only cascade cannot; an attitude P x 1.3 stands
+    # for it (speed and overshoot together), the torque nearly as the mock estimates
+    # it (x 1.05), 8 ms more setpoint delay.
+    "ardupilot": AttitudeResponseSettings(
+        setpoint_delay_s=0.008, torque_authority=1.05, attitude_p_scale=1.3
+    ),
 }
 
 # The attitude-loop parameters the firmware flies this airframe with

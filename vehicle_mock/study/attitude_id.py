@@ -164,7 +164,8 @@ def _cost_function(
     ys = [s.y for s in segments]
 
     def cost(omega_n: float, zeta: float, delay: float) -> tuple[float, float]:
-        sims = [_simulate(u, dt, omega_n, zeta, delay) for u in us]
+        a, b = _zoh(omega_n, zeta, dt)
+        sims = [_recurrence(u, a, b, delay / dt) for u in us]
         # per segment: y = K m + c; with c eliminated, K from the centred sums
         num = den = 0.0
         for m, y in zip(sims, ys, strict=True):

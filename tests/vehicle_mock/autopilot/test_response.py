@@ -72,3 +72,48 @@ def test_the_calibrated_profile_flies_the_firmwares_own_parameters(autopilot: st
     section = getattr(profile, autopilot)
     assert section.attitude_response == FIRMWARE_RESPONSE[autopilot]
     assert section.params == FIRMWARE_ATTITUDE_PARAMS[autopilot]
+
+
+def _roll_step_response(settings: AttitudeResponseSettings) -> tuple[np.ndarray, np.ndarray]:
+    """The ArduPilot personality's own loop (Autopilot.step), in the air at hover, given
+    a 3 deg roll setpoint at t = 0: (time, roll)."""
+    from vehicle_mock.autopilot import build_autopilot
+    from vehicle_mock.plant import PlantResetArguments, QuadrotorPlant, load_vehicle
+    from vehicle_mock.study.attitude_calibration import REPO
+
+    plant = QuadrotorPlant(load_vehicle(REPO / "configs/vehicles/sprayer-30kg.toml"), seed=1)
+    profile = MockProfile()
+    profile = profile.model_copy(
+        update={"ardupilot": profile.ardupilot.model_copy(update={"attitude_response": settings})}
+    )
+    ap = build_autopilot("ardupilot", plant, profile, rng=np.random.default_rng(0))
+    # booted on the ground, now 20 m up at hover: the landed detector sees it fly
+    reset = PlantResetArguments(position_enu_m=np.array([0.0, 0.0, 20.0]))
+    plant.reset(**reset, rotor_speed_radps=np.full(4, plant.hover_rotor_speed_radps()))
+    ap.set_mode(20)  # GUIDED_NOGPS
+    ap.arm(force=True)
+    hover = ap.hover_thrust_fraction()
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    for _ in range(100):  # settle level
+        ap.set_attitude_target(level, None, hover)
+        ap.step(0.002)
+    times, rolls = [], []
+    for k in range(300):
+        ap.set_attitude_target(_q(np.radians(3.0)), None, hover)
+        ap.step(0.002)
+        times.append((k + 1) * 0.002)
+        rolls.append(ap.estimate.roll_rad)
+    return np.array(times), np.array(rolls)
+
+
+def test_the_personalitys_own_loop_takes_the_setpoint_later_and_harder() -> None:
+    t, neutral = _roll_step_response(AttitudeResponseSettings())
+    _, late = _roll_step_response(AttitudeResponseSettings(setpoint_delay_s=0.04))
+    _, strong = _roll_step_response(AttitudeResponseSettings(torque_authority=2.0))
+
+    def first_at(roll: np.ndarray, fraction: float) -> float:
+        return float(t[np.argmax(roll >= fraction * np.radians(3.0))])
+
+    # a pure delay shifts the response; more authority makes it faster
+    assert first_at(late, 0.3) - first_at(neutral, 0.3) == pytest.approx(0.04, abs=0.006)
+    assert first_at(strong, 0.5) < first_at(neutral, 0.5) - 0.005
