@@ -79,13 +79,23 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--serial", action="store_true", help="run in this process")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address")
     parser.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--calibrated",
+        action="store_true",
+        help="fly the mock calibrated to the firmware (docs/firmware.md, 'Calibration')",
+    )
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     gains_dir = None if args.profile_gains else args.gains_dir
-    config = RunConfig(profile=args.profile, gains_dir=gains_dir, duration_s=args.duration)
+    config = RunConfig(
+        profile=args.profile,
+        gains_dir=gains_dir,
+        duration_s=args.duration,
+        calibrated=args.calibrated,
+    )
     controllers = []
     for name in args.controllers:
         why = controller_available(name, config)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import math
+import time
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -39,14 +40,20 @@ CRUISE_MPS = 4.0
 HOVER_START_S = 3.0
 CRUISE_START_S = 20.5
 PROGRAM = ExcitationProgram((HOVER_START_S, CRUISE_START_S), math.radians(3.0), 0.8)
+# the firmware tier's short flight: the hover program alone, 12 s of mission
+SHORT_HOVER_S = 12.0
 ARDUCOPTER_GUIDED_NOGPS = 20
 FILLS = {"full": 1.0, "half": 0.5, "empty": 0.02}
 
 
-def excitation_csv() -> str:
-    """Timed setpoints: hover, accelerate (smoothly, 4 s), cruise at 4 m/s, stop."""
+def excitation_csv(short: bool = False) -> str:
+    """Timed setpoints: hover, accelerate (smoothly, 4 s), cruise at 4 m/s, stop
+    (``short``: the hover alone)."""
     rows = ["t,x,y,z,pump"]
     z = ALTITUDE_M
+    if short:
+        rows += [f"{t:.1f},0,0,{z:.2f},0" for t in (0.0, SHORT_HOVER_S)]
+        return "\n".join(rows) + "\n"
     t_acc, t_cruise_end, t_end = 14.0, 30.0, 37.0
     for t in np.arange(0.0, t_end + 1e-9, 0.5):
         if t <= t_acc:
@@ -64,9 +71,11 @@ def excitation_csv() -> str:
     return "\n".join(rows) + "\n"
 
 
-def excitation_profile_toml(autopilot: str, csv_path: Path, controller: str = "pid") -> str:
+def excitation_profile_toml(
+    autopilot: str, csv_path: Path, controller: str = "pid", short: bool = False
+) -> str:
     """The firmware's short profile with the excitation mission and program (gain paths
-    made absolute, so the file may live anywhere)."""
+    made absolute, so the file may live anywhere); ``short``: the hover program only."""
     base = FIRMWARE_PROFILES[autopilot]
     data = tomllib.loads(base.read_text())
     gains = data["control"].get("gains", {})
@@ -79,7 +88,7 @@ def excitation_profile_toml(autopilot: str, csv_path: Path, controller: str = "p
         "csv": {"path": str(csv_path)},
     }
     data["excitation"] = {
-        "starts_s": list(PROGRAM.starts_s),
+        "starts_s": list(PROGRAM.starts_s[:1] if short else PROGRAM.starts_s),
         "amplitude_deg": math.degrees(PROGRAM.amplitude_rad),
         "hold_s": PROGRAM.hold_s,
         "axes": list(PROGRAM.axes),
@@ -216,3 +225,86 @@ def parameter_configurer(values: dict[str, float]) -> Callable[[Any], None]:
                 params.set(name, value, persist=False)
 
     return configure
+
+
+# --- the spray pass of benchmarks/firmware_loop.py, on the mock ----------------------
+
+SPRAY_PROFILES = {
+    "px4": REPO / "configs/firmware/px4-offboard.toml",
+    "ardupilot": REPO / "configs/firmware/ardupilot-offboard.toml",
+}
+# benchmarks/firmware_loop.py's weather: 2.2 m/s steady across the lines, 0.5 m/s gusts
+SPRAY_WIND_ENU_MPS = (2.0, 1.0, 0.0)
+SPRAY_GUST_STD_MPS = 0.5
+ARDUCOPTER_GUIDED = 4
+
+
+def spray_errors(
+    position_enu_m: np.ndarray,
+    position_ref_enu_m: np.ndarray,
+    velocity_ref_enu_mps: np.ndarray,
+    pump_on: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Cross-track and height errors while the pump is on and the reference runs along a
+    line (>= 0.5 m/s), as ``benchmarks/firmware_loop.py`` reads a flight record."""
+    v = velocity_ref_enu_mps[:, :2]
+    speed = np.hypot(v[:, 0], v[:, 1])
+    keep = pump_on.astype(bool) & (speed >= 0.5)
+    along = v[keep] / speed[keep, None]
+    d = position_enu_m[keep, :2] - position_ref_enu_m[keep, :2]
+    xte = np.abs(d[:, 0] * along[:, 1] - d[:, 1] * along[:, 0])
+    height = np.abs(position_enu_m[keep, 2] - position_ref_enu_m[keep, 2])
+    return xte, height
+
+
+def spray_pass_mock(
+    autopilot: str, controller: str, mock_profile: Any = None, seed: int = 0
+) -> dict[str, Any]:
+    """firmware_loop's spray pass flown in-process on the mock personality: XTE and
+    height p95 while spraying (the plant's truth), completed or why not."""
+    import dataclasses
+
+    from offboard.profile import load_profile
+    from vehicle_mock.study.scenario_catalogue import _with_wind, spray_pass_scenario
+    from vehicle_mock.study.setpoint_loop import simulate_setpoint
+
+    profile = load_profile(SPRAY_PROFILES[autopilot])
+    scenario = spray_pass_scenario(profile.mission.spray_pass, seed=seed, windy=False)
+    gusts = (SPRAY_GUST_STD_MPS, SPRAY_GUST_STD_MPS, 0.0)
+    vehicle = _with_wind(scenario.vehicle, SPRAY_WIND_ENU_MPS, gusts, 2.0)
+    scenario = dataclasses.replace(
+        scenario, vehicle=vehicle, pump_flow_lpm=profile.tank.pump_flow_lpm
+    )
+    own = controller == "autopilot_cascade"
+
+    def engage(vehicle: Any) -> None:
+        if autopilot == "ardupilot":  # position targets in GUIDED, attitude in GUIDED_NOGPS
+            vehicle.set_mode(ARDUCOPTER_GUIDED if own else ARDUCOPTER_GUIDED_NOGPS)
+            vehicle.arm(force=True)
+
+    cpu = time.process_time()
+    result = simulate_setpoint(
+        scenario,
+        controller,
+        profile=profile,
+        personality=autopilot,  # type: ignore[arg-type]
+        configure_autopilot=engage,
+        mock_profile=mock_profile,
+    )
+    tr = result.trace
+    xte, height = spray_errors(
+        tr.position_enu_m, tr.position_ref_enu_m, tr.velocity_ref_enu_mps, tr.pump_on
+    )
+
+    def p95(values: np.ndarray) -> float | None:
+        return None if values.size == 0 else round(float(np.percentile(values, 95)), 3)
+
+    return {
+        "completed": result.diverged is None,
+        "diverged": result.diverged,
+        "xte_p95_m": p95(xte),
+        "height_err_p95_m": p95(height),
+        "spray_samples": int(xte.size),
+        "seed": seed,
+        "cpu_s": round(time.process_time() - cpu, 2),
+    }

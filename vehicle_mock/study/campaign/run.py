@@ -72,6 +72,9 @@ class RunConfig:
     # the offboard controllers know their link's round trip (control.link_delay_s set to
     # the cell's, as the field measures it); False: they fly as if there were none
     link_delay_known: bool = True
+    # the mock calibrated to the firmware (vehicle_mock/autopilot/response.py: the
+    # firmware's attitude parameters and fitted response); False: the stock personality
+    calibrated: bool = False
 
     def gains_file(self, controller: str) -> Path | None:
         if self.gains_dir is None:
@@ -85,7 +88,8 @@ class RunConfig:
     def gains_hash(self, controller: str) -> str:
         """Hash of what sets this controller's gains (the tuned file or the profile's)."""
         digest = hashlib.sha256(CODE_VERSION.encode())
-        digest.update(f"{self.duration_s!r}|{self.link_delay_known!r}".encode())
+        calibrated = "|calibrated" if self.calibrated else ""  # old rows keep their hash
+        digest.update(f"{self.duration_s!r}|{self.link_delay_known!r}{calibrated}".encode())
         path = self.gains_file(controller)
         if path is not None:
             digest.update(path.read_bytes())
@@ -202,6 +206,10 @@ def simulate_run(spec: RunSpec, config: RunConfig, **overrides: Any) -> tuple[An
         mass_estimate_scale=1.0 + cell.mass_bias,
         liquid_dumps=((events.mass_s, DUMP_FRACTION),),
     )
+    if config.calibrated:
+        from vehicle_mock.autopilot.response import calibrated_profile
+
+        kwargs["mock_profile"] = calibrated_profile()
     kwargs.update(overrides)
     return simulate_setpoint(scenario, SETPOINT_NAME[spec.controller], **kwargs), events
 
