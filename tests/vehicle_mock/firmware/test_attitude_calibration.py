@@ -60,6 +60,7 @@ def test_the_calibrated_mock_answers_attitude_steps_as_the_firmware_does(
     mock = identify_loop(ac.condition_segments(t_cmd, q_cmd, t_truth, q_truth)["hover"])
 
     described = f"firmware {firmware.as_dict()}\nmock {mock.as_dict()}"
+    print(f"{autopilot}:\n{described}")  # shown with -s: how close, beside the margins
     # the excitation was seen, and fitted well, on both
     assert firmware.rms_rad < 0.2 * ac.PROGRAM.amplitude_rad, described
     assert 0.8 < firmware.gain < 1.2 and 0.8 < mock.gain < 1.2, described
