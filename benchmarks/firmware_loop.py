@@ -17,13 +17,15 @@ Figures, from the flight record (the firmware's estimate, what the operator sees
 spray line while the pump is on, ``height_err_p95_m`` the same for height,
 ``rms_pos_m`` offboard's 3-D tracking RMS, ``completed`` whether the flight
 ended landed and disarmed; per firmware the real-time factor achieved in
-flight (lockstep; target >= 3x).
+flight (lockstep; target >= 3x). With ``--truth`` also ``xte_p95_truth_m`` and
+``height_err_p95_truth_m`` (the same errors on the plant's truth) and
+``estimate_error_xy_p95_m`` (how far the firmware's position estimate was off it).
 
 Both firmwares bind 0.0.0.0: as root outside a network namespace the script
 re-runs itself inside ``unshare -n`` with loopback up.
 
     python benchmarks/firmware_loop.py [--json OUT.json] [--quick] [--autopilot px4]
-        [--controller NAME ...] [--seed N ...]
+        [--controller NAME ...] [--seed N ...] [--truth]
 """
 
 from __future__ import annotations
@@ -102,6 +104,55 @@ def spray_errors(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     return np.array(xte), np.array(height)
 
 
+def truth_errors(rows: list[dict], truth_csv: Path) -> dict:
+    """The same spray errors on the plant's truth instead of the firmware's estimate, and
+    how far the estimate was off: the record's vehicle clock is matched to the plant's
+    by the shift that best lines the two tracks up (PX4's boot clock starts seconds
+    after the plant's: searched within 60 s, then to 5 ms), and the estimate's
+    constant offset (its local origin) is taken out."""
+    with open(truth_csv, newline="") as handle:
+        truth = [(float(r["t_s"]), float(r["x_m"]), float(r["y_m"]), float(r["z_m"]))
+                 for r in csv.DictReader(handle)]  # fmt: skip
+    tt = np.array([r[0] for r in truth])
+    txyz = np.array([r[1:] for r in truth])
+    usable = [r for r in rows if r.get("vehicle_time_s") not in (None, "")]
+    tv = np.array([float(r["vehicle_time_s"]) for r in usable])
+    est = np.array([[float(r["x_m"]), float(r["y_m"]), float(r["z_m"])] for r in usable])
+    if tv.size < 10 or tt.size < 10:
+        return {}
+
+    def fit(shifts: np.ndarray) -> tuple[float, float, np.ndarray]:
+        best: tuple[float, float, np.ndarray] | None = None
+        for shift in shifts:
+            at = np.column_stack([np.interp(tv + shift, tt, txyz[:, i]) for i in range(3)])
+            d = est - at
+            d -= np.median(d, axis=0)
+            cost = float(np.mean(np.sum(d[:, :2] ** 2, axis=1)))
+            if best is None or cost < best[0]:
+                best = (cost, float(shift), np.median(est - at, axis=0))
+        assert best is not None
+        return best
+
+    coarse = fit(np.arange(-60.0, 60.0001, 0.1))[1]
+    _, shift, offset = fit(np.arange(coarse - 0.15, coarse + 0.1501, 0.005))
+    flown = [
+        {**r, "x_m": x, "y_m": y, "z_m": z}
+        for r, (x, y, z) in zip(
+            usable,
+            np.column_stack([np.interp(tv + shift, tt, txyz[:, i]) for i in range(3)]) + offset,
+            strict=True,
+        )
+    ]
+    xte, height = spray_errors(flown)
+    err = est - np.array([[r["x_m"], r["y_m"], r["z_m"]] for r in flown])
+    return {
+        "xte_p95_truth_m": p95(xte),
+        "height_err_p95_truth_m": p95(height),
+        "estimate_error_xy_p95_m": p95(np.hypot(err[:, 0], err[:, 1])),
+        "clock_shift_s": round(shift, 3),
+    }
+
+
 def p95(values: np.ndarray) -> float | None:
     return None if values.size == 0 else round(float(np.percentile(values, 95)), 3)
 
@@ -113,6 +164,7 @@ def run(
     work: Path,
     speedup: float,
     seed: int | None = None,
+    truth: bool = False,
 ) -> dict:
     profiles = QUICK_PROFILES if quick else PROFILES
     vehicle_args = ["--wind", *map(str, WIND_ENU_MPS), "--gust", str(GUST_STD_MPS)]
@@ -126,6 +178,7 @@ def run(
         instance=INSTANCES[autopilot],
         speedup=speedup,
         vehicle_args=vehicle_args,
+        truth=truth,
     )
     result: dict = {
         "completed": flight.outcome == "completed",
@@ -150,6 +203,8 @@ def run(
         boot_real_time_factor=_round(stats.get("boot_real_time_factor")),
         liquid_left_l=_round(stats.get("liquid_volume_l")),
     )
+    if truth and flight.truth_csv is not None and flight.truth_csv.exists() and rows:
+        result.update(truth_errors(rows, flight.truth_csv))
     if not result["completed"]:
         result["notes"] = [*flight.notes, flight.offboard_output.strip()[-400:]]
     return result
@@ -170,6 +225,11 @@ def main() -> None:
     parser.add_argument("--speedup", type=float, default=TARGET_RTF, help="at most N x real time")
     parser.add_argument(
         "--seed", type=int, action="append", help="plant seed; several: one flight each"
+    )
+    parser.add_argument(
+        "--truth",
+        action="store_true",
+        help="also the errors on the plant's truth, and the firmware estimate's error",
     )
     args = parser.parse_args()
     _reexec_in_namespace()
@@ -193,7 +253,7 @@ def main() -> None:
             seeds: list[int | None] = list(args.seed) if args.seed else [None]
             for controller, seed in ((c, s) for c in controllers for s in seeds):
                 work = Path(tmp) / autopilot
-                r = run(autopilot, controller, args.quick, work, args.speedup, seed)
+                r = run(autopilot, controller, args.quick, work, args.speedup, seed, args.truth)
                 r["seed"] = seed
                 if len(seeds) == 1:
                     per[controller] = r
