@@ -24,7 +24,7 @@ from vehicle_mock.study.attitude_id import (
 A = math.radians(3.0)
 
 
-def _excitation(hold_s: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+def _excitation(hold_s: float = 0.6) -> tuple[np.ndarray, np.ndarray]:
     prog = ExcitationProgram((0.3,), A, hold_s, ("roll",))
     t = np.arange(0.0, 0.3 + prog.duration_s, DT_S)
     return t, np.array([prog.offset_rad(x)[0] for x in t])
@@ -84,12 +84,12 @@ def test_identification_recovers_a_known_system_through_noise(
 
 def test_segments_are_cut_from_setpoints_and_truth_on_their_own_clocks() -> None:
     # setpoints at 100 Hz (held), truth at 1 kHz: the flown angle follows 40 ms later
-    prog = ExcitationProgram((2.0,), A, 0.8)
-    t_cmd = np.arange(0.0, 12.0, 0.01)
+    prog = ExcitationProgram((2.0,), A, 0.5)
+    t_cmd = np.arange(0.0, 8.0, 0.01)
     roll = np.array([prog.offset_rad(t)[0] for t in t_cmd])
     pitch = np.array([prog.offset_rad(t)[1] for t in t_cmd])
     q_cmd = np.array([quat_from_euler(r, p, 0.3) for r, p in zip(roll, pitch, strict=True)])
-    t_truth = np.arange(0.0, 12.0, 0.001)
+    t_truth = np.arange(0.0, 8.0, 0.001)
     late = np.clip(t_truth - 0.04, 0.0, None)
     q_truth = np.array([quat_from_euler(*prog.offset_rad(t), 0.3) for t in late])
     starts = program_starts(t_cmd, roll, A, prog.duration_s)
