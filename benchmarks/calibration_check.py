@@ -9,16 +9,19 @@ and calibrated to the firmware (``after``: ``vehicle_mock/autopilot/response.py`
   firmware's, read from ``firmware_loop`` JSON files (``--firmware-loop``, several:
   every flight of every file counts as one seed). Target: the mock's median within
   25 % of the firmware's, per firmware and controller.
-* the in-process campaign (``benchmarks/campaign.py``'s runs, its tuned gains) on the
-  cells the firmware campaign flew on PX4 (``--firmware-campaign`` runs CSV): is the
-  ranking of the controllers by XTE p95 the firmware's? (The in-process campaign flies
-  the PX4 personality; ArduCopter's cells are listed for reference.)
+* the in-process campaign's runs (``vehicle_mock/study/campaign``) on the cells the
+  firmware campaign flew on PX4 (``--firmware-campaign`` runs CSV), on the gains the
+  firmware campaign flew (``--campaign-profile``, default the PX4 firmware profile's
+  hand defaults): is the ranking of the controllers by XTE p95 the firmware's? (The
+  in-process campaign flies the PX4 personality; ArduCopter's cells are listed for
+  reference.)
 
 The mock's XTE is the plant's truth; the firmware's comes from the flight record (the
 firmware's estimate, what the operator sees).
 
     python benchmarks/calibration_check.py --json OUT.json --firmware-loop A.json [B.json]
-        [--firmware-campaign RUNS.csv] [--seeds 3]
+        [--firmware-campaign RUNS.csv] [--campaign-profile P.toml] [--seeds 3]
+        [--spray-json EARLIER.json]
 """
 
 from __future__ import annotations
@@ -92,7 +95,7 @@ def spray_comparison(firmware: dict[str, dict[str, list[float]]], seeds: int) ->
     return out
 
 
-def campaign_ranking(runs_csv: Path, seeds: int) -> dict[str, Any]:
+def campaign_ranking(runs_csv: Path, seeds: int, profile: Path) -> dict[str, Any]:
     from vehicle_mock.study.campaign.grid import Cell, RunSpec
     from vehicle_mock.study.campaign.run import RunConfig, run_row
 
@@ -116,7 +119,7 @@ def campaign_ranking(runs_csv: Path, seeds: int) -> dict[str, Any]:
             if autopilot == "px4":
                 cell = Cell.from_key(key)
                 for label, calibrated in (("before", False), ("after", True)):
-                    config = RunConfig(calibrated=calibrated)
+                    config = RunConfig(profile=profile, calibrated=calibrated)
                     mock: dict[str, float | None] = {}
                     for controller in fw_median:
                         xtes = [
@@ -140,17 +143,27 @@ def main() -> None:
     parser.add_argument("--firmware-loop", type=Path, nargs="+", required=True)
     parser.add_argument("--firmware-campaign", type=Path, default=None)
     parser.add_argument("--seeds", type=int, default=3, help="mock seeds per controller")
+    parser.add_argument(
+        "--campaign-profile", type=Path, default=REPO / "configs/firmware/px4-offboard.toml"
+    )
+    parser.add_argument("--spray-json", type=Path, help="reuse the spray part of an earlier run")
     args = parser.parse_args()
     cpu = time.process_time()
     results: dict[str, Any] = {
         "measured_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "tolerance": TOLERANCE,
         "firmware_loop": [str(p) for p in args.firmware_loop],
-        "spray_pass": spray_comparison(firmware_spray(args.firmware_loop), args.seeds),
     }
+    if args.spray_json is not None:
+        results["spray_pass"] = json.loads(args.spray_json.read_text())["spray_pass"]
+    else:
+        results["spray_pass"] = spray_comparison(firmware_spray(args.firmware_loop), args.seeds)
     if args.firmware_campaign is not None:
         results["firmware_campaign"] = str(args.firmware_campaign)
-        results["campaign_cells"] = campaign_ranking(args.firmware_campaign, args.seeds)
+        results["campaign_profile"] = str(args.campaign_profile)
+        results["campaign_cells"] = campaign_ranking(
+            args.firmware_campaign, args.seeds, args.campaign_profile
+        )
     results["cpu_s"] = round(time.process_time() - cpu, 1)
     args.json.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.json}")
