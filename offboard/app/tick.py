@@ -280,7 +280,7 @@ class FlightTick:
             return None  # a gap the telemetry timeout judges
         mean_velocity = 0.5 * (state.velocity_enu_mps + last.velocity_enu_mps)
         step = state.position_enu_m - last.position_enu_m - mean_velocity * dt
-        jump = float(np.linalg.norm(step))
+        jump = _norm3(step)
         if not (math.isfinite(jump) and jump > self.profile.failsafe.position_jump_m):
             return None
         shift = np.zeros(3) if self.position_shift_enu_m is None else self.position_shift_enu_m
@@ -319,7 +319,7 @@ class FlightTick:
         if plan.fence is not None:
             x, y = float(state.position_enu_m[0]), float(state.position_enu_m[1])
             fence_outside_m = plan.fence.outside_m(x, y)
-        return dataclasses.replace(
+        return _with_changes(
             snap,
             fence_outside_m=fence_outside_m,
             fence_name="" if plan.fence is None else plan.fence.name,
@@ -350,11 +350,13 @@ class FlightTick:
         if asked_q is not None and not self.position_targets:
             # between the thrust axes (the tilt the setpoint asked for and the one flown):
             # the yaw is the autopilot's to settle and no danger
-            asked, flown = _thrust_axis(asked_q), _thrust_axis(q)
-            attitude_error = math.acos(min(1.0, max(-1.0, float(np.dot(asked, flown)))))
+            ax, ay, az = _thrust_axis_entries(asked_q)
+            fx, fy, fz = _thrust_axis_entries(q)
+            cosine = ax * fx + ay * fy + az * fz
+            attitude_error = math.acos(min(1.0, max(-1.0, cosine)))
         tracking_error = None
         if self._ref_position is not None:
-            tracking_error = float(np.linalg.norm(state.position_enu_m - self._ref_position))
+            tracking_error = _norm3(state.position_enu_m - self._ref_position)
         return {
             "tilt_rad": tilt if math.isfinite(tilt) else math.pi,
             "attitude_error_rad": attitude_error,
@@ -505,10 +507,31 @@ class FlightTick:
         )
 
 
-def _thrust_axis(q: np.ndarray) -> np.ndarray:
-    """The body z axis in the world (ENU), unit."""
-    w, x, y, z = (float(v) for v in q)
-    return np.array([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
+def _thrust_axis_entries(q: np.ndarray) -> tuple[float, float, float]:
+    """The body z axis in the world (ENU), unit, as three floats (numpy's per-call
+    overhead is most of what a 3-vector costs)."""
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else (float(v) for v in q)
+    return 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)
+
+
+def _norm3(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` of a 1-D float array, to the bit (numpy's norm of a
+    real vector is the square root of its dot product), without numpy's dispatch."""
+    return math.sqrt(float(v.dot(v)))
+
+
+def _with_changes(snap: Snapshot, **changes: Any) -> Snapshot:
+    """``dataclasses.replace(snap, **changes)`` without its per-field loop: a Snapshot is
+    a plain frozen dataclass (no ``__post_init__``, no init-only fields), so the copy of
+    its fields with the changes is the same object ``replace`` would build."""
+    new = object.__new__(Snapshot)
+    fields = new.__dict__
+    fields.update(snap.__dict__)
+    for name, value in changes.items():
+        if name not in fields:
+            raise TypeError(f"Snapshot has no field {name!r}")
+        fields[name] = value
+    return new
 
 
 def tick_row(

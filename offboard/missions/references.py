@@ -15,8 +15,15 @@ import numpy as np
 
 from offboard.vec import all_finite
 
+_isfinite = math.isfinite
+
 
 def _vector3(values: object, name: str) -> np.ndarray:
+    if type(values) is np.ndarray and values.shape == (3,) and values.dtype == np.float64:
+        # the common case (a path's own arrays): the same copy, checked in floats
+        x, y, z = values.tolist()
+        if _isfinite(x) and _isfinite(y) and _isfinite(z):
+            return values.copy()
     array = np.array(values, dtype=float)
     if array.shape != (3,):
         array = array.reshape(-1)

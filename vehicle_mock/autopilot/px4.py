@@ -477,15 +477,17 @@ class Px4Autopilot(Autopilot):
             self.counters.count("attitude_target_nan_thrust")
             return False
         if q_body_to_enu is not None:
-            norm = float(np.linalg.norm(q_body_to_enu))
+            q_body_to_enu = np.asarray(q_body_to_enu, dtype=float)
+            # np.linalg.norm of a real vector, to the bit, without its dispatch
+            norm = math.sqrt(float(q_body_to_enu.dot(q_body_to_enu)))
             if not math.isfinite(norm) or norm < 1e-3:
                 self.counters.count("attitude_target_bad_quaternion")
                 return False
             q_body_to_enu = q_body_to_enu / norm
         if rates_flu_radps is not None:
             rates_flu_radps = np.asarray(rates_flu_radps, dtype=float)
-            given = rates_flu_radps[~np.isnan(rates_flu_radps)]
-            if not (np.all(np.isfinite(given)) and np.all(np.abs(given) < 50.0)):
+            given = [v for v in rates_flu_radps.tolist() if not math.isnan(v)]
+            if not all(math.isfinite(v) and abs(v) < 50.0 for v in given):
                 self.counters.count("attitude_target_bad_rates")
                 return False
             if q_body_to_enu is not None:
@@ -493,7 +495,7 @@ class Px4Autopilot(Autopilot):
                 # the yaw rate becomes the attitude setpoint's yaw_sp_move_rate (a yaw
                 # feed-forward about world up); NaN when its ignore bit is set
                 rates_flu_radps = np.array([math.nan, math.nan, rates_flu_radps[2]])
-            elif np.isnan(rates_flu_radps[0]) or np.isnan(rates_flu_radps[1]):
+            elif math.isnan(rates_flu_radps[0]) or math.isnan(rates_flu_radps[1]):
                 # a rates setpoint needs both roll and pitch rates
                 self.counters.count("attitude_target_rates_ill_defined")
                 return False
@@ -510,7 +512,7 @@ class Px4Autopilot(Autopilot):
             received_t_s=self.t_s,
             q_body_to_enu=q_body_to_enu,
             rates_flu_radps=rates_flu_radps,
-            thrust_n=float(np.clip(thrust, 0.0, 1.0)) * self.thrust_max_n,
+            thrust_n=min(max(float(thrust), 0.0), 1.0) * self.thrust_max_n,
         )
         self.setpoint = sp
         return True

@@ -50,7 +50,8 @@ def attitude_target_fields(
     q_enu = None
     if not type_mask & MSG.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
         q_wire = np.asarray(q_frd_to_ned, dtype=float)
-        q_enu = quat_ned_frd_to_enu_flu(q_wire) if np.all(np.isfinite(q_wire)) else q_wire
+        finite = all(map(math.isfinite, q_wire.ravel().tolist()))
+        q_enu = quat_ned_frd_to_enu_flu(q_wire) if finite else q_wire
     rates_flu = None
     if (type_mask & RATES_IGNORE) != RATES_IGNORE:
         ignore = (ROLL_RATE_IGNORE, PITCH_RATE_IGNORE, YAW_RATE_IGNORE)

@@ -53,6 +53,7 @@ from offboard.app.supervisor import Do, Snapshot
 from offboard.app.tick import TickInput
 from offboard.control import Controller
 from offboard.estimation import MassEstimate, TankMassEstimator
+from offboard.frames import euler_from_quat
 from offboard.missions import ReferenceSample
 from offboard.missions.spray_quality import spray_quality, tilt_from_quaternions
 from offboard.profile import Profile, load_profile
@@ -148,14 +149,26 @@ _POS, _VEL, _Q, _OMEGA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 
 def _estimate_from(kinematics: np.ndarray, t_s: float) -> Estimate:
     """The autopilot's estimate: the truth, from the kinematics (no estimator noise)."""
-    from offboard.frames import euler_from_quat
-
     q = kinematics[_Q]
     roll, pitch, yaw = euler_from_quat(q.tolist())  # the same floats, without numpy scalars
-    return Estimate(
-        t_s, kinematics[_POS], kinematics[_VEL], np.zeros(3), q, kinematics[_OMEGA],
-        roll, pitch, yaw,
-    )  # fmt: skip
+    # Estimate(...) field by field, without the frozen dataclass's per-field
+    # object.__setattr__: once per rate tick, this is most of what building it costs
+    estimate = _new_estimate(Estimate)
+    estimate.__dict__.update(
+        t_s=t_s,
+        position_enu_m=kinematics[_POS],
+        velocity_enu_mps=kinematics[_VEL],
+        acceleration_enu_mps2=np.zeros(3),
+        q_body_to_enu=q,
+        omega_body_flu_radps=kinematics[_OMEGA],
+        roll_rad=roll,
+        pitch_rad=pitch,
+        yaw_rad=yaw,
+    )
+    return estimate
+
+
+_new_estimate = object.__new__
 
 
 def _observed_state(t_then_s: float, kinematics: np.ndarray, received_s: float) -> VehicleState:
@@ -346,7 +359,7 @@ def simulate_setpoint(
         if offboard_tick:  # the offboard tick
             state = plant.state
             position = state.position_enu_m
-            if not (np.all(np.isfinite(position)) and np.max(np.abs(position)) < 1e5):
+            if not all(math.isfinite(p) and abs(p) < 1e5 for p in position.tolist()):
                 diverged = f"non-finite state at t = {t:.3f} s"
                 break
             # the oldest kept observation: obs_ticks rate ticks ago (fewer at the start),
