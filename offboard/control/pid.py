@@ -78,6 +78,10 @@ class PidController:
         """One step; returns ``u`` (3 or 6 entries). ``inp.applied_input_prev`` and
         ``inp.fill_fraction`` are not used: a PID has no observer that integrates the
         input, and no NN."""
+        if self.channels is Channels.TRANSLATIONAL:
+            fast = self._step_translational(inp)
+            if fast is not None:
+                return fast
         dt, state, reference, accel, mass, mass_rate, inertia = checked_inputs(
             self.channels,
             inp.dt_s,
@@ -126,3 +130,71 @@ class PidController:
         u: np.ndarray = ginv * (accel + limited - drift)
         self._diagnostics = {"integral": self.integral.copy(), "feedback": limited, "u": u.copy()}
         return u
+
+    def _step_translational(self, inp: ControlInput) -> np.ndarray | None:
+        """:meth:`step` on the three translational channels in floats, the same
+        arithmetic in the same order (numpy's per-call overhead on 3-vectors is most of
+        what the step costs); None when an input is not what the fast path takes (the
+        full path then raises the error that names it)."""
+        try:
+            dt, mass, mass_rate = float(inp.dt_s), float(inp.mass_kg), float(inp.mass_rate_kgps)
+            xi = np.asarray(inp.xi, dtype=float).tolist()
+            ref = np.asarray(inp.xi_ref, dtype=float).tolist()
+            accel = np.asarray(inp.accel_ref, dtype=float).tolist()
+        except (TypeError, ValueError):
+            return None
+        if not (
+            _isfinite(dt) and dt > 0.0 and _isfinite(mass) and mass > 0.0 and _isfinite(mass_rate)
+        ):
+            return None
+        if not (
+            len(xi) == 6
+            and len(ref) == 6
+            and len(accel) == 3
+            and all(map(_isfinite, xi))
+            and all(map(_isfinite, ref))
+            and all(map(_isfinite, accel))
+        ):
+            return None
+        kp, ki, kd = self._kp.tolist(), self._ki.tolist(), self._kd.tolist()
+        fb_limit, int_limit = self._fb_limit.tolist(), self._int_limit.tolist()
+        integral = self.integral.tolist()
+        gravity = self.gains.gravity_mps2
+        known = self.gains.feedforward_known_dynamics
+        drift_scale = -(mass_rate / mass)
+        new_integral, limited, drift, u = [0.0] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3
+        for i in range(3):
+            error = ref[2 * i] - xi[2 * i]
+            error_rate = ref[2 * i + 1] - xi[2 * i + 1]
+            feedback = kp[i] * error + ki[i] * integral[i] + kd[i] * error_rate
+            bound = fb_limit[i]
+            out = min(max(feedback, -bound), bound)
+            pinned = out != feedback and _sign(error) == _sign(feedback)
+            if pinned:
+                new_integral[i] = integral[i]
+            else:
+                bound = int_limit[i]
+                new_integral[i] = min(max(integral[i] + error * dt, -bound), bound)
+            limited[i] = out
+            drift[i] = drift_scale * xi[2 * i + 1] if known else 0.0
+        drift[2] -= gravity
+        for i in range(3):
+            u[i] = mass * (accel[i] + limited[i] - drift[i])
+        self.integral = np.array(new_integral)
+        self.drift_acceleration = np.array(drift)
+        self.gain_inverse = np.full(3, mass)
+        u_array = np.array(u)
+        self._diagnostics = {
+            "integral": self.integral.copy(),
+            "feedback": np.array(limited),
+            "u": u_array.copy(),
+        }
+        return u_array
+
+
+_isfinite = math.isfinite
+
+
+def _sign(value: float) -> float:
+    """``np.sign`` of a finite float."""
+    return 1.0 if value > 0.0 else -1.0 if value < 0.0 else 0.0

@@ -8,7 +8,7 @@ estimator is the one the offboard process flies with.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from pydantic import Field
@@ -93,7 +93,12 @@ class BiasedMassEstimator(TankMassEstimator):
     @property
     def estimate(self) -> MassEstimate:
         estimate = super().estimate
-        return replace(estimate, total_mass_kg=estimate.total_mass_kg * self.scale)
+        # replace(estimate, total_mass_kg=...) without its per-field loop (a plain frozen
+        # dataclass: no __post_init__, no init-only fields), once per tick
+        biased = object.__new__(MassEstimate)
+        biased.__dict__.update(estimate.__dict__)
+        biased.__dict__["total_mass_kg"] = estimate.total_mass_kg * self.scale
+        return biased
 
 
 def truth_estimate(
