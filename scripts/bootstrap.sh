@@ -51,5 +51,6 @@ fi
 if [ -z "${SPRAYER_SKIP_KERNEL_CACHE:-}" ]; then
     "$venv/bin/python" -m vehicle_mock.plant.kernels >&2
     "$venv/bin/python" -m vehicle_mock.autopilot.cascade_kernels >&2
+    "$venv/bin/python" -m vehicle_mock.study.rate_kernels >&2
     "$venv/bin/python" -m offboard.control.kernels >&2
 fi

@@ -216,6 +216,11 @@ class AttitudeControl:
     def reset(self) -> None:
         """Stateless; present for symmetry with the other loops."""
 
+    @property
+    def kernel_gains(self) -> np.ndarray:
+        """The gains as :func:`.cascade_kernels.attitude_step` takes them (read only)."""
+        return self._k
+
     def update(
         self,
         q_body_to_enu: np.ndarray,
@@ -271,6 +276,10 @@ class RateControl:
 
     def reset(self) -> None:
         self._s[:] = 0.0
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state (updated in place) and gains :func:`.cascade_kernels.rate_step` takes."""
+        return self._s, self._k
 
     @property
     def rate_integral(self) -> np.ndarray:

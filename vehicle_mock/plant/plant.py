@@ -251,6 +251,11 @@ class Mixer:
         )
         return self._out.copy()
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """What :func:`.core.allocate_rotor_speeds` takes besides the request: the
+        inverse, its thrust column, the squared speed limits."""
+        return self.inverse, self._thrust_column, self._w2_min, self._w2_max
+
     def wrench(self, rotor_speed_radps: ArrayLike) -> np.ndarray:
         """[T, tau_x, tau_y, tau_z] produced by rotor speeds (steady state)."""
         w = np.asarray(rotor_speed_radps, dtype=float)
@@ -427,6 +432,35 @@ class QuadrotorPlant:
                 f"plant state became non-finite by t = {self.t_s:.3f} s "
                 f"(command {rotor_speed_cmd_radps!r}, loads {loads!r})"
             )
+        self._state_cache = None
+        self._truth_cache = None
+
+    # --- the study's compiled rate ticks (vehicle_mock.study.rate_kernels) ----------------
+    def steps_per(self, duration_s: float) -> int:
+        """The physics steps :meth:`step` takes for ``duration_s``."""
+        return round(duration_s * self.physics_hz)
+
+    def gust_block(self, n_steps: int) -> tuple[np.ndarray, int, int]:
+        """The gust normals the next steps draw from, their offset, and how many physics
+        steps the block still holds (no gust: an empty block, any number of steps). A
+        caller that steps the plant itself takes no more steps than that and reports
+        them with :meth:`stepped`, so the random stream is the one :meth:`step` draws."""
+        if not self._with_gust:
+            return self._no_normals, 0, n_steps
+        left = self._normals.shape[0] - self._normals_used
+        return self._normals, self._normals_used, left
+
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The state, parameters, inputs, geometry, diagnostics, outputs and gust state
+        the integrator works on in place (x, p, u, geom, diag, out, gust)."""
+        return self._x, self._p, self._u, self._geom, self._diag, self._out, self._gust
+
+    def stepped(self, n_steps: int) -> None:
+        """``n_steps`` physics steps were taken on :meth:`kernel_arrays` (one integrate
+        call per rate tick, as :meth:`step` would): time, gust draws and caches follow."""
+        self._steps += n_steps
+        if self._with_gust:
+            self._normals_used += n_steps
         self._state_cache = None
         self._truth_cache = None
 

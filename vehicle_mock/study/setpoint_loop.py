@@ -60,7 +60,7 @@ from offboard.profile import Profile, load_profile
 from offboard.state import VehicleState
 from offboard.wire import AttitudeTarget, stack_traits
 from vehicle_mock.autopilot import AutopilotKind
-from vehicle_mock.autopilot.types import Estimate
+from vehicle_mock.autopilot.types import Estimate, SetpointKind
 from vehicle_mock.services.setpoints import attitude_target_fields
 from vehicle_mock.study.runner import make_plant
 from vehicle_mock.study.scenario import Scenario
@@ -245,6 +245,7 @@ def simulate_setpoint(
     command_delay_s: float = 0.0,
     mass_estimate_scale: float = 1.0,
     liquid_dumps: Sequence[tuple[float, float]] = (),
+    compiled_rate_loop: bool = True,
 ) -> SetpointResult:
     """Fly ``scenario`` through the field's FlightTick and the mock's inner loops.
 
@@ -265,6 +266,9 @@ def simulate_setpoint(
     mass estimate; the plant is untouched). ``liquid_dumps`` are ``(t_s, fraction)``:
     at ``t_s`` that fraction of the liquid then in the tank leaves at once (a scripted
     dump: a mass step the level sensor sees).
+
+    ``compiled_rate_loop = False`` flies every rate tick through the Python calls (the
+    slow path the compiled rate ticks are checked against); the rows are the same.
     """
     if law is None and controller not in SETPOINT_CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {SETPOINT_CONTROLLERS}")
@@ -346,7 +350,19 @@ def simulate_setpoint(
     loads_read_state = loads_of is not None and getattr(loads_of, "reads_state", True)
     state = plant.state
     wall_start = time.perf_counter()
-    for k in range(n_ticks * per_control):
+    total_ticks = n_ticks * per_control
+    # the stretches between events go to the compiled rate ticks (rate_kernels) where
+    # that flies the same numbers: the PX4 personality's own compiled loops on an
+    # attitude setpoint, loads that do not read the state
+    compiled = (
+        compiled_rate_loop
+        and not own_position_loop
+        and not loads_read_state
+        and _compiled_loops(autopilot)
+    )
+    physics_per_rate = plant.steps_per(dt_rate)
+    k = 0
+    while k < total_ticks:
         t = k * dt_rate
         while dumps and dumps[0][0] <= t + 1e-9:
             _, fraction = dumps.pop(0)
@@ -408,6 +424,26 @@ def simulate_setpoint(
         omega_now = kinematics[_OMEGA]
         estimate = _estimate_from(kinematics, t)
         q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.navigator.external(dt_rate, estimate)
+        if compiled and rate_sp is None and _attitude_setpoint(autopilot):
+            n = _stretch(k, per_control, total_ticks, pending, dumps, dt_rate)
+            normals, offset, left = plant.gust_block(physics_per_rate)
+            n = min(n, left // physics_per_rate)
+            if n > 0:
+                thrust_n = min(max(float(thrust_n), 0.0), float(autopilot.thrust_max_n))
+                if offboard_tick:
+                    trace_rows.add(
+                        t, state, ref, q_sp, thrust_n, saturated, tick.pump_on,
+                        mass.total_mass_kg,
+                    )  # fmt: skip
+                kinematics_seen = _compiled_rate_ticks(
+                    n, k, dt_rate, plant, autopilot, normals, offset, physics_per_rate,
+                    q_sp, float(yaw_rate_ff), thrust_n, loads_of, state,
+                )  # fmt: skip
+                if obs_ticks:
+                    for j in range(1, n):
+                        observed_history.append(((k + j) * dt_rate, kinematics_seen[j]))
+                k += n
+                continue
         if rate_sp is None:
             rate_sp = autopilot.attitude_ctrl.update(q_now, q_sp, yaw_rate_ff)
         torque = autopilot.rate_ctrl.update(dt_rate, omega_now, rate_sp)
@@ -429,6 +465,7 @@ def simulate_setpoint(
         else:
             loads = loads_of(t, plant.state if loads_read_state else state)
         plant.step(dt_rate, rotor_cmd, loads)
+        k += 1
     wall = time.perf_counter() - wall_start
     trace = trace_rows.trace()
     result = SetpointResult(
@@ -437,6 +474,99 @@ def simulate_setpoint(
     result.metrics = setpoint_metrics(trace, scenario)
     result.metrics["diverged"] = diverged
     return result
+
+
+def _compiled_loops(autopilot: Any) -> bool:
+    """The PX4 personality flying its own compiled attitude and rate loops (not, say,
+    the plain-numpy originals a test swaps in)."""
+    from vehicle_mock.autopilot.cascade import AttitudeControl, RateControl
+    from vehicle_mock.autopilot.px4 import Px4Autopilot
+
+    return (
+        isinstance(autopilot, Px4Autopilot)
+        and type(autopilot.attitude_ctrl) is AttitudeControl
+        and type(autopilot.rate_ctrl) is RateControl
+    )
+
+
+def _attitude_setpoint(autopilot: Any) -> bool:
+    """PX4 flies an attitude setpoint: its outer loop hands on the setpoint's attitude,
+    thrust and yaw-rate feed-forward whatever the state (held until the next one)."""
+    sp = autopilot.setpoint
+    return sp is not None and sp.kind is SetpointKind.ATTITUDE and sp.q_body_to_enu is not None
+
+
+def _stretch(
+    k: int,
+    per_control: int,
+    total_ticks: int,
+    pending: deque[tuple[int, AttitudeTarget]],
+    dumps: list[tuple[float, float]],
+    dt_rate: float,
+) -> int:
+    """How many rate ticks from ``k`` on pass without an event: up to the next offboard
+    tick, setpoint delivery or liquid dump (the ones at ``k`` already done)."""
+    n = min((k // per_control + 1) * per_control, total_ticks) - k
+    if pending:
+        n = min(n, pending[0][0] - k)
+    if dumps:
+        for j in range(1, n):
+            if dumps[0][0] <= (k + j) * dt_rate + 1e-9:
+                return j
+    return n
+
+
+def _compiled_rate_ticks(
+    n: int,
+    k: int,
+    dt_rate: float,
+    plant: Any,
+    autopilot: Any,
+    normals: np.ndarray,
+    offset: int,
+    physics_per_rate: int,
+    q_sp: np.ndarray,
+    yaw_rate_ff: float,
+    thrust_n: float,
+    loads_of: Any,
+    state: Any,
+) -> np.ndarray:
+    """Rate ticks ``k .. k + n - 1`` in :func:`.rate_kernels.rate_ticks`; returns the
+    kinematics at the start of each. Raises what the Python loop would have raised."""
+    from vehicle_mock.study import rate_kernels
+
+    loads = np.zeros((n, 9))
+    if loads_of is not None:
+        for j in range(n):
+            load = loads_of((k + j) * dt_rate, state)
+            if load is not None:
+                loads[j, 0:3] = load.force_world_n
+                loads[j, 3:6] = load.force_body_n
+                loads[j, 6:9] = load.torque_body_nm
+    kinematics = np.empty((n, rate_kernels.N_KINEMATICS))
+    status = np.zeros(2, dtype=np.int64)
+    x, p, u, geom, diag, out, gust = plant.kernel_arrays()
+    rate_state, rate_gains = autopilot.rate_ctrl.kernel_arrays()
+    inverse, thrust_column, w2_min, w2_max = plant.mixer.kernel_arrays()
+    rate_kernels.rate_ticks(
+        n, x, p, u, geom, diag, out, gust, normals, offset, physics_per_rate, plant.dt_s,
+        dt_rate, np.ascontiguousarray(q_sp, dtype=np.float64), yaw_rate_ff, thrust_n,
+        autopilot.attitude_ctrl.kernel_gains, rate_state, rate_gains, inverse, thrust_column,
+        w2_min, w2_max, loads, kinematics, status,
+    )  # fmt: skip
+    code, failed = int(status[0]), int(status[1])
+    done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
+    plant.stepped(physics_per_rate * done)
+    if code == rate_kernels.OK:
+        return kinematics
+    if code == rate_kernels.BAD_PLANT:
+        raise FloatingPointError(f"plant state became non-finite by t = {plant.t_s:.3f} s")
+    what = {
+        rate_kernels.BAD_ATTITUDE: "the attitude loop's input",
+        rate_kernels.BAD_RATE: "the rate loop's input",
+        rate_kernels.BAD_ALLOCATION: "the mixer's thrust or torque request",
+    }[code]
+    raise ValueError(f"{what} is not finite at t = {(k + failed) * dt_rate:.3f} s")
 
 
 def _delay_ticks(name: str, delay_s: float, dt_rate_s: float) -> int:

@@ -1,0 +1,141 @@
+"""Compiled (numba) rate ticks of the study's setpoint loop: between two events the
+mock's PX4 attitude P, rate PID, mixer and plant run here, not in Python.
+
+:func:`rate_ticks` flies ``n`` rate-loop ticks on one held attitude setpoint: per tick
+the same kernels, in the same order and on the same numbers, as the Python loop of
+:func:`vehicle_mock.study.setpoint_loop.simulate_setpoint` calls one by one
+(:func:`.cascade_kernels.attitude_step`, :func:`.cascade_kernels.rate_step`, the
+thrust clamp, :func:`vehicle_mock.plant.core.allocate_rotor_speeds`, the loads and
+:func:`vehicle_mock.plant.core.integrate`), so a run is the same to the bit; it saves
+the Python calls around them (a rate tick costs about 30 us there). The loop hands a
+stretch to it only where nothing else happens: no offboard tick, no setpoint
+delivered, no liquid dumped, and the PX4 personality flying an attitude setpoint
+with its compiled loops.
+
+    python -m vehicle_mock.study.rate_kernels   # compile into numba's cache
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit
+
+from vehicle_mock.autopilot.cascade_kernels import attitude_step, rate_step
+from vehicle_mock.plant import core
+
+# what rate_ticks returns (with the index of the tick that failed in status[1])
+OK = 0
+BAD_ATTITUDE = 1  # the attitude loop's input is not finite
+BAD_RATE = 2  # the rate loop's input is not finite
+BAD_ALLOCATION = 3  # the torque or thrust asked of the mixer is not finite
+BAD_PLANT = 4  # the plant's state became non-finite
+N_KINEMATICS = core.S_OMEGA + 3  # position, velocity, attitude, body rates
+
+
+@njit(cache=True)
+def rate_ticks(
+    n: int,
+    x: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    geom: np.ndarray,
+    diag: np.ndarray,
+    out: np.ndarray,
+    gust_state: np.ndarray,
+    gust_normals: np.ndarray,
+    normals_offset: int,
+    physics_steps: int,
+    dt_physics_s: float,
+    dt_rate_s: float,
+    q_sp: np.ndarray,
+    yaw_rate_ff: float,
+    thrust_n: float,
+    attitude_gains: np.ndarray,
+    rate_state: np.ndarray,
+    rate_gains: np.ndarray,
+    mixer_inverse: np.ndarray,
+    mixer_thrust_column: np.ndarray,
+    w2_min: float,
+    w2_max: float,
+    loads: np.ndarray,
+    kinematics: np.ndarray,
+    status: np.ndarray,
+) -> None:
+    """``n`` rate ticks; ``kinematics[j]`` gets the state at the start of tick ``j``,
+    ``loads[j]`` holds the tick's world force, body force and body torque (9).
+    ``status[0]`` is OK, or what failed at tick ``status[1]`` (the state then as the
+    Python loop would have left it just before it raised)."""
+    q_now = np.empty(4)
+    omega_now = np.empty(3)
+    rate_sp = np.empty(3)
+    torque = np.empty(3)
+    rotor = np.empty(4)
+    status[0] = OK
+    status[1] = 0
+    offset = normals_offset
+    for j in range(n):
+        for i in range(N_KINEMATICS):
+            kinematics[j, i] = x[i]
+        for i in range(4):
+            q_now[i] = x[core.S_QUAT + i]
+        for i in range(3):
+            omega_now[i] = x[core.S_OMEGA + i]
+        if attitude_step(q_now, q_sp, yaw_rate_ff, attitude_gains, rate_sp) != 0:
+            status[0], status[1] = BAD_ATTITUDE, j
+            return
+        if rate_step(rate_state, rate_gains, omega_now, rate_sp, dt_rate_s, False, torque) != 0:
+            status[0], status[1] = BAD_RATE, j
+            return
+        tx, ty, tz = torque[0], torque[1], torque[2]
+        finite = math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz)
+        if not (finite and math.isfinite(thrust_n)):
+            status[0], status[1] = BAD_ALLOCATION, j
+            return
+        core.allocate_rotor_speeds(
+            mixer_inverse, mixer_thrust_column, thrust_n, tx, ty, tz, w2_min, w2_max, rotor
+        )
+        for i in range(4):
+            u[core.U_ROTOR_CMD + i] = rotor[i]
+        for i in range(9):
+            u[core.U_FORCE_WORLD + i] = loads[j, i]
+        core.integrate(
+            x, p, u, physics_steps, dt_physics_s, gust_state, gust_normals, offset,
+            geom, diag, out,
+        )  # fmt: skip
+        if gust_normals.shape[0] > 0:
+            offset += physics_steps
+        total = 0.0
+        for i in range(x.shape[0]):
+            total += x[i]
+        if not math.isfinite(total):
+            status[0], status[1] = BAD_PLANT, j
+            return
+
+
+def compile_kernels() -> float:
+    """Run the kernel once on a scratch plant (compiles, or loads numba's cache); seconds."""
+    from vehicle_mock.autopilot import cascade_kernels as k
+    from vehicle_mock.plant.kernels import SPRAYER
+    from vehicle_mock.plant.plant import QuadrotorPlant
+    from vehicle_mock.plant.vehicle_config import load_vehicle as load
+
+    started = time.perf_counter()
+    plant = QuadrotorPlant(load(SPRAYER))
+    mixer = plant.mixer
+    for normals in (np.zeros((0, 3)), np.zeros((8, 3))):
+        rate_ticks(
+            1, plant._x.copy(), plant._p, plant._u.copy(), plant._geom.copy(),
+            plant._diag.copy(), plant._out.copy(), np.zeros(3), normals, 0, 1,
+            plant.dt_s, plant.dt_s, np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 0.0,
+            np.ones(k.N_ATTITUDE), np.zeros(k.N_RATE_STATE), np.ones(k.N_RATE_GAINS),
+            mixer.inverse, mixer._thrust_column, mixer._w2_min, mixer._w2_max,
+            np.zeros((1, 9)), np.empty((1, N_KINEMATICS)), np.zeros(2, dtype=np.int64),
+        )  # fmt: skip
+    return time.perf_counter() - started
+
+
+if __name__ == "__main__":
+    print(f"vehicle-mock: study rate-tick kernel compiled in {compile_kernels():.1f} s")
