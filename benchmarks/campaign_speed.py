@@ -16,7 +16,9 @@ campaign-speed issue quotes), flown exactly as the campaign flies it
 
 Components: ``offboard tick`` (offboard's FlightTick.update, the field's code);
 ``mock autopilot`` (the personality's outer loop, attitude P, rate PID);
-``plant`` (allocation, stepping, state read-out); ``level sensor``; ``setup``
+``plant`` (allocation, stepping, state read-out); ``compiled rate ticks`` (the
+stretches between events where the autopilot's loops, the mixer and the plant run in
+one compiled call, :mod:`vehicle_mock.study.rate_kernels`); ``level sensor``; ``setup``
 (scenario, profile, gains, autopilot and tick construction); ``metrics`` (the
 spray metrics at the end); ``setpoint loop`` (everything else: the loop's own
 bookkeeping, the trace, the delays). Numba compilation is excluded (a short
@@ -49,10 +51,12 @@ from vehicle_mock.study.campaign.run import (  # noqa: E402
 )
 
 SETPOINT_LOOP = "setpoint loop"
+COMPILED = "compiled rate ticks"
 COMPONENTS = (
     "offboard tick",
     "mock autopilot",
     "plant",
+    COMPILED,
     "level sensor",
     SETPOINT_LOOP,
     "metrics",
@@ -83,6 +87,7 @@ def _targets() -> list[tuple[str, Any, str]]:
         ("plant", QuadrotorPlant, "set_pump_flow_cmd_lpm"),
         ("plant", QuadrotorPlant, "_make_state"),
         ("plant", QuadrotorPlant, "read_inner"),
+        (COMPILED, setpoint_loop, "_compiled_rate_ticks"),
         ("level sensor", LevelSensor, "read"),
         ("metrics", setpoint_loop, "setpoint_metrics"),
         ("metrics", run, "flat_metrics"),

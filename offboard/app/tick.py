@@ -278,11 +278,15 @@ class FlightTick:
         dt = state.vehicle_time_s - last.vehicle_time_s
         if not (math.isfinite(dt) and 0.0 < dt < 1.0):
             return None  # a gap the telemetry timeout judges
-        mean_velocity = 0.5 * (state.velocity_enu_mps + last.velocity_enu_mps)
-        step = state.position_enu_m - last.position_enu_m - mean_velocity * dt
-        jump = _norm3(step)
+        # in floats, the same arithmetic as the arrays' (numpy's per-call overhead is
+        # most of what 3-vectors cost): position step less the mean velocity's travel
+        p, p0 = state.position_enu_m.tolist(), last.position_enu_m.tolist()
+        v, v0 = state.velocity_enu_mps.tolist(), last.velocity_enu_mps.tolist()
+        moved = [(p[i] - p0[i]) - (0.5 * (v[i] + v0[i])) * dt for i in range(3)]
+        jump = math.sqrt(moved[0] * moved[0] + moved[1] * moved[1] + moved[2] * moved[2])
         if not (math.isfinite(jump) and jump > self.profile.failsafe.position_jump_m):
             return None
+        step = np.array(moved)
         shift = np.zeros(3) if self.position_shift_enu_m is None else self.position_shift_enu_m
         self.position_shift_enu_m = shift + step
         e, n, u = (float(v) for v in step)
@@ -307,7 +311,8 @@ class FlightTick:
     ) -> Snapshot:
         """The snapshot with where the vehicle stands against the plan and the tank."""
         state = inp.state
-        offset = state.position_enu_m - plan.start_enu_m
+        x, y, z = state.position_enu_m.tolist()
+        x0, y0, z0 = plan.start_enu_m.tolist()
         tank_fault = None
         if (
             not mass.healthy
@@ -317,17 +322,16 @@ class FlightTick:
             tank_fault = mass.fault
         fence_outside_m = None
         if plan.fence is not None:
-            x, y = float(state.position_enu_m[0]), float(state.position_enu_m[1])
             fence_outside_m = plan.fence.outside_m(x, y)
         return _with_changes(
             snap,
             fence_outside_m=fence_outside_m,
             fence_name="" if plan.fence is None else plan.fence.name,
             plan_phase=plan.phase(self.supervisor.flight_time_s(snap.now)),
-            height_above_ground_m=float(state.position_enu_m[2] - plan.ground_z_m),
+            height_above_ground_m=z - plan.ground_z_m,
             vertical_speed_mps=float(state.velocity_enu_mps[2]),
-            distance_from_start_m=math.hypot(float(offset[0]), float(offset[1])),
-            height_above_start_m=float(offset[2]),
+            distance_from_start_m=math.hypot(x - x0, y - y0),
+            height_above_start_m=z - z0,
             tank_fault=tank_fault,
             **self._envelope(inp),
         )
@@ -550,16 +554,19 @@ def tick_row(
     """One flight.csv row of the tick's state, reference and command (the edge adds
     the loop's timing and the link's quality)."""
     roll, pitch, yaw = euler_from_quat(state.q_body_to_enu)
+    # the arrays' entries as floats once (indexing an array makes a numpy scalar each)
+    x, y, z = state.position_enu_m.tolist()
+    vx, vy, vz = state.velocity_enu_mps.tolist()
     values: dict[str, Any] = {
         "t_s": flight_t,
         "vehicle_time_s": state.vehicle_time_s,
         "phase": phase,
-        "x_m": state.position_enu_m[0],
-        "y_m": state.position_enu_m[1],
-        "z_m": state.position_enu_m[2],
-        "vx_mps": state.velocity_enu_mps[0],
-        "vy_mps": state.velocity_enu_mps[1],
-        "vz_mps": state.velocity_enu_mps[2],
+        "x_m": x,
+        "y_m": y,
+        "z_m": z,
+        "vx_mps": vx,
+        "vy_mps": vy,
+        "vz_mps": vz,
         "roll_rad": roll,
         "pitch_rad": pitch,
         "yaw_rad": yaw,
@@ -575,27 +582,31 @@ def tick_row(
         "state_age_ms": state_age_s * 1e3,
     }
     if ref is not None:
+        x_ref, y_ref, z_ref = ref.position_enu_m.tolist()
+        vx_ref, vy_ref, vz_ref = ref.velocity_enu_mps.tolist()
         values.update(
-            x_ref_m=ref.position_enu_m[0],
-            y_ref_m=ref.position_enu_m[1],
-            z_ref_m=ref.position_enu_m[2],
-            vx_ref_mps=ref.velocity_enu_mps[0],
-            vy_ref_mps=ref.velocity_enu_mps[1],
-            vz_ref_mps=ref.velocity_enu_mps[2],
+            x_ref_m=x_ref,
+            y_ref_m=y_ref,
+            z_ref_m=z_ref,
+            vx_ref_mps=vx_ref,
+            vy_ref_mps=vy_ref,
+            vz_ref_mps=vz_ref,
             yaw_ref_rad=ref.yaw_rad,
             pump_ref=float(ref.pump_on),
         )
     if command is not None:
+        fx, fy, fz = np.asarray(command.force_world_n, dtype=float).tolist()
+        qw, qx, qy, qz = np.asarray(command.q_body_to_enu, dtype=float).tolist()
         values.update(
-            force_x_n=command.force_world_n[0],
-            force_y_n=command.force_world_n[1],
-            force_z_n=command.force_world_n[2],
+            force_x_n=fx,
+            force_y_n=fy,
+            force_z_n=fz,
             thrust_n=command.thrust_n,
             thrust_norm=command.thrust_norm,
-            q_sp_w=command.q_body_to_enu[0],
-            q_sp_x=command.q_body_to_enu[1],
-            q_sp_y=command.q_body_to_enu[2],
-            q_sp_z=command.q_body_to_enu[3],
+            q_sp_w=qw,
+            q_sp_x=qx,
+            q_sp_y=qy,
+            q_sp_z=qz,
             saturated=float(command.saturated),
         )
     return values

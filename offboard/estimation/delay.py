@@ -18,6 +18,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import islice
 
 import numpy as np
 
@@ -72,7 +73,10 @@ class CommandHistory:
         """The newest ``count`` commands (fewer if not yet sent), oldest first."""
         if count <= 0:
             return []
-        return list(self._items)[-count:]
+        # the newest few of a long history: walk in from the newest end, not copy it all
+        newest = list(islice(reversed(self._items), count))
+        newest.reverse()
+        return newest
 
 
 @dataclass(frozen=True)
