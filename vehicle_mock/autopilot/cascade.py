@@ -137,6 +137,11 @@ class PositionCascade:
     def velocity_integral(self, value: np.ndarray) -> None:
         self._s[_k.PS_INTEGRAL : _k.PS_INTEGRAL + 3] = checked_vector("velocity_integral", value, 3)
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state (updated in place) and gains :func:`.cascade_kernels.position_step`
+        takes."""
+        return self._s, self._k
+
     @property
     def velocity_sp_enu_mps(self) -> np.ndarray:
         return self._s[_k.PS_VEL_SP : _k.PS_VEL_SP + 3].copy()

@@ -23,7 +23,7 @@ import time
 import numpy as np
 from numba import njit
 
-from vehicle_mock.autopilot.cascade_kernels import attitude_step, rate_step
+from vehicle_mock.autopilot.cascade_kernels import attitude_step, position_step, rate_step
 from vehicle_mock.plant import core
 
 # what rate_ticks returns (with the index of the tick that failed in status[1])
@@ -32,6 +32,7 @@ BAD_ATTITUDE = 1  # the attitude loop's input is not finite
 BAD_RATE = 2  # the rate loop's input is not finite
 BAD_ALLOCATION = 3  # the torque or thrust asked of the mixer is not finite
 BAD_PLANT = 4  # the plant's state became non-finite
+BAD_POSITION_LOOP = 5  # the position loop's input is not finite
 N_KINEMATICS = core.S_OMEGA + 3  # position, velocity, attitude, body rates
 
 
@@ -115,6 +116,169 @@ def rate_ticks(
             return
 
 
+@njit(cache=True)
+def _attitude_thrust(
+    fx: float,
+    fy: float,
+    fz: float,
+    yaw_rad: float,
+    tilt_max_rad: float,
+    thrust_min_n: float,
+    thrust_max_n: float,
+    q_out: np.ndarray,
+) -> float:
+    """:func:`offboard.control.mapping.force_to_attitude_thrust` on floats, the same
+    operations in the same order: the attitude into ``q_out``, returns the thrust."""
+    if math.isnan(fx):
+        fx = 0.0
+    elif math.isinf(fx):
+        fx = math.copysign(thrust_max_n, fx)
+    if math.isnan(fy):
+        fy = 0.0
+    elif math.isinf(fy):
+        fy = math.copysign(thrust_max_n, fy)
+    if math.isnan(fz):
+        fz = 0.0
+    elif math.isinf(fz):
+        fz = math.copysign(thrust_max_n, fz)
+    # offboard.frames.wrap_pi
+    yaw = (yaw_rad + math.pi) % (2 * math.pi) - math.pi if math.isfinite(yaw_rad) else 0.0
+    fz_min = max(thrust_min_n, 1e-6)
+    if fz < fz_min:
+        fz = fz_min
+    elif fz > thrust_max_n:
+        fz = thrust_max_n
+    horizontal = math.hypot(fx, fy)
+    horizontal_max = min(fz * math.tan(tilt_max_rad), math.sqrt(max(thrust_max_n**2 - fz**2, 0.0)))
+    if horizontal > horizontal_max:
+        scale = horizontal_max / horizontal
+        fx, fy = fx * scale, fy * scale
+    thrust = math.sqrt(fx * fx + fy * fy + fz * fz)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    roll = math.asin(max(-1.0, min(1.0, (fx * sy - fy * cy) / thrust)))
+    pitch = math.atan2(fx * cy + fy * sy, fz)
+    # offboard.frames.quat_from_euler
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    q_out[0] = cr * cp * cy + sr * sp * sy
+    q_out[1] = sr * cp * cy - cr * sp * sy
+    q_out[2] = cr * sp * cy + sr * cp * sy
+    q_out[3] = cr * cp * sy - sr * sp * cy
+    return thrust
+
+
+@njit(cache=True)
+def position_rate_ticks(
+    n: int,
+    x: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    geom: np.ndarray,
+    diag: np.ndarray,
+    out: np.ndarray,
+    gust_state: np.ndarray,
+    gust_normals: np.ndarray,
+    normals_offset: int,
+    physics_steps: int,
+    dt_physics_s: float,
+    dt_rate_s: float,
+    position_sp: np.ndarray,
+    velocity_ff: np.ndarray,
+    accel_ff: np.ndarray,
+    yaw_sp: float,
+    yaw_rate_ff: float,
+    believed_mass_kg: float,
+    gravity_mps2: float,
+    limits: np.ndarray,
+    autopilot_thrust_max_n: float,
+    position_state: np.ndarray,
+    position_gains: np.ndarray,
+    attitude_gains: np.ndarray,
+    rate_state: np.ndarray,
+    rate_gains: np.ndarray,
+    mixer_inverse: np.ndarray,
+    mixer_thrust_column: np.ndarray,
+    w2_min: float,
+    w2_max: float,
+    loads: np.ndarray,
+    kinematics: np.ndarray,
+    setpoints: np.ndarray,
+    status: np.ndarray,
+) -> None:
+    """:func:`rate_ticks` with PX4's own position loop in front (a position setpoint
+    held: ``Navigator.hold_attitude_thrust`` each tick, as the personality flies it);
+    ``limits`` the autopilot's tilt, minimum and maximum thrust; ``setpoints[j]`` gets
+    the tick's attitude setpoint and clamped thrust (5)."""
+    position = np.empty(3)
+    velocity = np.empty(3)
+    zero = np.zeros(3)
+    accel_sp = np.empty(3)
+    q_now = np.empty(4)
+    q_sp = np.empty(4)
+    omega_now = np.empty(3)
+    rate_sp = np.empty(3)
+    torque = np.empty(3)
+    rotor = np.empty(4)
+    status[0] = OK
+    status[1] = 0
+    offset = normals_offset
+    for j in range(n):
+        for i in range(N_KINEMATICS):
+            kinematics[j, i] = x[i]
+        for i in range(3):
+            position[i] = x[core.S_POS + i]
+            velocity[i] = x[core.S_VEL + i]
+        code = position_step(
+            position_state, position_gains, dt_rate_s, position, velocity, position_sp,
+            velocity_ff, accel_ff, zero, False, accel_sp,
+        )  # fmt: skip
+        if code != 0:
+            status[0], status[1] = BAD_POSITION_LOOP, j
+            return
+        fx = believed_mass_kg * (accel_sp[0] + 0.0)
+        fy = believed_mass_kg * (accel_sp[1] + 0.0)
+        fz = believed_mass_kg * (accel_sp[2] + gravity_mps2)
+        thrust_n = _attitude_thrust(fx, fy, fz, yaw_sp, limits[0], limits[1], limits[2], q_sp)
+        thrust_n = min(max(thrust_n, 0.0), autopilot_thrust_max_n)
+        for i in range(4):
+            setpoints[j, i] = q_sp[i]
+            q_now[i] = x[core.S_QUAT + i]
+        setpoints[j, 4] = thrust_n
+        for i in range(3):
+            omega_now[i] = x[core.S_OMEGA + i]
+        if attitude_step(q_now, q_sp, yaw_rate_ff, attitude_gains, rate_sp) != 0:
+            status[0], status[1] = BAD_ATTITUDE, j
+            return
+        if rate_step(rate_state, rate_gains, omega_now, rate_sp, dt_rate_s, False, torque) != 0:
+            status[0], status[1] = BAD_RATE, j
+            return
+        tx, ty, tz = torque[0], torque[1], torque[2]
+        finite = math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz)
+        if not (finite and math.isfinite(thrust_n)):
+            status[0], status[1] = BAD_ALLOCATION, j
+            return
+        core.allocate_rotor_speeds(
+            mixer_inverse, mixer_thrust_column, thrust_n, tx, ty, tz, w2_min, w2_max, rotor
+        )
+        for i in range(4):
+            u[core.U_ROTOR_CMD + i] = rotor[i]
+        for i in range(9):
+            u[core.U_FORCE_WORLD + i] = loads[j, i]
+        core.integrate(
+            x, p, u, physics_steps, dt_physics_s, gust_state, gust_normals, offset,
+            geom, diag, out,
+        )  # fmt: skip
+        if gust_normals.shape[0] > 0:
+            offset += physics_steps
+        total = 0.0
+        for i in range(x.shape[0]):
+            total += x[i]
+        if not math.isfinite(total):
+            status[0], status[1] = BAD_PLANT, j
+            return
+
+
 def compile_kernels() -> float:
     """Run the kernel once on a scratch plant (compiles, or loads numba's cache); seconds."""
     from vehicle_mock.autopilot import cascade_kernels as k
@@ -133,6 +297,16 @@ def compile_kernels() -> float:
             np.ones(k.N_ATTITUDE), np.zeros(k.N_RATE_STATE), np.ones(k.N_RATE_GAINS),
             mixer.inverse, mixer._thrust_column, mixer._w2_min, mixer._w2_max,
             np.zeros((1, 9)), np.empty((1, N_KINEMATICS)), np.zeros(2, dtype=np.int64),
+        )  # fmt: skip
+        position_rate_ticks(
+            1, plant._x.copy(), plant._p, plant._u.copy(), plant._geom.copy(),
+            plant._diag.copy(), plant._out.copy(), np.zeros(3), normals, 0, 1,
+            plant.dt_s, plant.dt_s, np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0, 1.0,
+            9.81, np.array([0.5, 1.0, 10.0]), 10.0, np.zeros(k.N_POSITION_STATE),
+            np.ones(k.N_POSITION_GAINS), np.ones(k.N_ATTITUDE), np.zeros(k.N_RATE_STATE),
+            np.ones(k.N_RATE_GAINS), mixer.inverse, mixer._thrust_column, mixer._w2_min,
+            mixer._w2_max, np.zeros((1, 9)), np.empty((1, N_KINEMATICS)), np.empty((1, 5)),
+            np.zeros(2, dtype=np.int64),
         )  # fmt: skip
     return time.perf_counter() - started
 

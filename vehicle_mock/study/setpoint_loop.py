@@ -360,6 +360,14 @@ def simulate_setpoint(
         and not loads_read_state
         and _compiled_loops(autopilot)
     )
+    # the same for the autopilot's own position loop on a held position setpoint
+    compiled_position = (
+        compiled_rate_loop
+        and own_position_loop
+        and not loads_read_state
+        and _compiled_loops(autopilot)
+        and _compiled_position_loop(autopilot)
+    )
     physics_per_rate = plant.steps_per(dt_rate)
     k = 0
     while k < total_ticks:
@@ -422,6 +430,32 @@ def simulate_setpoint(
         # the autopilot's rate-loop tick, as the mock's personality flies its setpoint
         q_now = kinematics[_Q]
         omega_now = kinematics[_OMEGA]
+        if compiled_position and _position_setpoint(autopilot):
+            n = _stretch(k, per_control, total_ticks, pending, dumps, dt_rate)
+            normals, offset, left = plant.gust_block(physics_per_rate)
+            n = min(n, left // physics_per_rate)
+            if n > 0:
+                kinematics_seen, setpoints = _compiled_position_ticks(
+                    n, k, dt_rate, plant, autopilot, normals, offset, physics_per_rate,
+                    loads_of, state,
+                )  # fmt: skip
+                if offboard_tick:  # at the autopilot's tilt or thrust limit
+                    q_sp, thrust_n = setpoints[0, :4], float(setpoints[0, 4])
+                    limits = autopilot.limits
+                    saturated = bool(
+                        _tilt(q_sp) >= limits.tilt_max_rad - 1e-3
+                        or thrust_n >= limits.thrust_max_n * (1 - 1e-6)
+                        or thrust_n <= limits.thrust_min_n * (1 + 1e-6)
+                    )
+                    trace_rows.add(
+                        t, state, ref, q_sp, thrust_n, saturated, tick.pump_on,
+                        mass.total_mass_kg,
+                    )  # fmt: skip
+                if obs_ticks:
+                    for j in range(1, n):
+                        observed_history.append(((k + j) * dt_rate, kinematics_seen[j]))
+                k += n
+                continue
         estimate = _estimate_from(kinematics, t)
         q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.navigator.external(dt_rate, estimate)
         if compiled and rate_sp is None and _attitude_setpoint(autopilot):
@@ -489,6 +523,103 @@ def _compiled_loops(autopilot: Any) -> bool:
     )
 
 
+def _compiled_position_loop(autopilot: Any) -> bool:
+    from vehicle_mock.autopilot.cascade import PositionCascade
+
+    return type(autopilot.position_ctrl) is PositionCascade
+
+
+def _position_setpoint(autopilot: Any) -> bool:
+    """PX4 flies a position setpoint with its yaw given: each rate tick its position
+    loop turns the held setpoint and the state into attitude and thrust."""
+    sp = autopilot.setpoint
+    return (
+        sp is not None
+        and sp.kind is SetpointKind.POSITION
+        and sp.position_enu_m is not None
+        and sp.yaw_rad is not None
+    )
+
+
+def _loads_rows(n: int, k: int, dt_rate: float, loads_of: Any, state: Any) -> np.ndarray:
+    """The external loads of rate ticks ``k .. k + n - 1`` (world force, body force, body
+    torque), as the Python loop hands them to the plant."""
+    loads = np.zeros((n, 9))
+    if loads_of is not None:
+        for j in range(n):
+            load = loads_of((k + j) * dt_rate, state)
+            if load is not None:
+                loads[j, 0:3] = load.force_world_n
+                loads[j, 3:6] = load.force_body_n
+                loads[j, 6:9] = load.torque_body_nm
+    return loads
+
+
+def _raise_for(code: int, failed: int, k: int, dt_rate: float, plant: Any) -> None:
+    """The error the Python loop would have raised where a compiled stretch stopped."""
+    from vehicle_mock.study import rate_kernels
+
+    if code == rate_kernels.BAD_PLANT:
+        raise FloatingPointError(f"plant state became non-finite by t = {plant.t_s:.3f} s")
+    what = {
+        rate_kernels.BAD_ATTITUDE: "the attitude loop's input",
+        rate_kernels.BAD_RATE: "the rate loop's input",
+        rate_kernels.BAD_ALLOCATION: "the mixer's thrust or torque request",
+        rate_kernels.BAD_POSITION_LOOP: "the position loop's input",
+    }[code]
+    raise ValueError(f"{what} is not finite at t = {(k + failed) * dt_rate:.3f} s")
+
+
+def _compiled_position_ticks(
+    n: int,
+    k: int,
+    dt_rate: float,
+    plant: Any,
+    autopilot: Any,
+    normals: np.ndarray,
+    offset: int,
+    physics_per_rate: int,
+    loads_of: Any,
+    state: Any,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rate ticks ``k .. k + n - 1`` of PX4's position loop in
+    :func:`.rate_kernels.position_rate_ticks`; returns the kinematics at the start of
+    each tick and the attitude and thrust setpoints each flew."""
+    from offboard.frames import GRAVITY_MPS2
+    from vehicle_mock.study import rate_kernels
+
+    sp = autopilot.setpoint
+    zero = np.zeros(3)
+    kinematics = np.empty((n, rate_kernels.N_KINEMATICS))
+    setpoints = np.empty((n, 5))
+    status = np.zeros(2, dtype=np.int64)
+    x, p, u, geom, diag, out, gust = plant.kernel_arrays()
+    position_state, position_gains = autopilot.position_ctrl.kernel_arrays()
+    rate_state, rate_gains = autopilot.rate_ctrl.kernel_arrays()
+    inverse, thrust_column, w2_min, w2_max = plant.mixer.kernel_arrays()
+    limits = autopilot.limits
+    as_vector = np.ascontiguousarray
+    rate_kernels.position_rate_ticks(
+        n, x, p, u, geom, diag, out, gust, normals, offset, physics_per_rate, plant.dt_s,
+        dt_rate, as_vector(sp.position_enu_m, dtype=np.float64),
+        zero if sp.velocity_enu_mps is None else as_vector(sp.velocity_enu_mps, np.float64),
+        zero if sp.accel_enu_mps2 is None else as_vector(sp.accel_enu_mps2, np.float64),
+        float(sp.yaw_rad), float(sp.yaw_rate_radps or 0.0), float(autopilot.believed_mass_kg),
+        float(GRAVITY_MPS2),
+        np.array([limits.tilt_max_rad, limits.thrust_min_n, limits.thrust_max_n]),
+        float(autopilot.thrust_max_n), position_state, position_gains,
+        autopilot.attitude_ctrl.kernel_gains, rate_state, rate_gains, inverse, thrust_column,
+        w2_min, w2_max, _loads_rows(n, k, dt_rate, loads_of, state), kinematics, setpoints,
+        status,
+    )  # fmt: skip
+    code, failed = int(status[0]), int(status[1])
+    done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
+    plant.stepped(physics_per_rate * done)
+    if code != rate_kernels.OK:
+        _raise_for(code, failed, k, dt_rate, plant)
+    return kinematics, setpoints
+
+
 def _attitude_setpoint(autopilot: Any) -> bool:
     """PX4 flies an attitude setpoint: its outer loop hands on the setpoint's attitude,
     thrust and yaw-rate feed-forward whatever the state (held until the next one)."""
@@ -535,14 +666,7 @@ def _compiled_rate_ticks(
     kinematics at the start of each. Raises what the Python loop would have raised."""
     from vehicle_mock.study import rate_kernels
 
-    loads = np.zeros((n, 9))
-    if loads_of is not None:
-        for j in range(n):
-            load = loads_of((k + j) * dt_rate, state)
-            if load is not None:
-                loads[j, 0:3] = load.force_world_n
-                loads[j, 3:6] = load.force_body_n
-                loads[j, 6:9] = load.torque_body_nm
+    loads = _loads_rows(n, k, dt_rate, loads_of, state)
     kinematics = np.empty((n, rate_kernels.N_KINEMATICS))
     status = np.zeros(2, dtype=np.int64)
     x, p, u, geom, diag, out, gust = plant.kernel_arrays()
@@ -557,16 +681,9 @@ def _compiled_rate_ticks(
     code, failed = int(status[0]), int(status[1])
     done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
     plant.stepped(physics_per_rate * done)
-    if code == rate_kernels.OK:
-        return kinematics
-    if code == rate_kernels.BAD_PLANT:
-        raise FloatingPointError(f"plant state became non-finite by t = {plant.t_s:.3f} s")
-    what = {
-        rate_kernels.BAD_ATTITUDE: "the attitude loop's input",
-        rate_kernels.BAD_RATE: "the rate loop's input",
-        rate_kernels.BAD_ALLOCATION: "the mixer's thrust or torque request",
-    }[code]
-    raise ValueError(f"{what} is not finite at t = {(k + failed) * dt_rate:.3f} s")
+    if code != rate_kernels.OK:
+        _raise_for(code, failed, k, dt_rate, plant)
+    return kinematics
 
 
 def _delay_ticks(name: str, delay_s: float, dt_rate_s: float) -> int:

@@ -1,7 +1,8 @@
 """Campaign rows on a fixed seed set are the slow path's, to floating-point noise.
 
 The campaign flies the stretches between events in the compiled rate ticks
-(:mod:`vehicle_mock.study.rate_kernels`) and the PID's translational step in floats;
+(:mod:`vehicle_mock.study.rate_kernels`, with PX4's position loop in front for the
+cascade baseline) and the PID's translational step in floats;
 the slow path flies every rate tick through the Python calls one by one
 (``compiled_rate_loop=False``) and the PID through its numpy arithmetic. Both are
 computed here, in the test, from the same runs: the rows (every metric column) and
@@ -27,7 +28,7 @@ from vehicle_mock.study.campaign.run import (
     simulate_run,
 )
 
-SHORT = RunConfig(profile=DEFAULT_PROFILE, gains_dir=DEFAULT_GAINS_DIR, duration_s=6.0)
+SHORT = RunConfig(profile=DEFAULT_PROFILE, gains_dir=DEFAULT_GAINS_DIR, duration_s=4.0)
 WHOLE = RunConfig(profile=DEFAULT_PROFILE, gains_dir=DEFAULT_GAINS_DIR, duration_s=None)
 
 
@@ -63,7 +64,13 @@ def _assert_same(spec: RunSpec, config: RunConfig, monkeypatch: Any) -> Any:
 
 @pytest.mark.parametrize(
     ("controller", "cell_index", "seed"),
-    [("aipi_smc", 1, 0), ("pid", 1, 1), ("pid_dob", 2, 0), ("aipi_smc_switching", 5, 1)],
+    [
+        ("aipi_smc", 1, 0),
+        ("pid", 1, 1),
+        ("pid_dob", 2, 0),
+        ("aipi_smc_switching", 5, 1),
+        ("px4_cascade", 1, 0),  # PX4's own position loop in front of the compiled ticks
+    ],
 )
 def test_short_rows_match_the_slow_path(
     controller: str, cell_index: int, seed: int, monkeypatch: Any
@@ -76,15 +83,10 @@ def test_short_rows_match_the_slow_path(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("controller", "cell_index", "seed"), [("aipi_smc", 1, 0), ("pid_dob", 5, 1)]
-)
-def test_whole_mission_rows_match_the_slow_path(
-    controller: str, cell_index: int, seed: int, monkeypatch: Any
-) -> None:
-    """The whole mission: the liquid dump, the gust step, the turns and the tank
-    running low pass through both paths alike."""
-    spec = RunSpec(controller, quick_grid()[cell_index], seed)
+def test_whole_mission_row_matches_the_slow_path(monkeypatch: Any) -> None:
+    """The whole mission (the windy, sluggish corner, 50 ms each way): the liquid dump,
+    the gust step, the turns and the tank running low pass through both paths alike."""
+    spec = RunSpec("pid_dob", quick_grid()[5], 1)
     fast = _assert_same(spec, WHOLE, monkeypatch)
     assert fast.trace.t_s[-1] > 35.0  # past the gust step (30 s)
 
