@@ -88,6 +88,7 @@ def _targets() -> list[tuple[str, Any, str]]:
         ("plant", QuadrotorPlant, "_make_state"),
         ("plant", QuadrotorPlant, "read_inner"),
         (COMPILED, setpoint_loop, "_compiled_rate_ticks"),
+        (COMPILED, setpoint_loop, "_compiled_position_ticks"),
         ("level sensor", LevelSensor, "read"),
         ("metrics", setpoint_loop, "setpoint_metrics"),
         ("metrics", run, "flat_metrics"),

@@ -187,14 +187,7 @@ class FlightPlan:
             return ReferenceSample(p, v, a, yaw, yaw_rate, False)
         if t_s < self.t_mission_end_s or not self.land:
             ref = self.mission.sample(t_s - self.t_mission_start_s)
-            return ReferenceSample(
-                ref.position_enu_m + self.offset_enu_m,
-                ref.velocity_enu_mps,
-                ref.acceleration_enu_mps2,
-                ref.yaw_rad,
-                ref.yaw_rate_radps,
-                ref.pump_on and t_s < self.t_mission_end_s,
-            )
+            return ref.moved(self.offset_enu_m, ref.pump_on and t_s < self.t_mission_end_s)
         t_land = t_s - self.t_mission_end_s
         p, v, a = self.descent.at(t_land)
         if t_s >= self.t_land_end_s:

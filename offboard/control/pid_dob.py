@@ -63,6 +63,7 @@ class PidDobController:
         p = channels.count
         self._lam = np.asarray(self.gains.observer_gain[:p], dtype=float)
         self._limit = np.asarray(self.gains.disturbance_limit[:p], dtype=float)
+        self._blend_cache: tuple[float, np.ndarray] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -103,7 +104,7 @@ class PidDobController:
                 u_in[:count] = applied
                 frozen = self._saturated(applied, self._u_prev)
             seen = (rate - self._rate_prev) / dt - u_in / self._ginv_prev - self._model_accel_prev
-            blend = 1.0 - np.exp(-self._lam * dt)
+            blend = self._blend(dt)
             estimate = np.where(frozen, estimate, estimate + blend * (seen - estimate))
             estimate = np.minimum(np.maximum(estimate, -self._limit), self._limit)
         u: np.ndarray = u_pid - ginv * estimate
@@ -125,6 +126,16 @@ class PidDobController:
             "u": u.copy(),
         }
         return u
+
+    def _blend(self, dt: float) -> np.ndarray:
+        """The observer's blend ``1 - exp(-lambda dt)`` (the loop's dt is steady: the
+        last one's kept)."""
+        cached = self._blend_cache
+        if cached is not None and cached[0] == dt:
+            return cached[1]
+        blend: np.ndarray = 1.0 - np.exp(-self._lam * dt)
+        self._blend_cache = (dt, blend)
+        return blend
 
     def _applied(self, applied_input_prev: np.ndarray | None) -> np.ndarray | None:
         if applied_input_prev is None:

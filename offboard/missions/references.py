@@ -64,6 +64,24 @@ class ReferenceSample:
             object.__setattr__(self, name, value)
         object.__setattr__(self, "pump_on", bool(self.pump_on))
 
+    def moved(self, offset_enu_m: np.ndarray, pump_on: bool) -> ReferenceSample:
+        """This sample shifted by ``offset_enu_m``, with ``pump_on``, and no yaw
+        acceleration: ``ReferenceSample(position + offset, velocity, acceleration, yaw,
+        yaw rate, pump_on)``, without checking again what this sample already holds
+        (only the new position is checked; the arrays are copies, as the constructor's)."""
+        position = _vector3(self.position_enu_m + offset_enu_m, "position")
+        moved: ReferenceSample = object.__new__(ReferenceSample)
+        moved.__dict__.update(
+            position_enu_m=position,
+            velocity_enu_mps=self.velocity_enu_mps.copy(),
+            acceleration_enu_mps2=self.acceleration_enu_mps2.copy(),
+            yaw_rad=self.yaw_rad,
+            yaw_rate_radps=self.yaw_rate_radps,
+            pump_on=bool(pump_on),
+            yaw_acceleration_radps2=0.0,
+        )
+        return moved
+
 
 @runtime_checkable
 class Reference(Protocol):

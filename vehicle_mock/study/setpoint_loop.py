@@ -351,6 +351,10 @@ def simulate_setpoint(
     state = plant.state
     wall_start = time.perf_counter()
     total_ticks = n_ticks * per_control
+    # every tick's snapshot is this one at its own time
+    snapshot_fields = Snapshot(
+        now=0.0, wall_s=0.0, armed=True, engaged=True, mode_name=engaged_mode
+    ).__dict__
     # the stretches between events go to the compiled rate ticks (rate_kernels) where
     # that flies the same numbers: the PX4 personality's own compiled loops on an
     # attitude setpoint, loads that do not read the state
@@ -394,7 +398,7 @@ def simulate_setpoint(
             levels = level_sensor.read(t, float(state.liquid_volume_l))
             out = tick.update(
                 TickInput(
-                    Snapshot(now=t, wall_s=t, armed=True, engaged=True, mode_name=engaged_mode),
+                    _snapshot_at(snapshot_fields, t),
                     observed,
                     levels,
                     period_s=dt_control,
@@ -508,6 +512,16 @@ def simulate_setpoint(
     result.metrics = setpoint_metrics(trace, scenario)
     result.metrics["diverged"] = diverged
     return result
+
+
+def _snapshot_at(fields: dict[str, Any], t_s: float) -> Snapshot:
+    """``Snapshot(now=t_s, wall_s=t_s, ...)`` with the other fields as ``fields``, without
+    the frozen dataclass's per-field ``object.__setattr__`` (28 of them, once per tick)."""
+    snapshot: Snapshot = object.__new__(Snapshot)
+    values = snapshot.__dict__
+    values.update(fields)
+    values["now"] = values["wall_s"] = t_s
+    return snapshot
 
 
 def _compiled_loops(autopilot: Any) -> bool:
