@@ -3,7 +3,8 @@
     python benchmarks/campaign.py --json OUT.json [--quick] [--seeds K]
         [--controllers aipi_smc pid pid_dob px4_cascade]
         [--gains-dir configs/gains/sprayer-30kg | --profile-gains]
-        [--workers N | --serial | --scheduler tcp://HOST:8786] [--table RUNS.csv]
+        [--workers N | --serial | --scheduler tcp://HOST:8786 | --local-cluster N]
+        [--table RUNS.csv]
 
 One run = (controller, cell, seed) -> a row of spray metrics, appended to the
 results table (default ``OUT-runs.csv`` next to the JSON) as it finishes; a rerun
@@ -78,12 +79,37 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, default=None, help="local processes (cores)")
     parser.add_argument("--serial", action="store_true", help="run in this process")
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address")
+    parser.add_argument(
+        "--local-cluster",
+        type=int,
+        default=None,
+        metavar="N",
+        help="start a Dask LocalCluster of N single-threaded worker processes here and "
+        "run on it (the distributed path on one machine)",
+    )
     parser.add_argument("--duration", type=float, default=None, help=argparse.SUPPRESS)
     return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.local_cluster is not None:
+        if args.scheduler is not None:
+            raise SystemExit("--local-cluster starts its own scheduler: not with --scheduler")
+        import distributed
+
+        with distributed.LocalCluster(
+            n_workers=args.local_cluster,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+        ) as cluster:
+            args.scheduler = str(cluster.scheduler_address)
+            return _campaign(args)
+    return _campaign(args)
+
+
+def _campaign(args: argparse.Namespace) -> int:
     gains_dir = None if args.profile_gains else args.gains_dir
     config = RunConfig(profile=args.profile, gains_dir=gains_dir, duration_s=args.duration)
     controllers = []
