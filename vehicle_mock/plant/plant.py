@@ -530,7 +530,10 @@ class QuadrotorPlant:
     def _make_state(self) -> PlantState:
         x, g, d, o = self._x, self._geom, self._diag, self._out
         liquid = float(x[core.S_LIQUID])
-        return PlantState(
+        # PlantState(...) without the frozen dataclass's per-field object.__setattr__
+        # (21 fields; the setpoint loop reads one per offboard tick)
+        state: PlantState = object.__new__(PlantState)
+        state.__dict__.update(
             t_s=self.t_s,
             position_enu_m=x[core.S_POS : core.S_POS + 3].copy(),
             velocity_enu_mps=x[core.S_VEL : core.S_VEL + 3].copy(),
@@ -552,6 +555,7 @@ class QuadrotorPlant:
             dispensed_liquid_kg=float(x[core.S_DISPENSED]),
             on_ground=bool(d[core.D_HELD] > 0.5 and not self.fixed_base),
         )
+        return state
 
     def _make_truth(self) -> DisturbanceTruth:
         x, g, d, u = self._x, self._geom, self._diag, self._u
