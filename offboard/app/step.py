@@ -24,6 +24,7 @@ from offboard.control import (
     force_to_attitude_thrust,
     state_vector,
 )
+from offboard.control.mapping import CheckedLimits, ThrustLimits
 from offboard.control.shaping import SloshShaper
 from offboard.estimation import GRAVITY_MPS2, HoverThrustEstimator, MassEstimate
 from offboard.estimation.attitude_response import (
@@ -434,12 +435,7 @@ class ControlStep:
             raise ControlFault(f"controller returned a non-finite force {force!r}")
         force = self._shaped_force(dt_s, force, ref, mass)
         k = self.thrust_model.thrust_scale_n
-        limits = TiltThrustLimits(
-            tilt_max_rad=self.limits.max_tilt_rad,
-            thrust_min_n=self.limits.min_thrust_norm * k,
-            thrust_max_n=self.limits.max_thrust_norm * k,
-        )
-        setpoint = force_to_attitude_thrust(force, ref.yaw_rad, limits)
+        setpoint = force_to_attitude_thrust(force, ref.yaw_rad, self._force_limits(k))
         q = setpoint.q_body_to_enu
         rates: np.ndarray | None = None
         if self.lag.mode != "off" or self.lag.rate_feedforward:
@@ -462,6 +458,17 @@ class ControlStep:
         q_axis = q if self.lag.mode == "off" else setpoint.q_body_to_enu
         self._record_sent(dt_s, q_axis, thrust_norm, thrust_norm * k, mass.total_mass_kg)
         return Command(q, thrust_norm, setpoint.thrust_n, force, setpoint.saturated, slewed, rates)
+
+    def _force_limits(self, thrust_scale_n: float) -> ThrustLimits:
+        """The force mapping's limits at this thrust scale: what ``TiltThrustLimits``
+        would accept, checked here in floats (the scale moves every tick the thrust map
+        learns); anything else goes through its validation, which raises as before."""
+        tilt = float(self.limits.max_tilt_rad)
+        low = float(self.limits.min_thrust_norm * thrust_scale_n)
+        high = float(self.limits.max_thrust_norm * thrust_scale_n)
+        if 0.0 < tilt < math.pi / 2 and 0.0 <= low < high and math.isfinite(high):
+            return CheckedLimits(tilt, low, high)
+        return TiltThrustLimits(tilt_max_rad=tilt, thrust_min_n=low, thrust_max_n=high)
 
     def _shaped_reference(
         self, dt_s: float, ref: ReferenceSample, mass: MassEstimate

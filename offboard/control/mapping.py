@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -41,6 +42,28 @@ class TiltThrustLimits(StrictModel):
         if self.thrust_max_n <= self.thrust_min_n:
             raise ValueError("thrust_max_n must be greater than thrust_min_n")
         return self
+
+
+class ThrustLimits(Protocol):
+    """What :func:`force_to_attitude_thrust` reads of its limits."""
+
+    @property
+    def tilt_max_rad(self) -> float: ...
+
+    @property
+    def thrust_min_n(self) -> float: ...
+
+    @property
+    def thrust_max_n(self) -> float: ...
+
+
+class CheckedLimits(NamedTuple):
+    """Limits already known to be what :class:`TiltThrustLimits` accepts (a tuple: no
+    validation per use, for a caller that checked them itself)."""
+
+    tilt_max_rad: float
+    thrust_min_n: float
+    thrust_max_n: float
 
 
 @dataclass(frozen=True)
@@ -74,7 +97,7 @@ def _finite_component(value: float, bound: float) -> tuple[float, bool]:
 
 
 def force_to_attitude_thrust(
-    force_world_enu_n: np.ndarray, yaw_rad: float, limits: TiltThrustLimits
+    force_world_enu_n: np.ndarray, yaw_rad: float, limits: ThrustLimits
 ) -> AttitudeThrustSetpoint:
     """Attitude (roll, pitch at the given yaw) and thrust that produce ``force_world_enu_n``.
 

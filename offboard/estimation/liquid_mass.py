@@ -183,7 +183,7 @@ class TankMassEstimator:
         x0, x1 = self._x.tolist()
         (p00, p01), (p10, p11) = self._p.tolist()
         self._model_drained_l += drain_l * (1.0 + x1)
-        self._x = np.array([(x0 - drain_l * x1) - drain_l, x1])
+        self._x[0] = (x0 - drain_l * x1) - drain_l  # in place: no new array a tick
         a00, a01 = p00 - drain_l * p10, p01 - drain_l * p11  # the first row of F P
         self._p = np.array(
             [
