@@ -187,6 +187,11 @@ class Decision:
     events: tuple[tuple[str, str], ...] = ()  # (kind, text) for the flight record
 
 
+# the decisions without a reason or events, made once (a Decision is immutable): the
+# supervisor hands one of these out nearly every tick
+_DECISION = {do: Decision(do) for do in Do}
+
+
 @dataclass
 class _Memory:
     phase: Phase = Phase.PRESTREAM
@@ -276,7 +281,7 @@ class FlightSupervisor:
             if self.flying:
                 return self.hand_back(failsafe.on_telemetry_lost, "telemetry lost (no position)")
             if m.phase is Phase.PRESTREAM and m.stream_t0 is None:
-                return Decision(Do.SKIP)
+                return _DECISION[Do.SKIP]
             return self._ground_stall(snap.state_age_s, "telemetry lost before take-off")
         if m.stream_t0 is None:
             m.stream_t0 = snap.now
@@ -317,7 +322,7 @@ class FlightSupervisor:
                     )
                 m.phase = Phase.ENGAGING
                 return Decision(Do.START_ENGAGE)
-            return Decision(Do.PRESTREAM)
+            return _DECISION[Do.PRESTREAM]
         if m.phase is Phase.ENGAGING:
             if snap.engage is EngageStatus.FAILED:
                 return self.hand_back(None, f"engage failed: {snap.engage_error}", Outcome.REFUSED)
@@ -327,7 +332,7 @@ class FlightSupervisor:
                 m.t0 = snap.now
                 self.vehicle_faults.take_off(snap.health, snap.wall_s)
                 return Decision(Do.TAKE_OFF)
-            return Decision(Do.PRESTREAM)
+            return _DECISION[Do.PRESTREAM]
         return self._in_flight(snap)
 
     def _in_flight(self, snap: Snapshot) -> Decision:
@@ -442,9 +447,9 @@ class FlightSupervisor:
             else:
                 m.touchdown_since = None
             if m.landed_at is None:
-                return Decision(Do.TOUCHDOWN)
+                return _DECISION[Do.TOUCHDOWN]
         if m.landed_at is None:
-            return Decision(Do.FLY)
+            return _DECISION[Do.FLY]
         on_ground_s = snap.now - m.landed_at
         if on_ground_s > DISARM_DELAY_S and snap.armed is False:
             return Decision(
