@@ -201,7 +201,7 @@ class ControlStep:
     def _reset_link(self) -> None:
         self._sent.clear()
         self.predictor.reset()
-        self._offset_prev: np.ndarray | None = None
+        self._offset_prev: list[float] | None = None
         self._mass_prev: float | None = None
 
     def set_link_delay(self, round_trip_s: float) -> None:
@@ -257,10 +257,16 @@ class ControlStep:
             p_pred, v_pred = self.predictor.predict(position, velocity, self._sent.newest(ticks))
         except ValueError as exc:
             raise ControlFault(f"state predictor: {exc}") from exc
-        offset = v_pred - velocity
+        # in floats, the arrays' arithmetic in its order (3-vectors: numpy's dispatch
+        # was most of the cost)
+        v_now, v_ahead = velocity.tolist(), v_pred.tolist()
+        offset = [v_ahead[i] - v_now[i] for i in range(3)]
         offset_prev, self._offset_prev = self._offset_prev, offset
         if applied is not None and offset_prev is not None and self._mass_prev is not None:
-            applied = applied + self._mass_prev * (offset - offset_prev) / dt_s
+            a, mass = applied.tolist(), self._mass_prev
+            applied = np.array(
+                [a[i] + mass * (offset[i] - offset_prev[i]) / dt_s for i in range(3)]
+            )
         elif applied is not None and offset_prev is None:
             applied = None  # first predicted tick: nothing consistent to hand over
         return p_pred, v_pred, applied
