@@ -55,9 +55,11 @@ if [ -z "${SPRAYER_SKIP_KERNEL_CACHE:-}" ]; then
 from offboard.control import kernels as control
 from vehicle_mock.autopilot import cascade_kernels as autopilot
 from vehicle_mock.plant import kernels as plant
+from vehicle_mock.study import rate_kernels as study
 
 print(f"vehicle-mock: plant kernels compiled in {plant.compile_kernels():.1f} s")
 print(f"vehicle-mock: autopilot kernels compiled in {autopilot.compile_kernels():.1f} s")
+print(f"vehicle-mock: study rate-tick kernel compiled in {study.compile_kernels():.1f} s")
 print(f"offboard: control kernels compiled in {control.compile_kernels():.1f} s")
 PY
 fi

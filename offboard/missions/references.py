@@ -15,8 +15,15 @@ import numpy as np
 
 from offboard.vec import all_finite
 
+_isfinite = math.isfinite
+
 
 def _vector3(values: object, name: str) -> np.ndarray:
+    if type(values) is np.ndarray and values.shape == (3,) and values.dtype == np.float64:
+        # the common case (a path's own arrays): the same copy, checked in floats
+        x, y, z = values.tolist()
+        if _isfinite(x) and _isfinite(y) and _isfinite(z):
+            return values.copy()
     array = np.array(values, dtype=float)
     if array.shape != (3,):
         array = array.reshape(-1)
@@ -56,6 +63,24 @@ class ReferenceSample:
                 raise ValueError(f"{name} must be finite, got {value!r}")
             object.__setattr__(self, name, value)
         object.__setattr__(self, "pump_on", bool(self.pump_on))
+
+    def moved(self, offset_enu_m: np.ndarray, pump_on: bool) -> ReferenceSample:
+        """This sample shifted by ``offset_enu_m``, with ``pump_on``, and no yaw
+        acceleration: ``ReferenceSample(position + offset, velocity, acceleration, yaw,
+        yaw rate, pump_on)``, without checking again what this sample already holds
+        (only the new position is checked; the arrays are copies, as the constructor's)."""
+        position = _vector3(self.position_enu_m + offset_enu_m, "position")
+        moved: ReferenceSample = object.__new__(ReferenceSample)
+        moved.__dict__.update(
+            position_enu_m=position,
+            velocity_enu_mps=self.velocity_enu_mps.copy(),
+            acceleration_enu_mps2=self.acceleration_enu_mps2.copy(),
+            yaw_rad=self.yaw_rad,
+            yaw_rate_radps=self.yaw_rate_radps,
+            pump_on=bool(pump_on),
+            yaw_acceleration_radps2=0.0,
+        )
+        return moved
 
 
 @runtime_checkable

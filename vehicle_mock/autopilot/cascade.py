@@ -137,6 +137,11 @@ class PositionCascade:
     def velocity_integral(self, value: np.ndarray) -> None:
         self._s[_k.PS_INTEGRAL : _k.PS_INTEGRAL + 3] = checked_vector("velocity_integral", value, 3)
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state (updated in place) and gains :func:`.cascade_kernels.position_step`
+        takes."""
+        return self._s, self._k
+
     @property
     def velocity_sp_enu_mps(self) -> np.ndarray:
         return self._s[_k.PS_VEL_SP : _k.PS_VEL_SP + 3].copy()
@@ -216,6 +221,11 @@ class AttitudeControl:
     def reset(self) -> None:
         """Stateless; present for symmetry with the other loops."""
 
+    @property
+    def kernel_gains(self) -> np.ndarray:
+        """The gains as :func:`.cascade_kernels.attitude_step` takes them (read only)."""
+        return self._k
+
     def update(
         self,
         q_body_to_enu: np.ndarray,
@@ -271,6 +281,10 @@ class RateControl:
 
     def reset(self) -> None:
         self._s[:] = 0.0
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state (updated in place) and gains :func:`.cascade_kernels.rate_step` takes."""
+        return self._s, self._k
 
     @property
     def rate_integral(self) -> np.ndarray:

@@ -53,13 +53,14 @@ from offboard.app.supervisor import Do, Snapshot
 from offboard.app.tick import TickInput
 from offboard.control import Controller
 from offboard.estimation import MassEstimate, TankMassEstimator
+from offboard.frames import euler_from_quat
 from offboard.missions import ReferenceSample
 from offboard.missions.spray_quality import spray_quality, tilt_from_quaternions
 from offboard.profile import Profile, load_profile
 from offboard.state import VehicleState
 from offboard.wire import AttitudeTarget, stack_traits
 from vehicle_mock.autopilot import AutopilotKind
-from vehicle_mock.autopilot.types import Estimate
+from vehicle_mock.autopilot.types import Estimate, SetpointKind
 from vehicle_mock.services.setpoints import attitude_target_fields
 from vehicle_mock.study.runner import make_plant
 from vehicle_mock.study.scenario import Scenario
@@ -152,14 +153,26 @@ _POS, _VEL, _Q, _OMEGA = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13)
 
 def _estimate_from(kinematics: np.ndarray, t_s: float) -> Estimate:
     """The autopilot's estimate: the truth, from the kinematics (no estimator noise)."""
-    from offboard.frames import euler_from_quat
-
     q = kinematics[_Q]
     roll, pitch, yaw = euler_from_quat(q.tolist())  # the same floats, without numpy scalars
-    return Estimate(
-        t_s, kinematics[_POS], kinematics[_VEL], np.zeros(3), q, kinematics[_OMEGA],
-        roll, pitch, yaw,
-    )  # fmt: skip
+    # Estimate(...) field by field, without the frozen dataclass's per-field
+    # object.__setattr__: once per rate tick, this is most of what building it costs
+    estimate = _new_estimate(Estimate)
+    estimate.__dict__.update(
+        t_s=t_s,
+        position_enu_m=kinematics[_POS],
+        velocity_enu_mps=kinematics[_VEL],
+        acceleration_enu_mps2=np.zeros(3),
+        q_body_to_enu=q,
+        omega_body_flu_radps=kinematics[_OMEGA],
+        roll_rad=roll,
+        pitch_rad=pitch,
+        yaw_rad=yaw,
+    )
+    return estimate
+
+
+_new_estimate = object.__new__
 
 
 def _observed_state(t_then_s: float, kinematics: np.ndarray, received_s: float) -> VehicleState:
@@ -237,6 +250,7 @@ def simulate_setpoint(
     mass_estimate_scale: float = 1.0,
     liquid_dumps: Sequence[tuple[float, float]] = (),
     mock_profile: Any = None,
+    compiled_rate_loop: bool = True,
 ) -> SetpointResult:
     """Fly ``scenario`` through the field's FlightTick and the mock's inner loops.
 
@@ -258,6 +272,9 @@ def simulate_setpoint(
     at ``t_s`` that fraction of the liquid then in the tank leaves at once (a scripted
     dump: a mass step the level sensor sees). ``mock_profile`` (a MockProfile) gives the
     personality its settings (default: MockProfile()).
+
+    ``compiled_rate_loop = False`` flies every rate tick through the Python calls (the
+    slow path the compiled rate ticks are checked against); the rows are the same.
     """
     if law is None and controller not in SETPOINT_CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {SETPOINT_CONTROLLERS}")
@@ -339,7 +356,31 @@ def simulate_setpoint(
     loads_read_state = loads_of is not None and getattr(loads_of, "reads_state", True)
     state = plant.state
     wall_start = time.perf_counter()
-    for k in range(n_ticks * per_control):
+    total_ticks = n_ticks * per_control
+    # every tick's snapshot is this one at its own time
+    snapshot_fields = Snapshot(
+        now=0.0, wall_s=0.0, armed=True, engaged=True, mode_name=engaged_mode
+    ).__dict__
+    # the stretches between events go to the compiled rate ticks (rate_kernels) where
+    # that flies the same numbers: the PX4 personality's own compiled loops on an
+    # attitude setpoint, loads that do not read the state
+    compiled = (
+        compiled_rate_loop
+        and not own_position_loop
+        and not loads_read_state
+        and _compiled_loops(autopilot)
+    )
+    # the same for the autopilot's own position loop on a held position setpoint
+    compiled_position = (
+        compiled_rate_loop
+        and own_position_loop
+        and not loads_read_state
+        and _compiled_loops(autopilot)
+        and _compiled_position_loop(autopilot)
+    )
+    physics_per_rate = plant.steps_per(dt_rate)
+    k = 0
+    while k < total_ticks:
         t = k * dt_rate
         while dumps and dumps[0][0] <= t + 1e-9:
             _, fraction = dumps.pop(0)
@@ -352,7 +393,7 @@ def simulate_setpoint(
         if offboard_tick:  # the offboard tick
             state = plant.state
             position = state.position_enu_m
-            if not (np.all(np.isfinite(position)) and np.max(np.abs(position)) < 1e5):
+            if not all(math.isfinite(p) and abs(p) < 1e5 for p in position.tolist()):
                 diverged = f"non-finite state at t = {t:.3f} s"
                 break
             # the oldest kept observation: obs_ticks rate ticks ago (fewer at the start),
@@ -363,7 +404,7 @@ def simulate_setpoint(
             levels = level_sensor.read(t, float(state.liquid_volume_l))
             out = tick.update(
                 TickInput(
-                    Snapshot(now=t, wall_s=t, armed=True, engaged=True, mode_name=engaged_mode),
+                    _snapshot_at(snapshot_fields, t),
                     observed,
                     levels,
                     period_s=dt_control,
@@ -399,10 +440,56 @@ def simulate_setpoint(
         # the autopilot's rate-loop tick, as the mock's personality flies its setpoint
         q_now = kinematics[_Q]
         omega_now = kinematics[_OMEGA]
+        if compiled_position and _position_setpoint(autopilot):
+            n = _stretch(k, per_control, total_ticks, pending, dumps, dt_rate)
+            normals, offset, left = plant.gust_block(physics_per_rate)
+            n = min(n, left // physics_per_rate)
+            if n > 0:
+                kinematics_seen, setpoints = _compiled_position_ticks(
+                    n, k, dt_rate, plant, autopilot, normals, offset, physics_per_rate,
+                    loads_of, state,
+                )  # fmt: skip
+                if offboard_tick:  # at the autopilot's tilt or thrust limit
+                    q_sp, thrust_n = setpoints[0, :4], float(setpoints[0, 4])
+                    limits = autopilot.limits
+                    saturated = bool(
+                        _tilt(q_sp) >= limits.tilt_max_rad - 1e-3
+                        or thrust_n >= limits.thrust_max_n * (1 - 1e-6)
+                        or thrust_n <= limits.thrust_min_n * (1 + 1e-6)
+                    )
+                    trace_rows.add(
+                        t, state, ref, q_sp, thrust_n, saturated, tick.pump_on,
+                        mass.total_mass_kg,
+                    )  # fmt: skip
+                if obs_ticks:
+                    for j in range(1, n):
+                        observed_history.append(((k + j) * dt_rate, kinematics_seen[j]))
+                k += n
+                continue
         estimate = _estimate_from(kinematics, t)
         q_sp, thrust_n, rate_sp, yaw_rate_ff = autopilot.response.setpoint(
             *autopilot.navigator.external(dt_rate, estimate)
         )
+        if compiled and rate_sp is None and _attitude_setpoint(autopilot):
+            n = _stretch(k, per_control, total_ticks, pending, dumps, dt_rate)
+            normals, offset, left = plant.gust_block(physics_per_rate)
+            n = min(n, left // physics_per_rate)
+            if n > 0:
+                thrust_n = min(max(float(thrust_n), 0.0), float(autopilot.thrust_max_n))
+                if offboard_tick:
+                    trace_rows.add(
+                        t, state, ref, q_sp, thrust_n, saturated, tick.pump_on,
+                        mass.total_mass_kg,
+                    )  # fmt: skip
+                kinematics_seen = _compiled_rate_ticks(
+                    n, k, dt_rate, plant, autopilot, normals, offset, physics_per_rate,
+                    q_sp, float(yaw_rate_ff), thrust_n, loads_of, state,
+                )  # fmt: skip
+                if obs_ticks:
+                    for j in range(1, n):
+                        observed_history.append(((k + j) * dt_rate, kinematics_seen[j]))
+                k += n
+                continue
         if rate_sp is None:
             rate_sp = autopilot.attitude_ctrl.update(q_now, q_sp, yaw_rate_ff)
         torque = autopilot.response.torque(autopilot.rate_ctrl.update(dt_rate, omega_now, rate_sp))
@@ -424,6 +511,7 @@ def simulate_setpoint(
         else:
             loads = loads_of(t, plant.state if loads_read_state else state)
         plant.step(dt_rate, rotor_cmd, loads)
+        k += 1
     wall = time.perf_counter() - wall_start
     trace = trace_rows.trace()
     result = SetpointResult(
@@ -432,6 +520,195 @@ def simulate_setpoint(
     result.metrics = setpoint_metrics(trace, scenario)
     result.metrics["diverged"] = diverged
     return result
+
+
+def _snapshot_at(fields: dict[str, Any], t_s: float) -> Snapshot:
+    """``Snapshot(now=t_s, wall_s=t_s, ...)`` with the other fields as ``fields``, without
+    the frozen dataclass's per-field ``object.__setattr__`` (28 of them, once per tick)."""
+    snapshot: Snapshot = object.__new__(Snapshot)
+    values = snapshot.__dict__
+    values.update(fields)
+    values["now"] = values["wall_s"] = t_s
+    return snapshot
+
+
+def _compiled_loops(autopilot: Any) -> bool:
+    """The PX4 personality flying its own compiled attitude and rate loops (not, say,
+    the plain-numpy originals a test swaps in), with no attitude response added: the
+    calibrated response's delay line and torque scaling (autopilot/response.py) are
+    flown by the Python ticks only."""
+    from vehicle_mock.autopilot.cascade import AttitudeControl, RateControl
+    from vehicle_mock.autopilot.px4 import Px4Autopilot
+
+    return (
+        isinstance(autopilot, Px4Autopilot)
+        and autopilot.response.neutral
+        and type(autopilot.attitude_ctrl) is AttitudeControl
+        and type(autopilot.rate_ctrl) is RateControl
+    )
+
+
+def _compiled_position_loop(autopilot: Any) -> bool:
+    from vehicle_mock.autopilot.cascade import PositionCascade
+
+    return type(autopilot.position_ctrl) is PositionCascade
+
+
+def _position_setpoint(autopilot: Any) -> bool:
+    """PX4 flies a position setpoint with its yaw given: each rate tick its position
+    loop turns the held setpoint and the state into attitude and thrust."""
+    sp = autopilot.setpoint
+    return (
+        sp is not None
+        and sp.kind is SetpointKind.POSITION
+        and sp.position_enu_m is not None
+        and sp.yaw_rad is not None
+    )
+
+
+def _loads_rows(n: int, k: int, dt_rate: float, loads_of: Any, state: Any) -> np.ndarray:
+    """The external loads of rate ticks ``k .. k + n - 1`` (world force, body force, body
+    torque), as the Python loop hands them to the plant."""
+    loads = np.zeros((n, 9))
+    if loads_of is not None:
+        for j in range(n):
+            load = loads_of((k + j) * dt_rate, state)
+            if load is not None:
+                loads[j, 0:3] = load.force_world_n
+                loads[j, 3:6] = load.force_body_n
+                loads[j, 6:9] = load.torque_body_nm
+    return loads
+
+
+def _raise_for(code: int, failed: int, k: int, dt_rate: float, plant: Any) -> None:
+    """The error the Python loop would have raised where a compiled stretch stopped."""
+    from vehicle_mock.study import rate_kernels
+
+    if code == rate_kernels.BAD_PLANT:
+        raise FloatingPointError(f"plant state became non-finite by t = {plant.t_s:.3f} s")
+    what = {
+        rate_kernels.BAD_ATTITUDE: "the attitude loop's input",
+        rate_kernels.BAD_RATE: "the rate loop's input",
+        rate_kernels.BAD_ALLOCATION: "the mixer's thrust or torque request",
+        rate_kernels.BAD_POSITION_LOOP: "the position loop's input",
+    }[code]
+    raise ValueError(f"{what} is not finite at t = {(k + failed) * dt_rate:.3f} s")
+
+
+def _compiled_position_ticks(
+    n: int,
+    k: int,
+    dt_rate: float,
+    plant: Any,
+    autopilot: Any,
+    normals: np.ndarray,
+    offset: int,
+    physics_per_rate: int,
+    loads_of: Any,
+    state: Any,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rate ticks ``k .. k + n - 1`` of PX4's position loop in
+    :func:`.rate_kernels.position_rate_ticks`; returns the kinematics at the start of
+    each tick and the attitude and thrust setpoints each flew."""
+    from offboard.frames import GRAVITY_MPS2
+    from vehicle_mock.study import rate_kernels
+
+    sp = autopilot.setpoint
+    zero = np.zeros(3)
+    kinematics = np.empty((n, rate_kernels.N_KINEMATICS))
+    setpoints = np.empty((n, 5))
+    status = np.zeros(2, dtype=np.int64)
+    x, p, u, geom, diag, out, gust = plant.kernel_arrays()
+    position_state, position_gains = autopilot.position_ctrl.kernel_arrays()
+    rate_state, rate_gains = autopilot.rate_ctrl.kernel_arrays()
+    inverse, thrust_column, w2_min, w2_max = plant.mixer.kernel_arrays()
+    limits = autopilot.limits
+    as_vector = np.ascontiguousarray
+    rate_kernels.position_rate_ticks(
+        n, x, p, u, geom, diag, out, gust, normals, offset, physics_per_rate, plant.dt_s,
+        dt_rate, as_vector(sp.position_enu_m, dtype=np.float64),
+        zero if sp.velocity_enu_mps is None else as_vector(sp.velocity_enu_mps, np.float64),
+        zero if sp.accel_enu_mps2 is None else as_vector(sp.accel_enu_mps2, np.float64),
+        float(sp.yaw_rad), float(sp.yaw_rate_radps or 0.0), float(autopilot.believed_mass_kg),
+        float(GRAVITY_MPS2),
+        np.array([limits.tilt_max_rad, limits.thrust_min_n, limits.thrust_max_n]),
+        float(autopilot.thrust_max_n), position_state, position_gains,
+        autopilot.attitude_ctrl.kernel_gains, rate_state, rate_gains, inverse, thrust_column,
+        w2_min, w2_max, _loads_rows(n, k, dt_rate, loads_of, state), kinematics, setpoints,
+        status,
+    )  # fmt: skip
+    code, failed = int(status[0]), int(status[1])
+    done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
+    plant.stepped(physics_per_rate * done)
+    if code != rate_kernels.OK:
+        _raise_for(code, failed, k, dt_rate, plant)
+    return kinematics, setpoints
+
+
+def _attitude_setpoint(autopilot: Any) -> bool:
+    """PX4 flies an attitude setpoint: its outer loop hands on the setpoint's attitude,
+    thrust and yaw-rate feed-forward whatever the state (held until the next one)."""
+    sp = autopilot.setpoint
+    return sp is not None and sp.kind is SetpointKind.ATTITUDE and sp.q_body_to_enu is not None
+
+
+def _stretch(
+    k: int,
+    per_control: int,
+    total_ticks: int,
+    pending: deque[tuple[int, AttitudeTarget]],
+    dumps: list[tuple[float, float]],
+    dt_rate: float,
+) -> int:
+    """How many rate ticks from ``k`` on pass without an event: up to the next offboard
+    tick, setpoint delivery or liquid dump (the ones at ``k`` already done)."""
+    n = min((k // per_control + 1) * per_control, total_ticks) - k
+    if pending:
+        n = min(n, pending[0][0] - k)
+    if dumps:
+        for j in range(1, n):
+            if dumps[0][0] <= (k + j) * dt_rate + 1e-9:
+                return j
+    return n
+
+
+def _compiled_rate_ticks(
+    n: int,
+    k: int,
+    dt_rate: float,
+    plant: Any,
+    autopilot: Any,
+    normals: np.ndarray,
+    offset: int,
+    physics_per_rate: int,
+    q_sp: np.ndarray,
+    yaw_rate_ff: float,
+    thrust_n: float,
+    loads_of: Any,
+    state: Any,
+) -> np.ndarray:
+    """Rate ticks ``k .. k + n - 1`` in :func:`.rate_kernels.rate_ticks`; returns the
+    kinematics at the start of each. Raises what the Python loop would have raised."""
+    from vehicle_mock.study import rate_kernels
+
+    loads = _loads_rows(n, k, dt_rate, loads_of, state)
+    kinematics = np.empty((n, rate_kernels.N_KINEMATICS))
+    status = np.zeros(2, dtype=np.int64)
+    x, p, u, geom, diag, out, gust = plant.kernel_arrays()
+    rate_state, rate_gains = autopilot.rate_ctrl.kernel_arrays()
+    inverse, thrust_column, w2_min, w2_max = plant.mixer.kernel_arrays()
+    rate_kernels.rate_ticks(
+        n, x, p, u, geom, diag, out, gust, normals, offset, physics_per_rate, plant.dt_s,
+        dt_rate, np.ascontiguousarray(q_sp, dtype=np.float64), yaw_rate_ff, thrust_n,
+        autopilot.attitude_ctrl.kernel_gains, rate_state, rate_gains, inverse, thrust_column,
+        w2_min, w2_max, loads, kinematics, status,
+    )  # fmt: skip
+    code, failed = int(status[0]), int(status[1])
+    done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
+    plant.stepped(physics_per_rate * done)
+    if code != rate_kernels.OK:
+        _raise_for(code, failed, k, dt_rate, plant)
+    return kinematics
 
 
 def _delay_ticks(name: str, delay_s: float, dt_rate_s: float) -> int:
