@@ -37,6 +37,73 @@ N_KINEMATICS = core.S_OMEGA + 3  # position, velocity, attitude, body rates
 
 
 @njit(cache=True)
+def _attitude_to_plant(
+    x: np.ndarray,
+    p: np.ndarray,
+    u: np.ndarray,
+    geom: np.ndarray,
+    diag: np.ndarray,
+    out: np.ndarray,
+    gust_state: np.ndarray,
+    gust_normals: np.ndarray,
+    offset: int,
+    physics_steps: int,
+    dt_physics_s: float,
+    dt_rate_s: float,
+    q_sp: np.ndarray,
+    yaw_rate_ff: float,
+    thrust_n: float,
+    attitude_gains: np.ndarray,
+    rate_state: np.ndarray,
+    rate_gains: np.ndarray,
+    mixer_inverse: np.ndarray,
+    mixer_thrust_column: np.ndarray,
+    w2_min: float,
+    w2_max: float,
+    load: np.ndarray,
+    q_now: np.ndarray,
+    omega_now: np.ndarray,
+    rate_sp: np.ndarray,
+    torque: np.ndarray,
+    rotor: np.ndarray,
+) -> tuple[int, int]:
+    """One rate tick from a held attitude setpoint on: attitude P, rate PID, mixer,
+    loads (``load``: world force, body force, body torque) and plant. Returns OK or
+    what failed, and the gust-noise offset after the tick (scratch arrays passed in)."""
+    for i in range(4):
+        q_now[i] = x[core.S_QUAT + i]
+    for i in range(3):
+        omega_now[i] = x[core.S_OMEGA + i]
+    if attitude_step(q_now, q_sp, yaw_rate_ff, attitude_gains, rate_sp) != 0:
+        return BAD_ATTITUDE, offset
+    if rate_step(rate_state, rate_gains, omega_now, rate_sp, dt_rate_s, False, torque) != 0:
+        return BAD_RATE, offset
+    tx, ty, tz = torque[0], torque[1], torque[2]
+    finite = math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz)
+    if not (finite and math.isfinite(thrust_n)):
+        return BAD_ALLOCATION, offset
+    core.allocate_rotor_speeds(
+        mixer_inverse, mixer_thrust_column, thrust_n, tx, ty, tz, w2_min, w2_max, rotor
+    )
+    for i in range(4):
+        u[core.U_ROTOR_CMD + i] = rotor[i]
+    for i in range(9):
+        u[core.U_FORCE_WORLD + i] = load[i]
+    core.integrate(
+        x, p, u, physics_steps, dt_physics_s, gust_state, gust_normals, offset,
+        geom, diag, out,
+    )  # fmt: skip
+    if gust_normals.shape[0] > 0:
+        offset += physics_steps
+    total = 0.0
+    for i in range(x.shape[0]):
+        total += x[i]
+    if not math.isfinite(total):
+        return BAD_PLANT, offset
+    return OK, offset
+
+
+@njit(cache=True)
 def rate_ticks(
     n: int,
     x: np.ndarray,
@@ -80,39 +147,14 @@ def rate_ticks(
     for j in range(n):
         for i in range(N_KINEMATICS):
             kinematics[j, i] = x[i]
-        for i in range(4):
-            q_now[i] = x[core.S_QUAT + i]
-        for i in range(3):
-            omega_now[i] = x[core.S_OMEGA + i]
-        if attitude_step(q_now, q_sp, yaw_rate_ff, attitude_gains, rate_sp) != 0:
-            status[0], status[1] = BAD_ATTITUDE, j
-            return
-        if rate_step(rate_state, rate_gains, omega_now, rate_sp, dt_rate_s, False, torque) != 0:
-            status[0], status[1] = BAD_RATE, j
-            return
-        tx, ty, tz = torque[0], torque[1], torque[2]
-        finite = math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz)
-        if not (finite and math.isfinite(thrust_n)):
-            status[0], status[1] = BAD_ALLOCATION, j
-            return
-        core.allocate_rotor_speeds(
-            mixer_inverse, mixer_thrust_column, thrust_n, tx, ty, tz, w2_min, w2_max, rotor
-        )
-        for i in range(4):
-            u[core.U_ROTOR_CMD + i] = rotor[i]
-        for i in range(9):
-            u[core.U_FORCE_WORLD + i] = loads[j, i]
-        core.integrate(
-            x, p, u, physics_steps, dt_physics_s, gust_state, gust_normals, offset,
-            geom, diag, out,
+        code, offset = _attitude_to_plant(
+            x, p, u, geom, diag, out, gust_state, gust_normals, offset, physics_steps,
+            dt_physics_s, dt_rate_s, q_sp, yaw_rate_ff, thrust_n, attitude_gains,
+            rate_state, rate_gains, mixer_inverse, mixer_thrust_column, w2_min, w2_max,
+            loads[j], q_now, omega_now, rate_sp, torque, rotor,
         )  # fmt: skip
-        if gust_normals.shape[0] > 0:
-            offset += physics_steps
-        total = 0.0
-        for i in range(x.shape[0]):
-            total += x[i]
-        if not math.isfinite(total):
-            status[0], status[1] = BAD_PLANT, j
+        if code != OK:
+            status[0], status[1] = code, j
             return
 
 
@@ -243,39 +285,15 @@ def position_rate_ticks(
         thrust_n = min(max(thrust_n, 0.0), autopilot_thrust_max_n)
         for i in range(4):
             setpoints[j, i] = q_sp[i]
-            q_now[i] = x[core.S_QUAT + i]
         setpoints[j, 4] = thrust_n
-        for i in range(3):
-            omega_now[i] = x[core.S_OMEGA + i]
-        if attitude_step(q_now, q_sp, yaw_rate_ff, attitude_gains, rate_sp) != 0:
-            status[0], status[1] = BAD_ATTITUDE, j
-            return
-        if rate_step(rate_state, rate_gains, omega_now, rate_sp, dt_rate_s, False, torque) != 0:
-            status[0], status[1] = BAD_RATE, j
-            return
-        tx, ty, tz = torque[0], torque[1], torque[2]
-        finite = math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz)
-        if not (finite and math.isfinite(thrust_n)):
-            status[0], status[1] = BAD_ALLOCATION, j
-            return
-        core.allocate_rotor_speeds(
-            mixer_inverse, mixer_thrust_column, thrust_n, tx, ty, tz, w2_min, w2_max, rotor
-        )
-        for i in range(4):
-            u[core.U_ROTOR_CMD + i] = rotor[i]
-        for i in range(9):
-            u[core.U_FORCE_WORLD + i] = loads[j, i]
-        core.integrate(
-            x, p, u, physics_steps, dt_physics_s, gust_state, gust_normals, offset,
-            geom, diag, out,
+        code, offset = _attitude_to_plant(
+            x, p, u, geom, diag, out, gust_state, gust_normals, offset, physics_steps,
+            dt_physics_s, dt_rate_s, q_sp, yaw_rate_ff, thrust_n, attitude_gains,
+            rate_state, rate_gains, mixer_inverse, mixer_thrust_column, w2_min, w2_max,
+            loads[j], q_now, omega_now, rate_sp, torque, rotor,
         )  # fmt: skip
-        if gust_normals.shape[0] > 0:
-            offset += physics_steps
-        total = 0.0
-        for i in range(x.shape[0]):
-            total += x[i]
-        if not math.isfinite(total):
-            status[0], status[1] = BAD_PLANT, j
+        if code != OK:
+            status[0], status[1] = code, j
             return
 
 
