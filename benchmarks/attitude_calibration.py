@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import sys
 import tempfile
 import time
@@ -42,7 +41,7 @@ sys.path.insert(0, str(REPO))
 
 from vehicle_mock.firmware.locate import (  # noqa: E402
     firmware_missing_reason,
-    isolated_network,
+    reexec_in_private_network,
 )
 from vehicle_mock.study import attitude_calibration as ac  # noqa: E402
 from vehicle_mock.study.attitude_id import (  # noqa: E402
@@ -54,20 +53,6 @@ from vehicle_mock.study.attitude_id import (  # noqa: E402
 INSTANCES = {"px4": 15, "ardupilot": 16}
 TOLERANCE = 0.15
 FIGURES = ("time_constant_s", "delay_s", "overshoot", "bandwidth_hz")
-
-
-def _reexec_in_namespace() -> None:
-    if isolated_network() or os.environ.get("SPRAYER_FIRMWARE_NETNS") == "1":
-        return
-    unshare = shutil.which("unshare")
-    if os.geteuid() != 0 or unshare is None:
-        sys.exit(
-            "attitude_calibration: the SITL firmware binds 0.0.0.0; run as root (the script "
-            "then enters 'unshare -n' itself) or inside a private network namespace"
-        )
-    argv = " ".join(f"'{a}'" for a in [sys.executable, *sys.argv])
-    os.environ["SPRAYER_FIRMWARE_NETNS"] = "1"
-    os.execv(unshare, [unshare, "-n", "sh", "-c", f"ip link set lo up && exec {argv}"])
 
 
 def identify(segments: dict[str, list[Segment]]) -> dict[str, Any]:
@@ -167,7 +152,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     if not args.mock_only and args.firmware_json is None:
-        _reexec_in_namespace()
+        reexec_in_private_network("attitude_calibration")
     autopilots = args.autopilot or ["px4", "ardupilot"]
     fills = args.fill or list(ac.FILLS)
     earlier = json.loads(args.firmware_json.read_text()) if args.firmware_json else {}

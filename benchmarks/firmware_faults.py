@@ -24,8 +24,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
-import shutil
 import sys
 import threading
 import time
@@ -39,7 +37,10 @@ from pymavlink import mavutil  # noqa: E402
 
 from offboard.mavlink import mavlink_dialect as mav  # noqa: E402
 from vehicle_mock.firmware.harness import fly_once  # noqa: E402
-from vehicle_mock.firmware.locate import firmware_missing_reason, isolated_network  # noqa: E402
+from vehicle_mock.firmware.locate import (  # noqa: E402
+    firmware_missing_reason,
+    reexec_in_private_network,
+)
 
 INSTANCE = 15
 CONTROLLER = "autopilot_cascade"
@@ -57,17 +58,6 @@ CASES: dict[str, tuple[int, tuple[str, ...], dict[str, float]]] = {
         {"SIM_BAT_ENABLE": 1},
     ),
 }
-
-
-def _reexec_in_namespace() -> None:
-    if isolated_network() or os.environ.get("SPRAYER_FIRMWARE_NETNS") == "1":
-        return
-    unshare = shutil.which("unshare")
-    if os.geteuid() != 0 or unshare is None:
-        sys.exit("firmware_faults: run as root (it enters 'unshare -n') or in a namespace")
-    argv = " ".join(f"'{a}'" for a in [sys.executable, *sys.argv])
-    os.environ["SPRAYER_FIRMWARE_NETNS"] = "1"
-    os.execv(unshare, [unshare, "-n", "sh", "-c", f"ip link set lo up && exec {argv}"])
 
 
 def _last_row(records: Path) -> dict[str, str] | None:
@@ -211,7 +201,7 @@ def main() -> None:
     missing = firmware_missing_reason("px4")
     if missing:
         sys.exit(f"firmware_faults: {missing}")
-    _reexec_in_namespace()
+    reexec_in_private_network("firmware_faults")
     import tempfile
 
     probes: dict[str, dict[str, Any]] = {}

@@ -34,8 +34,6 @@ import argparse
 import csv
 import json
 import math
-import os
-import shutil
 import sys
 import tempfile
 import time
@@ -49,7 +47,7 @@ sys.path.insert(0, str(REPO))
 from vehicle_mock.firmware.harness import fly_once  # noqa: E402
 from vehicle_mock.firmware.locate import (  # noqa: E402
     firmware_missing_reason,
-    isolated_network,
+    reexec_in_private_network,
 )
 
 CONTROLLERS = ("aipi_smc", "pid", "pid_dob", "autopilot_cascade")
@@ -65,20 +63,6 @@ INSTANCES = {"px4": 13, "ardupilot": 14}
 WIND_ENU_MPS = (2.0, 1.0, 0.0)  # 2.2 m/s steady, across the lines
 GUST_STD_MPS = 0.5
 TARGET_RTF = 3.0
-
-
-def _reexec_in_namespace() -> None:
-    if isolated_network() or os.environ.get("SPRAYER_FIRMWARE_NETNS") == "1":
-        return
-    unshare = shutil.which("unshare")
-    if os.geteuid() != 0 or unshare is None:
-        sys.exit(
-            "firmware_loop: the SITL firmware binds 0.0.0.0; run as root (the script then "
-            "enters 'unshare -n' itself) or inside a private network namespace"
-        )
-    argv = " ".join(f"'{a}'" for a in [sys.executable, *sys.argv])
-    os.environ["SPRAYER_FIRMWARE_NETNS"] = "1"
-    os.execv(unshare, [unshare, "-n", "sh", "-c", f"ip link set lo up && exec {argv}"])
 
 
 def spray_errors(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -232,7 +216,7 @@ def main() -> None:
         help="also the errors on the plant's truth, and the firmware estimate's error",
     )
     args = parser.parse_args()
-    _reexec_in_namespace()
+    reexec_in_private_network("firmware_loop")
     autopilots = args.autopilot or ["px4", "ardupilot"]
     controllers = args.controller or list(CONTROLLERS)
     results: dict = {

@@ -9,7 +9,10 @@ order, from an explicit directory, an environment variable, or the
 from __future__ import annotations
 
 import os
+import shlex
+import shutil
 import socket
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -120,6 +123,23 @@ def isolated_network() -> bool:
         except OSError:
             return False
     return True
+
+
+def reexec_in_private_network(program: str) -> None:
+    """Run this script again inside ``unshare -n`` with loopback up, unless it already is
+    in a private network (the SITL firmware binds 0.0.0.0); exit with a line naming
+    ``program`` where that is not possible."""
+    if isolated_network() or os.environ.get("SPRAYER_FIRMWARE_NETNS") == "1":
+        return
+    unshare = shutil.which("unshare")
+    if os.geteuid() != 0 or unshare is None:
+        sys.exit(
+            f"{program}: the SITL firmware binds 0.0.0.0; run as root (the script then "
+            "enters 'unshare -n' itself) or inside a private network namespace"
+        )
+    argv = shlex.join([sys.executable, *sys.argv])
+    os.environ["SPRAYER_FIRMWARE_NETNS"] = "1"
+    os.execv(unshare, [unshare, "-n", "sh", "-c", f"ip link set lo up && exec {argv}"])
 
 
 def isolation_missing_reason() -> str | None:
