@@ -6,7 +6,7 @@ GUIDED_NOGPS and is killed with SIGKILL on a spray line. An observer on a
 second SITL serial port (it sends no HEARTBEAT, so it never counts as a
 ground station) watches what the firmware does on its own: with the profile's
 companion-loss failsafe (the GCS failsafe keyed to offboard's HEARTBEAT) it
-must be in Brake within 2 s, stop within 10 m and stay within 2 m for 30 s;
+must be in Brake within 1 s, stop within about 5 m from 4 m/s and stay within 2 m for 30 s;
 without it, offboard's pre-flight check refuses to fly.
 
 Times are the firmware's (``time_boot_ms``), so ``--speedup`` does not change
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -277,12 +278,22 @@ def test_offboard_refuses_a_vehicle_without_the_companion_failsafe(sitl, tmp_pat
 
 
 def test_killed_offboard_ends_in_brake_held_by_the_autopilot(sitl, tmp_path):
-    """SIGKILL on a spray line: Brake within 2 s, stopped within 10 m of where offboard
-    died, and within 2 m of that stop for the next 30 s (firmware time)."""
+    """SIGKILL on a spray line at a sprayer's 4 m/s: Brake within 1 s, stopped within
+    about 5 m of where offboard died (the field guide's FS_GCS_TIMEOUT 0.5 s and
+    PSC_JERK_XY 20), and within 2 m of that stop for the next 30 s (firmware time)."""
     observer = sitl.observer
-    pass_speed = 2.5  # configs/sim-ardupilot-quad.toml mission.spray_pass.speed_mps
-    assert f"speed_mps = {pass_speed}" in PROFILE.read_text()
-    offboard = start_offboard(PROFILE, tmp_path)
+    pass_speed = 4.0
+    text = PROFILE.read_text()
+    assert "companion_loss_timeout_s = 0.5" in text
+    text, count = re.subn(r"(?m)^speed_mps = .*$", f"speed_mps = {pass_speed}", text)
+    assert count == 1
+    text = text.replace('"gains/', f'"{REPO / "configs" / "gains"}/')
+    profile = tmp_path / "sim-ardupilot-quad-4mps.toml"
+    profile.write_text(text)
+    # the field guide's brake jerk: Brake's stop from 4 m/s is jerk-limited (the default
+    # 5 m/s^3 stopped this quad 10.5 m on)
+    observer.set_param("PSC_JERK_XY", 20.0)
+    offboard = start_offboard(profile, tmp_path)
     try:
 
         def on_a_spray_line() -> bool:
@@ -328,8 +339,8 @@ def test_killed_offboard_ends_in_brake_held_by_the_autopilot(sitl, tmp_path):
         f"{t_hold - t_kill:.2f} s; stopped {stop.t_s - t_kill:.2f} s after the kill, "
         f"{stopped_m:.2f} m from where offboard died; drift over 30 s {drift_m:.2f} m"
     )
-    assert t_hold - t_kill <= 2.0
-    assert stopped_m <= 10.0
+    assert t_hold - t_kill <= 1.0
+    assert stopped_m <= 6.0
     assert window[-1].t_s - stop.t_s >= 29.0  # the whole 30 s were observed
     assert drift_m <= 2.0
     later_modes = [mode for t, mode, armed in observer.modes if t > t_hold]
