@@ -595,6 +595,20 @@ def _raise_for(code: int, failed: int, k: int, dt_rate: float, plant: Any) -> No
     raise ValueError(f"{what} is not finite at t = {(k + failed) * dt_rate:.3f} s")
 
 
+def _end_stretch(
+    status: np.ndarray, n: int, k: int, dt_rate: float, plant: Any, physics_per_rate: int
+) -> None:
+    """After a compiled stretch: the plant told how many of its ``n`` ticks were flown,
+    and what the Python loop would have raised where the kernel stopped."""
+    from vehicle_mock.study import rate_kernels
+
+    code, failed = int(status[0]), int(status[1])
+    done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
+    plant.stepped(physics_per_rate * done)
+    if code != rate_kernels.OK:
+        _raise_for(code, failed, k, dt_rate, plant)
+
+
 def _compiled_position_ticks(
     n: int,
     k: int,
@@ -637,11 +651,7 @@ def _compiled_position_ticks(
         w2_min, w2_max, _loads_rows(n, k, dt_rate, loads_of, state), kinematics, setpoints,
         status,
     )  # fmt: skip
-    code, failed = int(status[0]), int(status[1])
-    done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
-    plant.stepped(physics_per_rate * done)
-    if code != rate_kernels.OK:
-        _raise_for(code, failed, k, dt_rate, plant)
+    _end_stretch(status, n, k, dt_rate, plant, physics_per_rate)
     return kinematics, setpoints
 
 
@@ -703,11 +713,7 @@ def _compiled_rate_ticks(
         autopilot.attitude_ctrl.kernel_gains, rate_state, rate_gains, inverse, thrust_column,
         w2_min, w2_max, loads, kinematics, status,
     )  # fmt: skip
-    code, failed = int(status[0]), int(status[1])
-    done = n if code == rate_kernels.OK else failed + (code == rate_kernels.BAD_PLANT)
-    plant.stepped(physics_per_rate * done)
-    if code != rate_kernels.OK:
-        _raise_for(code, failed, k, dt_rate, plant)
+    _end_stretch(status, n, k, dt_rate, plant, physics_per_rate)
     return kinematics
 
 
