@@ -27,10 +27,6 @@ from offboard.control.excitation import ExcitationProgram
 from vehicle_mock.study.attitude_id import Segment, program_starts, segments_of
 
 REPO = Path(__file__).resolve().parents[2]
-FIRMWARE_PARAMS = {
-    "px4": REPO / "configs/firmware/px4-sprayer-30kg.params",
-    "ardupilot": REPO / "configs/firmware/ardupilot-sprayer-30kg.parm",
-}
 FIRMWARE_PROFILES = {
     "px4": REPO / "configs/firmware/px4-offboard-short.toml",
     "ardupilot": REPO / "configs/firmware/ardupilot-offboard-short.toml",
@@ -99,15 +95,12 @@ def excitation_profile_toml(
 
 
 def firmware_parameters(autopilot: str) -> dict[str, float]:
-    """NAME VALUE pairs of the firmware's parameter file (comments skipped)."""
-    out: dict[str, float] = {}
-    for line in FIRMWARE_PARAMS[autopilot].read_text().splitlines():
-        line = line.split("#", 1)[0].strip()
-        if not line:
-            continue
-        name, value = line.replace(",", " ").split()[:2]
-        out[name] = float(value)
-    return out
+    """The parameters the firmware flies this airframe with (its parameter file, as the
+    firmware launcher reads it)."""
+    from vehicle_mock.firmware.launch import ARDUPILOT_PARAMS, PX4_PARAMS, read_params
+
+    path = PX4_PARAMS if autopilot == "px4" else ARDUPILOT_PARAMS
+    return {name: float(value) for name, value in read_params(path).items()}
 
 
 def windows(starts_plant_s: list[float]) -> dict[str, list[tuple[str, float, float]]]:
