@@ -14,13 +14,12 @@ from __future__ import annotations
 import concurrent.futures
 import os
 import re
-import signal
-import subprocess
 from pathlib import Path
 
 import pytest
 
 from tests.offboard.mock_harness import free_udp_port
+from vehicle_mock.firmware.launch import run_in_own_group
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -45,31 +44,6 @@ def short_pass_profile(autopilot: str, folder: Path) -> Path:
     return profile
 
 
-def run_as_a_group(
-    command: list[str], environment: dict[str, str], timeout_s: float
-) -> tuple[int | None, str]:
-    """Exit code (None: timed out) and output of ``command`` in a process group of its
-    own. ``scripts/fly`` starts the mock and offboard as its children; on a timeout the
-    whole group goes, since a child still holding the output pipe would keep reading it
-    open for ever."""
-    with subprocess.Popen(
-        command,
-        cwd=REPO,
-        env=environment,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    ) as process:
-        try:
-            output, _ = process.communicate(timeout=timeout_s)
-            return process.returncode, output
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            output, _ = process.communicate()
-            return None, f"timed out after {timeout_s:.0f} s\n{output}"
-
-
 def fly_twice(autopilot: str, folder: Path, port: int) -> list[str]:
     """``scripts/fly`` twice in a row against one initially empty numba cache: cold,
     then warm; what went wrong, run by run (empty: both completed)."""
@@ -88,7 +62,12 @@ def fly_twice(autopilot: str, folder: Path, port: int) -> list[str]:
             environment["SPRAYER_SKIP_KERNEL_CACHE"] = "1"
         else:
             environment.pop("SPRAYER_SKIP_KERNEL_CACHE", None)
-        returncode, output = run_as_a_group(command, environment, timeout_s=600)
+        # scripts/fly starts the mock and offboard as its children: the whole group goes
+        returncode, output = run_in_own_group(
+            command, folder / f"fly-{attempt}.log", 600, REPO, environment
+        )
+        if returncode is None:
+            output = f"timed out after 600 s\n{output}"
         if returncode != 0 or "completed: landed and disarmed" not in output:
             problems.append(f"{autopilot} run {attempt} exited {returncode}:\n{output[-3000:]}")
         if not any(cache.rglob("*.nbi")):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -35,6 +36,37 @@ def read_params(path: Path) -> dict[str, str]:
             raise ConfigError(f"{path}:{number}: {name}: {value!r} is not a number") from None
         params[name] = value
     return params
+
+
+def run_in_own_group(
+    argv: list[str],
+    log: Path,
+    timeout_s: float,
+    cwd: Path,
+    env: dict[str, str] | None = None,
+) -> tuple[int | None, str]:
+    """Exit code (None: timed out) and output of ``argv`` run in a process group of its
+    own, its output through the file ``log``: a child left behind holding a pipe would
+    keep a read of it waiting for ever; on a timeout, and after the exit, every process
+    of the group goes."""
+    with open(log, "wb") as sink:
+        process = subprocess.Popen(
+            argv,
+            cwd=cwd,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=sink,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        try:
+            returncode: int | None = process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            returncode = None
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    return returncode, log.read_text(errors="replace")
 
 
 class FirmwareProcess:

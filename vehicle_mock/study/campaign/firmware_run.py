@@ -21,8 +21,6 @@ import json
 import os
 import resource
 import shutil
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -30,6 +28,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from vehicle_mock.firmware.launch import run_in_own_group
 from vehicle_mock.study.campaign.firmware import (
     OFFBOARD_CONTROLLER,
     FirmwareRunConfig,
@@ -129,7 +128,7 @@ def firmware_run_row(spec: RunSpec, config: FirmwareRunConfig) -> dict[str, Any]
         ]
         cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         started = time.monotonic()
-        returncode, output = _run_in_own_group(argv, Path(tmp) / "run.log", RUN_TIMEOUT_S)
+        returncode, output = run_in_own_group(argv, Path(tmp) / "run.log", RUN_TIMEOUT_S, REPO)
         wall = time.monotonic() - started
         cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         if not out.exists():
@@ -142,29 +141,6 @@ def firmware_run_row(spec: RunSpec, config: FirmwareRunConfig) -> dict[str, Any]
     flight["wall_s"] = wall
     flight["cpu_s"] = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
     return build_row(spec, config, flight["metrics"], flight)
-
-
-def _run_in_own_group(argv: list[str], log: Path, timeout_s: float) -> tuple[int | None, str]:
-    """Exit code (None: timed out) and output of a run in a process group of its own,
-    the output through a file: a child left behind holding a pipe would keep a read of
-    it waiting for ever, and on a timeout or an exit every process of the run goes."""
-    with open(log, "wb") as sink:
-        process = subprocess.Popen(
-            argv,
-            cwd=REPO,
-            stdin=subprocess.DEVNULL,
-            stdout=sink,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        try:
-            returncode: int | None = process.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            returncode = None
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(process.pid, signal.SIGKILL)
-        process.wait()
-    return returncode, log.read_text(errors="replace")
 
 
 def fly_spec(payload: dict[str, Any], work: Path) -> dict[str, Any]:
